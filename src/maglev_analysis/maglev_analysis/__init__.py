@@ -1,0 +1,1 @@
+"""Recorder node, bag analysis and plots, identification tools."""

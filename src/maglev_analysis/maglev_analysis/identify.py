@@ -1,0 +1,468 @@
+"""Parameter identification of the rig, as the source does it (SPEC section 11).
+
+Pure functions: arrays of measurements in, a dict of parameters out (SI
+units, names as in ``config/plant.yaml``). The simulated experiments that
+produce such measurements live in :mod:`maglev_analysis.experiments`; the
+CLI is ``./maglev identify``.
+
+Procedures (thesis sections 2.5, 3.3, 6.1)
+
+- :func:`fit_liftoff`: k and X0 from the lift-off current at each stage
+  position, least squares on (2.40) ``i = sqrt(m g / k) (x + X)``, X = X0 + X1.
+- :func:`fit_lr_step` + :func:`fit_inductance`: the coil's LR time constant
+  ``tau = L / R`` from a voltage step at a fixed ball position (plates), then
+  Q and L0 by least squares on (2.19) ``L = Q / (X + x) + L0``.
+- :func:`fit_hall`: a, b from h vs i at the centre (3.17) under the source's
+  normalisation ``p/X1 + s = 1``; p, s from h/(a I1 + b) vs x (3.18); q from
+  h/(a I1 + b) vs y (3.19) and r vs z (3.20), each sensor with its sign of
+  (3.16). (The scale between (a, b) and (p, q, r, s) is not identifiable
+  from Hall voltages: only the normalisation fixes it.)
+- :func:`fit_hall_per_sensor`: the per-sensor linear model (6.1): tangent
+  slopes at the steady position of an inverse-proportional fit in x and of
+  quadratic fits in y and z, a line in i, and H_1n from the x fit.
+- :func:`fit_free_vibration`: k_y and c_y from a free horizontal vibration
+  (amplitude within +-3 mm): damped sinusoid fitted with
+  ``scipy.optimize.curve_fit`` (initial guess from the logarithmic
+  decrement, :func:`log_decrement`).
+- :func:`fit_slider_time_constant`: T of ``ys_dot / uy = 1 / (T s + 1)``
+  (2.23) from a stepped-sine frequency response; the response is measured
+  from the applied (zero-order-held) command to the sampled slider position
+  and fitted with the exact discretisation of ``1 / (s (T s + 1))``, so the
+  sampling and the one-sample hold do not bias T.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.optimize import curve_fit, least_squares
+
+__all__ = [
+    "SIGN_Y",
+    "SIGN_Z",
+    "damped_sinusoid",
+    "fit_free_vibration",
+    "fit_hall",
+    "fit_hall_current",
+    "fit_hall_gap",
+    "fit_hall_lateral",
+    "fit_hall_per_sensor",
+    "fit_inductance",
+    "fit_liftoff",
+    "fit_lr_step",
+    "fit_slider_time_constant",
+    "line_fit",
+    "log_decrement",
+    "relative_errors",
+    "sine_response",
+    "slider_position_response",
+]
+
+#: Sign of y and z in (3.16) for sensors h1..h4.
+SIGN_Y = np.array([-1.0, -1.0, 1.0, 1.0])
+SIGN_Z = np.array([1.0, -1.0, 1.0, -1.0])
+
+
+def line_fit(x: Any, y: Any) -> tuple[float, float, float]:
+    """Least-squares line ``y = slope x + intercept``; returns (slope, intercept, rms residual)."""
+    x = np.asarray(x, dtype=float).reshape(-1)
+    y = np.asarray(y, dtype=float).reshape(-1)
+    if x.size < 2 or np.ptp(x) == 0:
+        raise ValueError(f"line fit needs at least two distinct abscissae, got {x.size} points")
+    A = np.column_stack([x, np.ones_like(x)])
+    (slope, intercept), *_ = np.linalg.lstsq(A, y, rcond=None)
+    res = y - (slope * x + intercept)
+    return float(slope), float(intercept), float(np.sqrt(np.mean(res**2)))
+
+
+# ----------------------------------------------------------------------------
+# magnetic force (2.40)
+
+
+def fit_liftoff(x: Any, i: Any, m: float, g: float, X1: float) -> dict[str, float]:
+    """k and X0 from lift-off currents ``i`` (A) at stage positions ``x`` (m), (2.40).
+
+    ``x`` is the ball displacement from the nominal levitation point
+    (positive down, gap ``X1 + x``). Least squares on ``i = A x + B`` with
+    ``A = sqrt(m g / k)`` and ``B = A X``: ``k = m g / A^2``, ``X = B / A``,
+    ``X0 = X - X1``; ``I1`` is the x = 0 current ``B``.
+    """
+    slope, intercept, rms = line_fit(x, i)
+    if slope <= 0:
+        raise ValueError(f"lift-off current slope = {slope:.4g} A/m: expected > 0 (current rises with the gap)")
+    k = m * g / slope**2
+    X = intercept / slope
+    return {"k": k, "X0": X - X1, "X": X, "I1": intercept, "slope": slope, "residual_rms": rms,
+            "points": int(np.size(x))}
+
+
+# ----------------------------------------------------------------------------
+# inductance (2.19)
+
+
+def fit_lr_step(t: Any, i: Any, t_step: float = 0.0, e_before: float | None = None,
+                e_after: float | None = None, R: float | None = None) -> dict[str, float]:
+    """Time constant of a current step response of the coil (ball held still).
+
+    Fits ``i(t) = i_inf + (i_0 - i_inf) exp(-(t - t_step)/tau)`` to the
+    samples with ``t >= t_step`` (non-linear least squares). With the
+    voltages before/after the step the resistance is ``R = de / di`` and
+    the inductance ``L = R tau``; a known ``R`` may be given instead.
+    """
+    t = np.asarray(t, dtype=float)
+    i = np.asarray(i, dtype=float)
+    mask = t >= t_step
+    tt, ii = t[mask] - t_step, i[mask]
+    if tt.size < 5:
+        raise ValueError("LR step fit: expected at least 5 samples after the step")
+    i0 = float(np.mean(ii[:3]))
+    n_tail = max(3, tt.size // 10)
+    i_inf = float(np.mean(ii[-n_tail:]))
+    target = i_inf + (i0 - i_inf) / math.e
+    cross = np.nonzero((ii - target) * np.sign(i_inf - i0) >= 0)[0]
+    tau0 = float(tt[cross[0]]) if cross.size else float(tt[-1]) / 5.0
+    tau0 = max(tau0, float(tt[1] - tt[0]))
+
+    def model(p: np.ndarray) -> np.ndarray:
+        a_inf, a_0, log_tau = p
+        return a_inf + (a_0 - a_inf) * np.exp(-tt / math.exp(log_tau)) - ii
+
+    sol = least_squares(model, x0=[i_inf, i0, math.log(tau0)], method="lm")
+    a_inf, a_0, log_tau = sol.x
+    tau = math.exp(log_tau)
+    out = {"tau": tau, "i_final": float(a_inf), "i_initial": float(a_0),
+           "residual_rms": float(np.sqrt(np.mean(sol.fun**2)))}
+    if R is None and e_before is not None and e_after is not None and a_inf != a_0:
+        R = (e_after - e_before) / (a_inf - a_0)
+    if R is not None:
+        out["R"] = float(R)
+        out["L"] = float(R) * tau
+    return out
+
+
+def fit_inductance(x: Any, L: Any, X: float) -> dict[str, float]:
+    """Q and L0 from inductances ``L`` (H) at ball positions ``x`` (m), (2.19).
+
+    Linear least squares on ``L = Q u + L0`` with ``u = 1 / (X + x)``, using
+    the total gap constant ``X = X0 + X1`` (from :func:`fit_liftoff` or the
+    parameter file). ``L1 = Q / X + L0`` is the x = 0 inductance.
+    """
+    u = 1.0 / (float(X) + np.asarray(x, dtype=float))
+    Q, L0, rms = line_fit(u, L)
+    return {"Q": Q, "L0": L0, "L1": Q / X + L0, "residual_rms": rms, "points": int(np.size(x))}
+
+
+# ----------------------------------------------------------------------------
+# Hall sensors (3.16)-(3.20)
+
+
+def _as_sensors(h: Any) -> np.ndarray:
+    h = np.asarray(h, dtype=float)
+    return h.reshape(-1, 1) if h.ndim == 1 else h
+
+
+def fit_hall_current(i: Any, h: Any) -> dict[str, Any]:
+    """a, b of (3.17) from Hall voltages ``h`` (N, n_sensors) vs current ``i`` at x = y = z = 0.
+
+    With the source's normalisation ``p/X1 + s = 1`` (3.17) reads
+    ``h = a i + b``; one line through all sensors' points (the sensors
+    share a, b in (3.16)); per-sensor lines are returned too.
+    """
+    h = _as_sensors(h)
+    i = np.asarray(i, dtype=float).reshape(-1)
+    n = h.shape[1]
+    a, b, rms = line_fit(np.repeat(i, n), h.reshape(-1))
+    per = [line_fit(i, h[:, j])[:2] for j in range(n)]
+    return {"a": a, "b": b, "residual_rms": rms, "per_sensor_a": [p[0] for p in per],
+            "per_sensor_b": [p[1] for p in per]}
+
+
+def fit_hall_gap(x: Any, h: Any, gain: float, X1: float) -> dict[str, Any]:
+    """p, s of (3.18) from ``h / (a I1 + b) = p / (X1 + x) + s`` at y = z = 0, i = I1."""
+    h = _as_sensors(h) / gain
+    u = 1.0 / (X1 + np.asarray(x, dtype=float).reshape(-1))
+    n = h.shape[1]
+    p, s, rms = line_fit(np.repeat(u, n), h.reshape(-1))
+    return {"p": p, "s": s, "residual_rms": rms}
+
+
+def fit_hall_lateral(d: Any, h: Any, gain: float, signs: Sequence[float],
+                     intercept: float | None = 1.0) -> dict[str, Any]:
+    """Sensitivity q (or r) of (3.19)/(3.20): ``h_n / (a I1 + b) = sign_n q d + c``.
+
+    ``d`` is y (or z) in m with the other coordinates at 0 and i = I1;
+    ``signs`` the per-sensor signs of (3.16). ``intercept=1.0`` is the
+    source's normalisation (``p/X1 + s = 1``); ``None`` fits ``c`` per sensor
+    (more robust when the normalisation is only approximate).
+    """
+    h = _as_sensors(h) / gain
+    d = np.asarray(d, dtype=float).reshape(-1)
+    signs = np.asarray(signs, dtype=float)
+    if intercept is None:
+        # unknowns: q, c_1..c_n
+        n = h.shape[1]
+        A = np.zeros((d.size * n, 1 + n))
+        A[:, 0] = (d[:, None] * signs[None, :]).reshape(-1)
+        for j in range(n):
+            A[j::n, 1 + j] = 1.0
+        sol, *_ = np.linalg.lstsq(A, h.reshape(-1), rcond=None)
+        q = float(sol[0])
+        res = h.reshape(-1) - A @ sol
+    else:
+        z = (h - intercept) / signs[None, :]
+        dd = np.repeat(d, h.shape[1])
+        q = float(np.dot(dd, z.reshape(-1)) / np.dot(dd, dd))
+        res = (h - intercept - q * d[:, None] * signs[None, :]).reshape(-1)
+    return {"q": q, "residual_rms": float(np.sqrt(np.mean(res**2)))}
+
+
+def _classify_hall_points(x, y, z, i, tol_pos=1e-7, tol_i=1e-4):
+    x, y, z, i = (np.asarray(v, dtype=float).reshape(-1) for v in (x, y, z, i))
+    centre = (np.abs(x) < tol_pos) & (np.abs(y) < tol_pos) & (np.abs(z) < tol_pos)
+    current_sweep = centre
+    # the steady current I1 is the current of the position sweeps
+    not_centre = ~centre
+    if not np.any(not_centre):
+        raise ValueError("Hall data: expected position sweeps (x, y or z != 0) besides the current sweep")
+    vals, counts = np.unique(np.round(i[not_centre], 6), return_counts=True)
+    I1 = float(vals[np.argmax(counts)])
+    at_I1 = np.abs(i - I1) < max(tol_i, 1e-3 * I1)
+    gap = at_I1 & (np.abs(y) < tol_pos) & (np.abs(z) < tol_pos)
+    ysw = at_I1 & (np.abs(x) < tol_pos) & (np.abs(z) < tol_pos)
+    zsw = at_I1 & (np.abs(x) < tol_pos) & (np.abs(y) < tol_pos)
+    return I1, current_sweep, gap, ysw, zsw
+
+
+def fit_hall(x: Any, y: Any, z: Any, i: Any, h: Any, X1: float,
+             normalised_intercept: bool = True) -> dict[str, Any]:
+    """Hall parameters a, b, p, s, q, r of (3.16) by the procedure (3.17)-(3.20).
+
+    Inputs are the measurement points of the three experiments of Sec. 3.3
+    (plates fix the ball): a current sweep at x = y = z = 0, a gap sweep at
+    y = z = 0, i = I1, and lateral sweeps in y and z at x = 0, i = I1; ``h``
+    is (N, 4). Points are sorted into the sweeps by which coordinate varies.
+    ``normalised_intercept`` uses ``h/(a I1 + b) = +-q y + 1`` as (3.19)
+    does; False fits the intercept per sensor.
+    """
+    h = _as_sensors(h)
+    if h.shape[1] != 4:
+        raise ValueError(f"Hall data has {h.shape[1]} sensors: expected 4 (h1..h4)")
+    I1, cur, gap, ysw, zsw = _classify_hall_points(x, y, z, i)
+    x, y, z, i = (np.asarray(v, dtype=float).reshape(-1) for v in (x, y, z, i))
+    if np.count_nonzero(cur) < 2:
+        raise ValueError("Hall data: expected a current sweep at x = y = z = 0 (>= 2 currents)")
+    ab = fit_hall_current(i[cur], h[cur])
+    gain = ab["a"] * I1 + ab["b"]
+    ps = fit_hall_gap(x[gap], h[gap], gain, X1)
+    icpt = 1.0 if normalised_intercept else None
+    out = {"a": ab["a"], "b": ab["b"], "p": ps["p"], "s": ps["s"], "I1": I1,
+           "normalisation": ps["p"] / X1 + ps["s"]}
+    ymask = ysw & (np.abs(y) > 0)
+    zmask = zsw & (np.abs(z) > 0)
+    if np.count_nonzero(ymask) >= 1:
+        out["q"] = fit_hall_lateral(y[ysw], h[ysw], gain, SIGN_Y, icpt)["q"]
+    if np.count_nonzero(zmask) >= 1:
+        out["r"] = fit_hall_lateral(z[zsw], h[zsw], gain, SIGN_Z, icpt)["q"]
+    out["residual_rms"] = {"current": ab["residual_rms"], "gap": ps["residual_rms"]}
+    return out
+
+
+def fit_hall_per_sensor(x: Any, y: Any, z: Any, i: Any, h: Any, X1: float) -> dict[str, Any]:
+    """Per-sensor linear model (6.1) ``h_n = H_1n + k_1n dx + k_2n dy + k_3n dz + k_4n di``.
+
+    As Sec. 6.1: for each sensor an inverse-proportional fit
+    ``h = c / (X1 + x) + d`` of the gap sweep (slope at x = 0:
+    ``-c / X1^2``, and ``H_1n = c / X1 + d``), quadratic fits of the y and z
+    sweeps (slope at 0 = linear coefficient), and a line in i of the
+    current sweep (slope ``k_4n``). Returns ``k`` as a 4x4 list laid out
+    like Table 6.1 (rows: x, y, z, i coefficients; columns: h1..h4) and
+    ``H1`` (4).
+    """
+    h = _as_sensors(h)
+    I1, cur, gap, ysw, zsw = _classify_hall_points(x, y, z, i)
+    x, y, z, i = (np.asarray(v, dtype=float).reshape(-1) for v in (x, y, z, i))
+    k = np.zeros((4, h.shape[1]))
+    H = np.zeros(h.shape[1])
+    for n in range(h.shape[1]):
+        c, d, _ = line_fit(1.0 / (X1 + x[gap]), h[gap, n])
+        k[0, n] = -c / X1**2
+        H[n] = c / X1 + d
+        for row, coord, mask in ((1, y, ysw), (2, z, zsw)):
+            if np.count_nonzero(mask) >= 3:
+                coeffs = np.polyfit(coord[mask], h[mask, n], 2)
+                k[row, n] = coeffs[1]
+        k[3, n] = line_fit(i[cur], h[cur, n])[0]
+    return {"k": k.tolist(), "H1": H.tolist(), "I1": I1}
+
+
+# ----------------------------------------------------------------------------
+# horizontal free vibration (2.15)
+
+
+def damped_sinusoid(t: Any, amplitude: float, decay: float, omega_d: float, phase: float,
+                    offset: float) -> np.ndarray:
+    """``A exp(-decay t) cos(omega_d t + phase) + offset``."""
+    t = np.asarray(t, dtype=float)
+    return amplitude * np.exp(-decay * t) * np.cos(omega_d * t + phase) + offset
+
+
+def log_decrement(t: Any, y: Any) -> dict[str, float]:
+    """Damping ratio and natural frequency from successive peaks (logarithmic decrement).
+
+    Uses the positive peaks of ``y - mean(y)``; ``delta = ln(y_0 / y_n) / n``,
+    ``zeta = delta / sqrt(4 pi^2 + delta^2)``, ``w_d = 2 pi / period``.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    y = y - np.mean(y)
+    # zero crossings upward give the period robustly against noise
+    sign = np.sign(y)
+    up = np.nonzero((sign[:-1] < 0) & (sign[1:] >= 0))[0]
+    if up.size < 3:
+        raise ValueError("free vibration: expected at least 3 oscillation periods")
+    tc = t[up] - y[up] * (t[up + 1] - t[up]) / (y[up + 1] - y[up])
+    # merge crossings closer than a third of the median spacing (noise)
+    keep = [tc[0]]
+    med = np.median(np.diff(tc))
+    for c in tc[1:]:
+        if c - keep[-1] > med / 3:
+            keep.append(c)
+    tc = np.asarray(keep)
+    period = float(np.mean(np.diff(tc)))
+    peaks_t, peaks_v = [], []
+    for a, b in zip(tc[:-1], tc[1:]):
+        m = (t >= a) & (t < b)
+        if np.any(m):
+            k = np.argmax(y[m])
+            peaks_t.append(t[m][k])
+            peaks_v.append(y[m][k])
+    peaks_v = np.asarray(peaks_v)
+    n = len(peaks_v) - 1
+    if n < 1 or peaks_v[-1] <= 0:
+        raise ValueError("free vibration: could not find decaying peaks")
+    slope, _, _ = line_fit(np.arange(n + 1), np.log(np.maximum(peaks_v, 1e-300)))
+    delta = -slope
+    zeta = delta / math.sqrt(4 * math.pi**2 + delta**2)
+    w_d = 2 * math.pi / period
+    return {"zeta": zeta, "omega_d": w_d, "omega_n": w_d / math.sqrt(1 - zeta**2), "period": period,
+            "peaks": int(n + 1)}
+
+
+def fit_free_vibration(t: Any, y: Any, m: float) -> dict[str, float]:
+    """k_y and c_y from a free horizontal vibration ``y(t)`` (m) of the levitated ball.
+
+    Damped sinusoid fitted by ``curve_fit`` (initial guess from
+    :func:`log_decrement`): ``omega_n^2 = omega_d^2 + decay^2``,
+    ``k_y = m omega_n^2``, ``c_y = 2 m decay`` (from (2.15) with the slider
+    at rest).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    t0 = t[0]
+    tt = t - t0
+    guess = log_decrement(tt, y)
+    decay0 = guess["zeta"] * guess["omega_n"]
+    yc = y - np.mean(y)
+    amp0 = float(np.max(np.abs(yc[: max(5, int(len(yc) * guess["period"] / max(tt[-1], 1e-9)))])))
+    w = guess["omega_d"]
+    # phase guess by regression on the first periods
+    first = tt < 2 * guess["period"]
+    A = np.column_stack([np.cos(w * tt[first]), np.sin(w * tt[first])])
+    (ca, sa), *_ = np.linalg.lstsq(A, yc[first], rcond=None)
+    phase0 = math.atan2(-sa, ca)
+    amp0 = math.hypot(ca, sa) or amp0
+    p0 = [amp0, max(decay0, 1e-6), w, phase0, float(np.mean(y))]
+    popt, pcov = curve_fit(damped_sinusoid, tt, y, p0=p0, maxfev=20000)
+    amp, decay, w_d, _phase, offset = popt
+    w_n2 = w_d**2 + decay**2
+    std = np.sqrt(np.diag(pcov)) if np.all(np.isfinite(pcov)) else np.full(5, math.nan)
+    res = y - damped_sinusoid(tt, *popt)
+    return {
+        "k_y": m * w_n2,
+        "c_y": 2.0 * m * decay,
+        "omega_n": math.sqrt(w_n2),
+        "zeta": decay / math.sqrt(w_n2),
+        "amplitude": abs(float(amp)),
+        "offset": float(offset),
+        "c_y_std": 2.0 * m * float(std[1]),
+        "residual_rms": float(np.sqrt(np.mean(res**2))),
+        "log_decrement_zeta": guess["zeta"],
+    }
+
+
+# ----------------------------------------------------------------------------
+# slider time constant (2.23)
+
+
+def sine_response(t: Any, signal: Any, omega: float, trend: bool = False) -> complex:
+    """Complex amplitude ``c`` of ``Re(c exp(j omega t))`` in ``signal`` (least squares).
+
+    ``trend=True`` also removes a line (a position under a sine velocity
+    drifts with any velocity offset).
+    """
+    t = np.asarray(t, dtype=float)
+    s = np.asarray(signal, dtype=float)
+    cols = [np.cos(omega * t), np.sin(omega * t), np.ones_like(t)]
+    if trend:
+        cols.append(t - t.mean())
+    A = np.column_stack(cols)
+    sol, *_ = np.linalg.lstsq(A, s, rcond=None)
+    return complex(sol[0], -sol[1])
+
+
+def slider_position_response(T: float, omega: Any, dt: float) -> np.ndarray:
+    """Exact discrete response from the held command to the sampled position.
+
+    Zero-order-hold discretisation (period ``dt``) of ``1 / (s (T s + 1))``
+    (velocity loop (2.23) integrated to position): with ``a = exp(-dt/T)``,
+    ``v+ = a v + (1-a) u``, ``p+ = p + T (1-a) v + (dt - T (1-a)) u``.
+    Returned at ``z = exp(j omega dt)``.
+    """
+    z = np.exp(1j * np.asarray(omega, dtype=float) * dt)
+    a = math.exp(-dt / T)
+    b = T * (1 - a)
+    return ((b * (1 - a)) / (z - a) + (dt - b)) / (z - 1)
+
+
+def fit_slider_time_constant(omega: Any, response: Any, dt: float | None = None,
+                             T0: float = 1e-3) -> dict[str, float]:
+    """T of (2.23) from a measured frequency response.
+
+    ``response`` at angular frequencies ``omega`` (rad/s) is either, with
+    ``dt`` given, the discrete response from the applied command samples to
+    the sampled slider *position* (:func:`slider_position_response`, exact),
+    or, with ``dt=None``, a continuous velocity response ``ys_dot / uy``
+    (e.g. a table of gain and phase) fitted with ``1 / (T s + 1)``. Complex
+    least squares on the relative error, T on a log scale.
+    """
+    w = np.asarray(omega, dtype=float)
+    H = np.asarray(response, dtype=complex)
+
+    def model(T: float) -> np.ndarray:
+        if dt is None:
+            return 1.0 / (1j * w * T + 1.0)
+        return slider_position_response(T, w, dt)
+
+    def residual(p: np.ndarray) -> np.ndarray:
+        r = (model(math.exp(p[0])) - H) / np.abs(H)
+        return np.concatenate([r.real, r.imag])
+
+    sol = least_squares(residual, x0=[math.log(T0)], method="lm")
+    T = math.exp(sol.x[0])
+    return {"T": T, "cutoff": 1.0 / T, "residual_rms": float(np.sqrt(np.mean(sol.fun**2))),
+            "points": int(w.size)}
+
+
+# ----------------------------------------------------------------------------
+
+
+def relative_errors(identified: dict[str, Any], truth: dict[str, Any]) -> dict[str, float]:
+    """``|identified - truth| / |truth|`` for every scalar key present in both."""
+    out = {}
+    for key, true in truth.items():
+        if key in identified and isinstance(true, (int, float)) and true != 0:
+            out[key] = abs(float(identified[key]) - float(true)) / abs(float(true))
+    return out

@@ -1,0 +1,1 @@
+"""Entry scripts that start and reap the node graph, and the ./maglev command line."""

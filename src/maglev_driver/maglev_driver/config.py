@@ -1,0 +1,210 @@
+"""Parameters of the driver (pure): one table, one validated config object.
+
+:data:`PARAMETERS` lists every node parameter once (name, default,
+description, unit, range, read-only); the node declares them from it and
+``config/driver.yaml`` mirrors it.  :func:`build_config` turns a name->value
+mapping into a :class:`DriverConfig` and checks the rules that involve more
+than one parameter, raising ``ParameterError`` ("<name> = <value>: expected
+<rule>") so the node can reject a bad update with that reason.
+"""
+from __future__ import annotations
+
+import ipaddress
+import math
+from dataclasses import dataclass
+from typing import Any, Dict, Mapping, NamedTuple, Optional, Tuple
+
+from .conversions import Calibration, Scales
+
+try:  # the project's one home of boundary errors (docs/architecture.md, "Errors")
+    from maglev_model.validation import ParameterError
+except ImportError:  # pragma: no cover - only while maglev_model is not installed
+    class ParameterError(ValueError):
+        """Fallback until maglev_model is importable."""
+
+
+class Param(NamedTuple):
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: Optional[float] = None
+    high: Optional[float] = None
+    read_only: bool = False
+
+
+PARAMETERS: Tuple[Param, ...] = (
+    # network: the only socket the driver opens, and the only peer it listens to
+    Param("bind_address", "127.0.0.1", "local IPv4 address the driver binds its UDP socket to", read_only=True),
+    Param("bind_port", 47001, "local UDP port the board sends samples to", "", 1, 65535, True),
+    Param("board_address", "127.0.0.1", "IPv4 address of the board; datagrams from any other source are dropped", read_only=True),
+    Param("board_port", 47002, "UDP port of the board (commands are sent there; samples must come from it)", "", 1, 65535, True),
+    # link supervision
+    Param("period", 1e-3, "expected board sampling period (the board reports its own; a mismatch is a warning)", "s", 1e-5, 0.1),
+    Param("link_timeout", 0.02, "no valid sample for this long: link lost (diagnostics ERROR)", "s", 1e-3, 10.0),
+    Param("late_tolerance", 5e-4, "a sample arriving this much later than the fastest one is counted late", "s", 1e-5, 1.0),
+    Param("stale_age", 0.01, "a sample arriving this much later than the fastest one is dropped as stale", "s", 1e-4, 10.0),
+    Param("reorder_window", 64, "an older seq within this many samples is out-of-order (dropped); further back is a board restart", "", 1, 1000000),
+    # nominal scales: must match config/board.yaml (the board's converters and the rig's amplifiers)
+    Param("scales.shunt_adc_full_scale", 10.0, "shunt ADC input for |code| = 32768", "V", 0.1, 100.0, True),
+    Param("scales.hall_adc_full_scale", 10.0, "Hall ADC input for |code| = 32768", "V", 0.1, 100.0, True),
+    Param("scales.dac_full_scale", 10.0, "DAC output for |code| = 32768", "V", 0.1, 100.0, True),
+    Param("scales.shunt_resistance", 0.1, "coil current shunt (SPEC 1)", "ohm", 1e-4, 100.0, True),
+    Param("scales.shunt_amp_gain", 10.0, "shunt differential amplifier gain (SPEC 10)", "V/V", 0.01, 1000.0, True),
+    Param("scales.hall_adc_gain", 1.0, "ADC volts per volt of h: h of (3.16) is the board value after the x10 amplifier", "V/V", 0.01, 1000.0, True),
+    Param("scales.coil_amp_gain", 1.0, "coil drive circuit gain, coil volts per DAC volt", "V/V", 0.01, 100.0, True),
+    Param("scales.encoder_cpr", 2048, "encoder counts per screw revolution (2.1)", "1/rev", 1, 1000000, True),
+    Param("scales.screw_lead", 6e-3, "ball screw lead (2.1)", "m", 1e-4, 1.0, True),
+    Param("scales.speed_rpm_per_volt", 500.0, "servo drive speed input gain (2.2)", "rpm/V", 1.0, 100000.0, True),
+    # calibration: value = gain * nominal + offset (may be changed while running)
+    Param("calibration.current_gain", 1.0, "coil current gain correction", "", 0.5, 2.0),
+    Param("calibration.current_offset", 0.0, "coil current offset correction", "A", -1.0, 1.0),
+    Param("calibration.hall_gain", [1.0, 1.0, 1.0, 1.0], "Hall h1..h4 gain corrections", "", 0.5, 2.0),
+    Param("calibration.hall_offset", [0.0, 0.0, 0.0, 0.0], "Hall h1..h4 offset corrections", "V", -1.0, 1.0),
+    Param("calibration.slider_position_offset", [0.0, 0.0], "slider [ys, zs] position at zero encoder counts", "m", -10.0, 10.0),
+    # command limits (clamped before conversion to DAC codes; clamps are counted)
+    Param("limits.coil_voltage_min", -10.0, "lowest coil voltage sent", "V", -1000.0, 1000.0),
+    Param("limits.coil_voltage_max", 10.0, "highest coil voltage sent", "V", -1000.0, 1000.0),
+    Param("limits.slider_speed_max", 0.45, "largest slider speed command magnitude", "m/s", 0.0, 10.0),
+    # behaviour
+    Param("reenable_on_enable_edge", False, "treat an actuator_command enable false->true edge as the explicit re-enable after a board time-out"),
+    Param("reenable_attempts", 20, "commands that carry the re-enable bit after one request (until the board confirms)", "", 1, 10000),
+    Param("diagnostics_period", 1.0, "period of /diagnostics", "s", 0.05, 60.0, True),
+    Param("log_interval", 1.0, "at most one log line per rejection reason per interval", "s", 0.01, 3600.0),
+    Param("frame_id", "magnet", "frame_id of raw_sample headers"),
+)
+
+PARAMETER_NAMES = tuple(p.name for p in PARAMETERS)
+DEFAULTS: Dict[str, Any] = {p.name: p.default for p in PARAMETERS}
+
+
+@dataclass(frozen=True)
+class DriverConfig:
+    bind_address: str = "127.0.0.1"
+    bind_port: int = 47001
+    board_address: str = "127.0.0.1"
+    board_port: int = 47002
+    period: float = 1e-3
+    link_timeout: float = 0.02
+    late_tolerance: float = 5e-4
+    stale_age: float = 0.01
+    reorder_window: int = 64
+    scales: Scales = Scales()
+    calibration: Calibration = Calibration()
+    coil_voltage_min: float = -10.0
+    coil_voltage_max: float = 10.0
+    slider_speed_max: float = 0.45
+    reenable_on_enable_edge: bool = False
+    reenable_attempts: int = 20
+    diagnostics_period: float = 1.0
+    log_interval: float = 1.0
+    frame_id: str = "magnet"
+
+    @property
+    def board_endpoint(self) -> Tuple[str, int]:
+        return (self.board_address, self.board_port)
+
+
+def _fail(name: str, value: Any, rule: str) -> ParameterError:
+    return ParameterError(f"{name} = {value!r}: expected {rule}")
+
+
+def check_value(p: Param, value: Any) -> Any:
+    """Check one value against its table entry (type and range); returns it canonical."""
+    d = p.default
+    if isinstance(d, bool):
+        if not isinstance(value, bool):
+            raise _fail(p.name, value, "a bool")
+        return value
+    if isinstance(d, str):
+        if not isinstance(value, str):
+            raise _fail(p.name, value, "a string")
+        return value
+    if isinstance(d, (list, tuple)):
+        if not isinstance(value, (list, tuple)) or len(value) != len(d):
+            raise _fail(p.name, value, f"a list of {len(d)} numbers")
+        return [check_value(Param(p.name, d[0], p.description, p.unit, p.low, p.high), v) for v in value]
+    if isinstance(d, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _fail(p.name, value, "an integer")
+    else:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise _fail(p.name, value, f"a finite number ({p.unit or 'dimensionless'})")
+        value = float(value)
+    if p.low is not None and value < p.low or p.high is not None and value > p.high:
+        raise _fail(p.name, value, f"within [{p.low}, {p.high}] {p.unit}".rstrip())
+    return value
+
+
+def _ipv4(name: str, value: str) -> str:
+    try:
+        return str(ipaddress.IPv4Address(value))
+    except ValueError:
+        raise _fail(name, value, "a literal IPv4 address (e.g. 127.0.0.1)") from None
+
+
+def build_config(values: Mapping[str, Any] | None = None) -> DriverConfig:
+    """Validated DriverConfig from ``values`` (missing names take their default)."""
+    table = {p.name: p for p in PARAMETERS}
+    v = dict(DEFAULTS)
+    for name, value in (values or {}).items():
+        if name not in table:
+            raise _fail(name, value, "a known driver parameter")
+        v[name] = value
+    v = {name: check_value(table[name], value) for name, value in v.items()}
+    bind = _ipv4("bind_address", v["bind_address"])
+    board = _ipv4("board_address", v["board_address"])
+    if ipaddress.IPv4Address(board).is_unspecified:
+        raise _fail("board_address", board, "a specific address (0.0.0.0 would accept any peer)")
+    if v["late_tolerance"] > v["stale_age"]:
+        raise _fail("late_tolerance", v["late_tolerance"], f"<= stale_age = {v['stale_age']}")
+    if v["link_timeout"] < 2 * v["period"]:
+        raise _fail("link_timeout", v["link_timeout"], f">= 2 * period = {2 * v['period']}")
+    if v["limits.coil_voltage_min"] >= v["limits.coil_voltage_max"]:
+        raise _fail("limits.coil_voltage_min", v["limits.coil_voltage_min"],
+                    f"< limits.coil_voltage_max = {v['limits.coil_voltage_max']}")
+    scales = Scales(
+        shunt_adc_full_scale=v["scales.shunt_adc_full_scale"],
+        hall_adc_full_scale=v["scales.hall_adc_full_scale"],
+        dac_full_scale=v["scales.dac_full_scale"],
+        shunt_resistance=v["scales.shunt_resistance"],
+        shunt_amp_gain=v["scales.shunt_amp_gain"],
+        hall_adc_gain=v["scales.hall_adc_gain"],
+        coil_amp_gain=v["scales.coil_amp_gain"],
+        encoder_cpr=float(v["scales.encoder_cpr"]),
+        screw_lead=v["scales.screw_lead"],
+        speed_rpm_per_volt=v["scales.speed_rpm_per_volt"],
+    )
+    cal = Calibration(
+        current_gain=v["calibration.current_gain"],
+        current_offset=v["calibration.current_offset"],
+        hall_gain=tuple(v["calibration.hall_gain"]),
+        hall_offset=tuple(v["calibration.hall_offset"]),
+        slider_position_offset=tuple(v["calibration.slider_position_offset"]),
+    )
+    return DriverConfig(
+        bind_address=bind, bind_port=v["bind_port"],
+        board_address=board, board_port=v["board_port"],
+        period=v["period"], link_timeout=v["link_timeout"],
+        late_tolerance=v["late_tolerance"], stale_age=v["stale_age"],
+        reorder_window=v["reorder_window"], scales=scales, calibration=cal,
+        coil_voltage_min=v["limits.coil_voltage_min"],
+        coil_voltage_max=v["limits.coil_voltage_max"],
+        slider_speed_max=v["limits.slider_speed_max"],
+        reenable_on_enable_edge=v["reenable_on_enable_edge"],
+        reenable_attempts=v["reenable_attempts"],
+        diagnostics_period=v["diagnostics_period"],
+        log_interval=v["log_interval"], frame_id=v["frame_id"],
+    )
+
+
+def flatten_yaml(section: Mapping[str, Any], prefix: str = "") -> Dict[str, Any]:
+    """Nested YAML mapping -> dotted ROS parameter names."""
+    out: Dict[str, Any] = {}
+    for key, value in section.items():
+        name = f"{prefix}{key}"
+        if isinstance(value, Mapping):
+            out.update(flatten_yaml(value, name + "."))
+        else:
+            out[name] = value
+    return out

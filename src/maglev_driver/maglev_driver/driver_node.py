@@ -1,0 +1,219 @@
+"""ROS node ``driver``: the I/O board's UDP link <-> ``raw_sample`` / ``actuator_command``.
+
+A thin shell around :class:`maglev_driver.core.DriverCore`: one UDP socket
+bound to ``bind_address:bind_port`` (datagrams from anything but
+``board_address:board_port`` are dropped), a receive thread that turns board
+samples into ``raw_sample`` (maglev_msgs/RawSample, SI), a subscription that
+turns ``actuator_command`` into command datagrams, ``/diagnostics``, and the
+service ``~/reenable`` (std_srvs/Trigger), the explicit re-enable after a
+board command time-out.  SIGINT/SIGTERM set a flag; the node then stops its
+thread, closes the socket and exits (maglev_ros.run.spin_node).
+"""
+from __future__ import annotations
+
+import select
+import socket
+import sys
+import threading
+import time
+from typing import Any, Dict, List
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_srvs.srv import Trigger
+
+from maglev_msgs.msg import ActuatorCommand, RawSample
+from maglev_ros.params import ParamSpec, declare_parameters
+from maglev_ros.qos import CONTROL, STATUS
+from maglev_ros.run import print_help, spin_node, wants_help
+
+from . import protocol as pr
+from .config import PARAMETERS, build_config
+from .core import DEBUG, ERR, INFO, WARNING, DriverCore, SampleSI
+
+SUMMARY = """driver: the rig's I/O board over UDP (docs/board_protocol.md).
+Publishes board samples in SI on raw_sample, sends actuator_command to the board
+as DAC codes, supervises the link (gaps, late/stale samples, link loss, board
+command time-out) on /diagnostics. After a board time-out the coil stays at its
+safe output until `ros2 service call driver/reenable std_srvs/srv/Trigger`."""
+
+TOPICS = ("pub raw_sample (maglev_msgs/RawSample)", "sub actuator_command (maglev_msgs/ActuatorCommand)",
+          "pub /diagnostics (diagnostic_msgs/DiagnosticArray)", "srv ~/reenable (std_srvs/Trigger)")
+
+SPECS = tuple(ParamSpec(p.name, p.default, p.description, p.unit, p.low, p.high,
+                        read_only=p.read_only) for p in PARAMETERS)
+
+_POLL = 0.002   # s, receive-thread wake-up for link supervision
+
+
+class DriverNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("driver", **kwargs)
+        self._values: Dict[str, Any] = declare_parameters(self, SPECS)
+        self.cfg = build_config(self._values)          # ParameterError (a ValueError) -> no start
+        self.add_on_set_parameters_callback(self._check_update)
+        self.add_post_set_parameters_callback(self._apply_update)
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self.core = DriverCore(self.cfg, start_time=time.monotonic())
+        self._stamp_anchor_ns = 0
+        self.send_errors = 0
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((self.cfg.bind_address, self.cfg.bind_port))
+        except OSError as exc:
+            self.sock.close()
+            raise ValueError(f"bind_address:bind_port = {self.cfg.bind_address}:{self.cfg.bind_port}: "
+                             f"expected a free local UDP endpoint ({exc.strerror or exc})") from None
+        self.sock.setblocking(False)
+        self.pub = self.create_publisher(RawSample, "raw_sample", CONTROL)
+        self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+        self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
+        self.create_service(Trigger, "~/reenable", self._on_reenable)
+        self.create_timer(self.cfg.diagnostics_period, self._publish_diagnostics)
+        self._thread = threading.Thread(target=self._rx_loop, name="driver-rx", daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f"driver: listening on {self.cfg.bind_address}:{self.cfg.bind_port}, board at "
+            f"{self.cfg.board_address}:{self.cfg.board_port}, period {self.cfg.period * 1e3:g} ms")
+
+    # -- parameters ---------------------------------------------------------------
+    def _candidate(self, params) -> Dict[str, Any]:
+        values = dict(self._values)
+        for p in params:
+            v = p.value
+            values[p.name] = v.tolist() if hasattr(v, "tolist") else v
+        return values
+
+    def _check_update(self, params) -> SetParametersResult:
+        """Cross-parameter rules (e.g. limits.coil_voltage_min < max), with a reason."""
+        try:
+            build_config(self._candidate(params))
+        except (ValueError, TypeError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _apply_update(self, params) -> None:
+        self._values = self._candidate(params)
+        cfg = build_config(self._values)
+        with self._lock:
+            self.cfg = cfg
+            self.core.reconfigure(cfg)
+        self.get_logger().info("driver: parameters updated: " + ", ".join(p.name for p in params))
+
+    # -- receive path -------------------------------------------------------------
+    def _rx_loop(self) -> None:
+        sock = self.sock
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([sock], [], [], _POLL)
+            except (OSError, ValueError):
+                break           # socket closed under us: shutting down
+            samples: List[SampleSI] = []
+            if ready:
+                for _ in range(256):          # bounded burst per wake-up
+                    try:
+                        data, src = sock.recvfrom(pr.RECV_BUFFER_SIZE)
+                    except (BlockingIOError, InterruptedError):
+                        break
+                    except OSError:
+                        break
+                    now = time.monotonic()
+                    with self._lock:
+                        s = self.core.on_datagram(data, src, now)
+                    if s is not None:
+                        samples.append(s)
+            with self._lock:
+                self.core.poll(time.monotonic())
+                logs = self.core.drain_logs()
+            for s in samples:
+                self._publish_sample(s)
+            self._emit(logs)
+
+    def _publish_sample(self, s: SampleSI) -> None:
+        board_ns = int(round(s.board_time * 1e9))
+        if s.resync:
+            self._stamp_anchor_ns = self.get_clock().now().nanoseconds - board_ns
+        stamp_ns = self._stamp_anchor_ns + board_ns
+        msg = RawSample()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(0, stamp_ns), 1_000_000_000)
+        msg.header.frame_id = self.cfg.frame_id
+        msg.seq = s.seq
+        msg.period = s.period
+        msg.current = s.current
+        msg.hall = list(s.hall)
+        msg.slider_position = list(s.slider_position)
+        msg.slider_velocity = list(s.slider_velocity)
+        msg.coil_voltage = s.coil_voltage
+        msg.slider_command = list(s.slider_command)
+        msg.enabled = s.enabled
+        msg.flags = s.flags
+        self.pub.publish(msg)
+
+    def _emit(self, logs) -> None:
+        log = self.get_logger()
+        for level, text in logs:
+            {DEBUG: log.debug, INFO: log.info, WARNING: log.warning, ERR: log.error}[level](text)
+
+    # -- command path -------------------------------------------------------------
+    def _on_command(self, msg: ActuatorCommand) -> None:
+        now = time.monotonic()
+        with self._lock:
+            datagram = self.core.command_datagram(int(msg.seq), float(msg.coil_voltage),
+                                                  [float(v) for v in msg.slider_velocity],
+                                                  bool(msg.enable), now)
+            logs = self.core.drain_logs()
+            endpoint = self.cfg.board_endpoint
+        if datagram is not None:
+            try:
+                self.sock.sendto(datagram, endpoint)
+            except OSError as exc:
+                self.send_errors += 1
+                if self.send_errors == 1 or self.send_errors % 1000 == 0:
+                    logs.append((WARNING, f"sending a command to the board failed ({exc}); "
+                                          f"{self.send_errors} failures so far"))
+        self._emit(logs)
+
+    def _on_reenable(self, _request, response):
+        with self._lock:
+            response.message = self.core.request_reenable()
+        response.success = True
+        self.get_logger().warning(f"driver: explicit re-enable: {response.message}")
+        return response
+
+    # -- diagnostics ----------------------------------------------------------------
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            level, message, values = self.core.diagnostics(time.monotonic())
+        values = values + [("send_errors", str(self.send_errors))]
+        status = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: board link",
+                                  message=message,
+                                  hardware_id=f"io-board udp {self.cfg.board_address}:{self.cfg.board_port}",
+                                  values=[KeyValue(key=k, value=v) for k, v in values])
+        arr = DiagnosticArray(status=[status])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+    # -- shutdown -------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the receive thread and close the socket (called once on shutdown)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=1.0)
+        self.sock.close()
+        self.get_logger().info("driver: socket closed, stopped")
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    if wants_help(argv):
+        print_help("driver", SUMMARY, SPECS, TOPICS)
+        return 0
+    return spin_node(DriverNode, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

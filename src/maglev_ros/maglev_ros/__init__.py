@@ -1,0 +1,1 @@
+"""Thin rclpy helpers shared by the maglev nodes (parameters, QoS, shutdown)."""

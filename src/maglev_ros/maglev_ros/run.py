@@ -1,0 +1,79 @@
+"""Node entry-point helpers: explicit shutdown and a ``--help`` without a graph.
+
+rclpy processes have been seen to ignore SIGTERM and keep spinning; every
+node here handles SIGINT and SIGTERM itself: the handler only sets a flag,
+the spin loop checks it and the process tears the node down and exits.
+"""
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+from typing import Callable, Iterable, Sequence
+
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+
+from .params import ParamSpec, describe
+
+
+def print_help(prog: str, summary: str, specs: Iterable[ParamSpec],
+               topics: Sequence[str] = ()) -> None:
+    """Print a node's usage, its topics and its declared parameters."""
+    print(f"usage: {prog} [--ros-args --params-file FILE -p name:=value ...]\n")
+    print(summary.strip() + "\n")
+    if topics:
+        print("topics and services:")
+        for t in topics:
+            print(f"  {t}")
+        print()
+    print("parameters:")
+    print(describe(specs))
+
+
+def wants_help(argv: Sequence[str]) -> bool:
+    """True when ``--help``/``-h`` appears before ``--ros-args``."""
+    args = list(argv[1:])
+    if "--ros-args" in args:
+        args = args[:args.index("--ros-args")]
+    return "-h" in args or "--help" in args
+
+
+def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | None = None,
+              executor=None) -> int:
+    """Create the node, spin until SIGINT/SIGTERM, then shut down cleanly.
+
+    Returns the process exit code (0 on a requested stop, 1 when the node
+    failed to start, e.g. a parameter broke its rule).
+    """
+    argv = list(sys.argv if argv is None else argv)
+    rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    stop = threading.Event()
+
+    def _on_signal(signum, _frame):
+        stop.set()
+
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    node = None
+    code = 0
+    try:
+        try:
+            node = make_node()
+        except (ValueError, TypeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 1
+        executor = executor or SingleThreadedExecutor()
+        executor.add_node(node)
+        while not stop.is_set() and rclpy.ok():
+            executor.spin_once(timeout_sec=0.05)
+            if getattr(node, "finished", False):
+                break
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if callable(close):
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code

@@ -1,0 +1,169 @@
+"""Sensor imperfections of the rig (Chapter 6, SPEC section 9-10): pure numpy.
+
+- anti-alias filter G5 (6.8): 4th-order Butterworth, f_c = 5 kHz, its exact
+  discretisation for inputs linear over one internal step (:func:`g5_discretise`)
+  and its frequency response (:func:`g5_response`);
+- white measurement noise, slider-motor PWM interference (aliased by the
+  sampling), A/D resolution and range, encoder quantisation (2.1) and sensor
+  faults: :class:`SensorChain` (the per-sample arithmetic runs in
+  :func:`maglev_sim.kernel.sense`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import expm
+
+from .kernel import FAULT_CODES
+from .options import CHANNELS, SimOptions
+
+__all__ = [
+    "G5_NUM",
+    "G5_DEN",
+    "g5_response",
+    "g5_state_space",
+    "g5_discretise",
+    "SensorChain",
+]
+
+#: Numerator of G5(s) (6.8), highest power first.
+G5_NUM = (9.741e17,)
+#: Denominator of G5(s) (6.8): s^4 + 8.209e4 s^3 + 3.370e9 s^2 + 8.102e13 s + 9.741e17.
+G5_DEN = (1.0, 8.209e4, 3.370e9, 8.102e13, 9.741e17)
+
+
+def g5_response(frequency_hz):
+    """Complex response ``G5(j 2 pi f)`` of (6.8) at ``frequency_hz`` (Hz)."""
+    s = 2j * np.pi * np.asarray(frequency_hz, dtype=float)
+    return np.polyval(G5_NUM, s) / np.polyval(G5_DEN, s)
+
+
+def g5_state_space():
+    """A well-scaled realisation (A, B, C) of G5 (6.8), D = 0.
+
+    Controllable canonical form in the time scale ``tau = w0 t`` with
+    ``w0 = den[4]^(1/4)`` (= 2 pi 5 kHz), so that the states are of the order of
+    the signal; DC gain ``num/den[4]`` (= 1).
+    """
+    den = np.asarray(G5_DEN, dtype=float)
+    w0 = den[4] ** 0.25
+    a = den[1:] / w0 ** np.arange(1, 5)  # normalised coefficients a3', a2', a1', a0'
+    A = np.zeros((4, 4))
+    A[0, :] = -a
+    A[1:, :-1] = np.eye(3)
+    B = np.array([1.0, 0.0, 0.0, 0.0])
+    C = np.array([0.0, 0.0, 0.0, G5_NUM[0] / w0**4])
+    return w0 * A, w0 * B, C
+
+
+def g5_discretise(h: float):
+    """Exact discretisation of G5 for an input linear over each step ``h`` (s).
+
+    With ``u(t) = u0 + (u1 - u0) t/h`` on a step,
+    ``x(h) = Phi x(0) + (P0 - P1) u0 + P1 u1`` where
+    ``P0 = int_0^h e^{A s} ds B`` and ``P1 = (1/h) int_0^h e^{A s} (h - s) ds B``,
+    both from one block matrix exponential.
+
+    Returns
+    -------
+    phi (4, 4), ga (4,), gb (4,), c (4,), x_per_unit (4,)
+        ``x+ = phi x + ga u0 + gb u1``, ``y = c . x``; ``x_per_unit`` is the
+        steady state for a unit constant input (to start the filter settled).
+    """
+    A, B, C = g5_state_space()
+    n = 4
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n] = A * h
+    M[:n, n] = B * h
+    M[n, n + 1] = 1.0
+    E = expm(M)
+    phi = E[:n, :n]
+    p0 = E[:n, n]           # int_0^h e^{A s} B ds
+    p1 = E[:n, n + 1]       # int_0^h e^{A s} B (h - s)/h ds
+    x_unit = -np.linalg.solve(A, B)
+    return phi, p0 - p1, p1, C.copy(), x_unit
+
+
+class SensorChain:
+    """A/D side of the rig: noise, PWM interference, A/D converter, encoders, faults.
+
+    Holds the per-channel constants and the sample-to-sample state (noise
+    stream, PWM carrier phase, encoder counts, stuck values). The analog values
+    arrive from the engine (after the optional G5); :meth:`measure` returns the
+    board's sample.
+
+    Parameters
+    ----------
+    options : SimOptions
+    rng : numpy.random.Generator for the white noise (a block is drawn at a time).
+    pwm_rng : numpy.random.Generator for the PWM phases and frequency jitter.
+    """
+
+    BLOCK = 4096
+
+    def __init__(self, options: SimOptions, rng: np.random.Generator, pwm_rng: np.random.Generator):
+        self._rng = rng
+        self._pwm_rng = pwm_rng
+        self.pwm_theta = pwm_rng.uniform(0.0, 2.0 * math.pi, size=(5, 2))
+        self.pwm_phase = 0.0
+        self.counts = np.zeros(2, dtype=np.int64)
+        self.stuck = np.zeros(5)
+        self.meas = np.zeros(5)
+        self.enc = np.zeros(4)
+        self.faults = np.zeros(5, dtype=np.int64)
+        self._noise = np.empty((0, 5))
+        self._noise_i = 0
+        self.configure(options)
+
+    def configure(self, options: SimOptions) -> None:
+        """(Re)read the options (noise, PWM, A/D, encoder, faults); keeps the stream state."""
+        self.options = options
+        self.sigma = np.sqrt([options.noise_variance_current] + [options.noise_variance_hall] * 4)
+        self.pwm_amp = np.array([options.pwm_amplitude_current] + [options.pwm_amplitude_hall] * 4)
+        if options.anti_alias_filter:
+            g = complex(g5_response(options.pwm_frequency))
+            self.pwm_gain, self.pwm_shift = abs(g), math.atan2(g.imag, g.real)
+        else:
+            self.pwm_gain, self.pwm_shift = 1.0, 0.0
+        self.adc_gain = np.array([options.current_adc_gain] + [options.hall_adc_gain] * 4)
+        self.adc_max_code = float(2 ** (options.adc_bits - 1) - 1)
+        self.adc_lsb = options.adc_range / 2 ** (options.adc_bits - 1)
+        self.enc_q = options.encoder_quantum
+        for ch, name in enumerate(CHANNELS):
+            self.set_fault(name, options.faults[name])
+
+    # --- faults -----------------------------------------------------------------
+    def set_fault(self, channel: str, mode: str) -> None:
+        """Set the fault of ``channel`` (``CHANNELS``) to ``mode`` (``FAULT_MODES``).
+
+        ``stuck`` freezes the channel at its latest sample.
+        """
+        ch = CHANNELS.index(channel)
+        code = FAULT_CODES[mode]
+        if code == 1 and self.faults[ch] != 1:
+            self.stuck[ch] = self.meas[ch]
+        self.faults[ch] = code
+
+    # --- per sample -----------------------------------------------------------------
+    def reset_encoders(self, ys: float, zs: float) -> None:
+        """Encoder counts at reset (absolute: the slider is homed at ys = zs = 0)."""
+        self.counts[0] = math.floor(ys / self.enc_q)
+        self.counts[1] = math.floor(zs / self.enc_q)
+
+    def noise_row(self) -> np.ndarray:
+        """Next five standard normal deviates (drawn in blocks: deterministic per seed)."""
+        if self._noise_i >= len(self._noise):
+            self._noise = self._rng.standard_normal((self.BLOCK, 5))
+            self._noise_i = 0
+        row = self._noise[self._noise_i]
+        self._noise_i += 1
+        return row
+
+    def advance_carrier(self, dt: float) -> None:
+        """Advance the PWM carrier phase by one sample period ``dt`` (s), mod 2 pi."""
+        f = self.options.pwm_frequency
+        if self.options.pwm_frequency_jitter > 0.0:
+            f += self.options.pwm_frequency_jitter * self._pwm_rng.standard_normal()
+        self.pwm_phase = (self.pwm_phase + 2.0 * math.pi * f * dt) % (2.0 * math.pi)
