@@ -6,7 +6,6 @@ simulator-backed scenarios are in test_board_rig.py.
 """
 import random
 import socket
-import threading
 import time
 from dataclasses import replace
 from types import SimpleNamespace

@@ -57,9 +57,10 @@ class Harness:
         u = u_ref - self.K @ (z - z_ref)
         return pl.E1 + u[0], [float(u[1]), float(u[2])]
 
-    def period(self, answer=True, **ref):
+    def period(self, answer=True, fixed_slider=None, **ref):
         if answer:
             e, uv = self.control(**ref)
+            uv = uv if fixed_slider is None else list(fixed_slider)
             dg = self.driver.command_datagram(self.s.seq, e, uv, True, self.board.time)
             assert self.board.receive(dg, DRIVER, self.board.time)
         self.s = self.driver.on_datagram(self.board.tick(), BOARD, self.board.time)
@@ -106,7 +107,9 @@ def test_100_ms_link_loss_lands_the_ball_and_the_driver_reports_it(scenario):
     loss = scenario["loss"]
     h = scenario["harness"]
     tripped = [k for k, s in enumerate(loss) if s.flags & FLAG_LINK_LOSS]
-    assert tripped and tripped[0] in (49, 50)                       # 50 ms time-out on the board clock
+    # the last command (answering sample 299) arrived at t = 0.299 s; the first tick more than
+    # 50 ms later is t = 0.350 s, which latches the safe output for sample 350 = loss[49]
+    assert tripped and tripped[0] == 49
     assert tripped == list(range(tripped[0], 100))                 # and it stays
     assert all(s.flags & FLAG_LATE_COMMAND for s in loss)
     for s in loss[tripped[0]:]:
@@ -141,7 +144,7 @@ def test_driver_samples_match_the_simulator_samples():
     h = Harness()
     q = cv.Scales()
     for k in range(200):
-        s = h.period(slider=(0.225, -0.1) if k >= 50 else (0.0, 0.0))
+        s = h.period(fixed_slider=(0.225, -0.1) if k >= 50 else (0.0, 0.0))
         rs = h.rig.sample()
         assert s.seq == rs.seq
         assert s.current == pytest.approx(rs.current, abs=q.shunt_adc_full_scale / 32768)

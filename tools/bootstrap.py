@@ -77,12 +77,12 @@ def tail(path: Path, lines: int = 60) -> str:
     return '\n'.join(path.read_text(errors='replace').splitlines()[-lines:])
 
 
-def run_logged(command: list, log_file: Path, what: str, env=None) -> None:
+def run_logged(command: list, log_file: Path, what: str) -> None:
     """Run `command` with its output in `log_file`; on failure raise with the log's tail."""
     log_file.parent.mkdir(parents=True, exist_ok=True)
     with open(log_file, 'w') as out:
         result = subprocess.run([str(c) for c in command], stdout=out, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, env=env, cwd=ROOT)
+                                stdin=subprocess.DEVNULL, cwd=ROOT)
     if result.returncode != 0:
         raise SetupError(f'{what} failed (exit {result.returncode}); end of {log_file}:\n'
                          f'{tail(log_file)}')
@@ -224,15 +224,22 @@ def build_changed_packages() -> list:
     result = subprocess.run([str(c) for c in command], cwd=ROOT, env=build_environment(),
                             stdout=sys.stderr, stdin=subprocess.DEVNULL)
     if result.returncode != 0:
+        # A failed build may have left a package half installed: rebuild it next time.
+        write_build_stamps({name: digest for name, digest in stamps.items() if name not in changed})
         logs = '\n'.join(f'--- end of log/latest_build/{name}/stdout_stderr.log\n{text}'
                          for name in changed
                          if (text := tail(LOG / 'latest_build' / name / 'stdout_stderr.log')))
         raise SetupError(f'colcon build failed (exit {result.returncode})\n{logs}')
-    stamps.update({name: hashes[name] for name in changed})
+    write_build_stamps({**stamps, **{name: hashes[name] for name in changed}})
+    return changed
+
+
+def write_build_stamps(stamps: dict) -> None:
+    """Record the source hash of each successfully built package (atomically)."""
+    BUILD_STAMPS.parent.mkdir(exist_ok=True)
     temporary = BUILD_STAMPS.with_suffix('.tmp')
     temporary.write_text(json.dumps(stamps, indent=1, sort_keys=True) + '\n')
     temporary.replace(BUILD_STAMPS)
-    return changed
 
 
 def setup() -> bool:

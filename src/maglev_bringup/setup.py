@@ -18,6 +18,8 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'sim_rig = maglev_bringup.sim_rig:main',
+            'rig = maglev_bringup.rig:main',
         ],
     },
 )

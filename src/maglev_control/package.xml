@@ -9,6 +9,7 @@
 
   <exec_depend>maglev_model</exec_depend>
   <exec_depend>maglev_ros</exec_depend>
+  <exec_depend>maglev_estimator</exec_depend>
   <exec_depend>maglev_msgs</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>

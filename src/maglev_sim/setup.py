@@ -18,6 +18,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
+            'board_emulator = maglev_sim.board_emulator:main',
         ],
     },
 )

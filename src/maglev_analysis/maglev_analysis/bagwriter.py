@@ -121,9 +121,15 @@ class SplitBagWriter:
         self._conns: dict[int, Any] = {}
         self._index = 0
         self._closed = False
+        self._split_messages = 0
+        self._split_bytes = 0
+        self._split_first_ns: int | None = None
+        self._split_last_ns = 0
+        self._split_opened = self.clock()
         self.path.mkdir(parents=True)
         (self.path / STAGING).mkdir()
-        self._open_split()
+        # the first file is opened by the first write (in the thread that
+        # writes: the sqlite3 storage may only be used from one thread)
 
     # -- topics ---------------------------------------------------------------
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Any] = ()) -> int:
@@ -237,11 +243,14 @@ class SplitBagWriter:
             _fsync_path(self.path, directory=True)
 
     def rotate(self) -> None:
-        """Close the open file (if it holds messages) and start the next one."""
+        """Close the open file (if it holds messages); the next write opens the next one."""
         if self._closed or self._split_messages == 0:
             return
         self._close_split()
-        self._open_split()
+        self._split_messages = 0
+        self._split_bytes = 0
+        self._split_first_ns = None
+        self._split_last_ns = 0
 
     def due(self, now: float | None = None) -> bool:
         """True when a split rule asks to close the open file."""
@@ -279,9 +288,14 @@ class SplitBagWriter:
         self.stats.bytes += len(data)
 
     def close(self) -> None:
-        """Close the open file and write the final metadata (idempotent)."""
+        """Close the open file and write the final metadata (idempotent).
+
+        Call it from the thread that wrote (sqlite3 storage is bound to it).
+        """
         if self._closed:
             return
+        if self._writer is None and not self._files:
+            self._open_split()  # an empty but valid bag
         keep = self._split_messages > 0 or not self._files
         self._close_split(keep=keep)
         self._write_metadata()

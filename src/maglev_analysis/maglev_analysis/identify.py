@@ -219,21 +219,24 @@ def fit_hall_lateral(d: Any, h: Any, gain: float, signs: Sequence[float],
     return {"q": q, "residual_rms": float(np.sqrt(np.mean(res**2)))}
 
 
-def _classify_hall_points(x, y, z, i, tol_pos=1e-7, tol_i=1e-4):
+def _classify_hall_points(x, y, z, i, tol_pos=1e-7, tol_i=0.01):
+    """Sort the Hall points into the sweeps of Sec. 3.3.
+
+    Current sweep: every point at the centre (any current). The steady
+    current I1 is the median measured current of the off-centre points; the
+    x, y and z sweeps are the points within ``tol_i`` (A) of it with the
+    other two coordinates at 0.
+    """
     x, y, z, i = (np.asarray(v, dtype=float).reshape(-1) for v in (x, y, z, i))
     centre = (np.abs(x) < tol_pos) & (np.abs(y) < tol_pos) & (np.abs(z) < tol_pos)
-    current_sweep = centre
-    # the steady current I1 is the current of the position sweeps
-    not_centre = ~centre
-    if not np.any(not_centre):
+    if not np.any(~centre):
         raise ValueError("Hall data: expected position sweeps (x, y or z != 0) besides the current sweep")
-    vals, counts = np.unique(np.round(i[not_centre], 6), return_counts=True)
-    I1 = float(vals[np.argmax(counts)])
-    at_I1 = np.abs(i - I1) < max(tol_i, 1e-3 * I1)
+    I1 = float(np.median(i[~centre]))
+    at_I1 = np.abs(i - I1) < tol_i
     gap = at_I1 & (np.abs(y) < tol_pos) & (np.abs(z) < tol_pos)
     ysw = at_I1 & (np.abs(x) < tol_pos) & (np.abs(z) < tol_pos)
     zsw = at_I1 & (np.abs(x) < tol_pos) & (np.abs(y) < tol_pos)
-    return I1, current_sweep, gap, ysw, zsw
+    return I1, centre, gap, ysw, zsw
 
 
 def fit_hall(x: Any, y: Any, z: Any, i: Any, h: Any, X1: float,
@@ -351,46 +354,110 @@ def log_decrement(t: Any, y: Any) -> dict[str, float]:
             "peaks": int(n + 1)}
 
 
-def fit_free_vibration(t: Any, y: Any, m: float) -> dict[str, float]:
-    """k_y and c_y from a free horizontal vibration ``y(t)`` (m) of the levitated ball.
-
-    Damped sinusoid fitted by ``curve_fit`` (initial guess from
-    :func:`log_decrement`): ``omega_n^2 = omega_d^2 + decay^2``,
-    ``k_y = m omega_n^2``, ``c_y = 2 m decay`` (from (2.15) with the slider
-    at rest).
-    """
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    t0 = t[0]
-    tt = t - t0
-    guess = log_decrement(tt, y)
-    decay0 = guess["zeta"] * guess["omega_n"]
+def _global_damped_fit(tt: np.ndarray, y: np.ndarray, guess: dict) -> np.ndarray:
     yc = y - np.mean(y)
-    amp0 = float(np.max(np.abs(yc[: max(5, int(len(yc) * guess["period"] / max(tt[-1], 1e-9)))])))
     w = guess["omega_d"]
-    # phase guess by regression on the first periods
     first = tt < 2 * guess["period"]
     A = np.column_stack([np.cos(w * tt[first]), np.sin(w * tt[first])])
     (ca, sa), *_ = np.linalg.lstsq(A, yc[first], rcond=None)
-    phase0 = math.atan2(-sa, ca)
-    amp0 = math.hypot(ca, sa) or amp0
-    p0 = [amp0, max(decay0, 1e-6), w, phase0, float(np.mean(y))]
-    popt, pcov = curve_fit(damped_sinusoid, tt, y, p0=p0, maxfev=20000)
-    amp, decay, w_d, _phase, offset = popt
-    w_n2 = w_d**2 + decay**2
-    std = np.sqrt(np.diag(pcov)) if np.all(np.isfinite(pcov)) else np.full(5, math.nan)
+    p0 = [math.hypot(ca, sa), max(guess["zeta"] * guess["omega_n"], 1e-6), w,
+          math.atan2(-sa, ca), float(np.mean(y))]
+    popt, _ = curve_fit(damped_sinusoid, tt, y, p0=p0, maxfev=20000)
+    return popt
+
+
+def windowed_vibration(t: Any, y: Any, omega: float, periods: float = 4.0) -> dict[str, np.ndarray]:
+    """Amplitude and frequency of a slowly decaying oscillation, window by window.
+
+    Non-overlapping windows of ``periods`` periods; in each a sinusoid
+    ``A cos(w t) + B sin(w t) + c`` with its own ``w`` is fitted
+    (``curve_fit``). Returns arrays ``t`` (window centres), ``amplitude``,
+    ``omega``. (Within a window the decay scales every amplitude by the same
+    factor, so the decay rate of the amplitudes is unbiased.)
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    width = periods * 2 * math.pi / omega
+    centres, amps, omegas = [], [], []
+    start = t[0]
+    while start + width <= t[-1] + 1e-12:
+        m = (t >= start) & (t < start + width)
+        tc = start + width / 2
+        tw, yw = t[m] - tc, y[m]
+        A = np.column_stack([np.cos(omega * tw), np.sin(omega * tw), np.ones_like(tw)])
+        (ca, sa, c0), *_ = np.linalg.lstsq(A, yw, rcond=None)
+
+        def f(tt, a, b, w, c):
+            return a * np.cos(w * tt) + b * np.sin(w * tt) + c
+
+        try:
+            (a, b, w, _c), _ = curve_fit(f, tw, yw, p0=[ca, sa, omega, c0], maxfev=5000)
+        except RuntimeError:
+            a, b, w = ca, sa, omega
+        centres.append(tc)
+        amps.append(math.hypot(a, b))
+        omegas.append(abs(w))
+        start += width
+    return {"t": np.asarray(centres), "amplitude": np.asarray(amps), "omega": np.asarray(omegas)}
+
+
+def fit_free_vibration(t: Any, y: Any, m: float, method: str = "windowed",
+                       periods: float = 4.0) -> dict[str, float]:
+    """k_y and c_y from a free horizontal vibration ``y(t)`` (m) of the levitated ball.
+
+    From (2.15) with the slider at rest, ``m y'' + c_y y' + k_y y = 0``:
+    ``c_y = 2 m sigma`` (sigma: decay rate of the amplitude) and
+    ``k_y = m (omega_d^2 + sigma^2)``.
+
+    ``method="global"``: one damped sinusoid over the whole record
+    (``curve_fit``, initial guess from :func:`log_decrement`), as the source
+    fits its +-3 mm record. ``method="windowed"`` (default): the record is
+    cut into windows of ``periods`` periods (:func:`windowed_vibration`);
+    sigma is the slope of ``ln(amplitude)`` over time, and ``omega_d^2`` is
+    extrapolated to zero amplitude (a line in amplitude^2), which removes the
+    softening of the restoring force at larger amplitude that the source
+    avoids by staying within +-3 mm (a single global fit drifts in phase
+    when the frequency changes with the amplitude).
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    tt = t - t[0]
+    guess = log_decrement(tt, y)
+    popt = _global_damped_fit(tt, y, guess)
+    amp, decay_g, w_d_g, _phase, offset = popt
     res = y - damped_sinusoid(tt, *popt)
-    return {
+    out = {
+        "global_k_y": m * (w_d_g**2 + decay_g**2),
+        "global_c_y": 2.0 * m * decay_g,
+        "log_decrement_zeta": guess["zeta"],
+        "amplitude": abs(float(amp)),
+        "offset": float(offset),
+        "global_residual_rms": float(np.sqrt(np.mean(res**2))),
+    }
+    if method == "global":
+        decay, w_d2 = decay_g, w_d_g**2
+    elif method == "windowed":
+        win = windowed_vibration(tt, y, abs(w_d_g), periods)
+        if win["t"].size < 3:
+            raise ValueError("free vibration: record too short for the windowed fit (>= 3 windows)")
+        wts = win["amplitude"]  # ln(A) has noise ~ sigma_noise / A
+        slope, _ = np.polyfit(win["t"], np.log(win["amplitude"]), 1, w=wts)
+        decay = -float(slope)
+        coeffs = np.polyfit(win["amplitude"] ** 2, win["omega"] ** 2, 1, w=wts)
+        w_d2 = float(coeffs[1])
+        out["stiffness_amplitude_slope"] = float(coeffs[0]) * m  # N/m per m^2 of amplitude
+        out["windows"] = int(win["t"].size)
+    else:
+        raise ValueError(f"method = {method!r}: expected 'windowed' or 'global'")
+    w_n2 = w_d2 + decay**2
+    out.update({
         "k_y": m * w_n2,
         "c_y": 2.0 * m * decay,
         "omega_n": math.sqrt(w_n2),
         "zeta": decay / math.sqrt(w_n2),
-        "amplitude": abs(float(amp)),
-        "offset": float(offset),
-        "c_y_std": 2.0 * m * float(std[1]),
-        "residual_rms": float(np.sqrt(np.mean(res**2))),
-        "log_decrement_zeta": guess["zeta"],
-    }
+        "method": method,
+    })
+    return out
 
 
 # ----------------------------------------------------------------------------

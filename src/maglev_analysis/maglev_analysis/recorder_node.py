@@ -283,6 +283,11 @@ class Recorder(Node):
 
     # -- writer thread --------------------------------------------------------------
     def _write_loop(self) -> None:
+        """Writer thread: drain the queue into the bag; on stop, drain and close it.
+
+        The bag is opened, rotated and closed in this thread only (the
+        sqlite3 storage is bound to the thread that opened it).
+        """
         get = self.queue.get
         while True:
             try:
@@ -307,7 +312,17 @@ class Recorder(Node):
                     self.writer.poll()
             except Exception as exc:  # noqa: BLE001 - report on diagnostics, keep node alive
                 self.writer_error = f"{type(exc).__name__}: {exc}"
-                print(f"recorder: writer failed: {self.writer_error}", file=sys.stderr)
+                print(f"recorder: writer failed: {self.writer_error}", file=sys.stderr, flush=True)
+        c = self.counters()
+        w = self.writer
+        w.custom_data["maglev.recorder.received"] = str(c["received"])
+        w.custom_data["maglev.recorder.dropped"] = str(c["dropped"])
+        w.custom_data["maglev.recorder.middleware_gaps"] = str(c["middleware_gaps"])
+        try:
+            w.close()
+        except Exception as exc:  # noqa: BLE001
+            self.writer_error = f"closing failed: {type(exc).__name__}: {exc}"
+            print(f"recorder: closing {self.bag_path} failed: {exc}", file=sys.stderr, flush=True)
 
     # -- diagnostics ------------------------------------------------------------------
     def counters(self) -> dict[str, int]:
@@ -361,17 +376,13 @@ class Recorder(Node):
         self._thread.join()
         c = self.counters()
         w = self.writer
-        w.custom_data["maglev.recorder.received"] = str(c["received"])
-        w.custom_data["maglev.recorder.dropped"] = str(c["dropped"])
-        w.custom_data["maglev.recorder.middleware_gaps"] = str(c["middleware_gaps"])
-        try:
-            w.close()
-        except Exception as exc:  # noqa: BLE001
-            print(f"recorder: closing {self.bag_path} failed: {exc}", file=sys.stderr)
-            return
-        print("recorder: per topic " + ", ".join(f"{t.name}={t.received}/{t.dropped}/{t.gaps}" for t in self.topics.values()), file=sys.stderr)
+        for t in self.topics.values():
+            print(f"recorder: {t.name}: {t.received} received, {t.dropped} dropped, {t.gaps} gaps",
+                  file=sys.stderr)
+        status = "closed" if w.closed else f"NOT closed ({self.writer_error})"
         print(f"recorder: {c['received']} received, {w.stats.messages} written, {c['dropped']} dropped, "
-              f"{c['middleware_gaps']} middleware gaps -> {self.bag_path}", file=sys.stderr, flush=True)
+              f"{c['middleware_gaps']} middleware gaps; bag {status}: {self.bag_path}",
+              file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -30,7 +30,7 @@ from maglev_ros.run import print_help, spin_node, wants_help
 
 from . import protocol as pr
 from .config import PARAMETERS, build_config
-from .core import DEBUG, ERR, INFO, WARNING, DriverCore, SampleSI
+from .core import ERR, INFO, WARNING, DriverCore, SampleSI
 
 SUMMARY = """driver: the rig's I/O board over UDP (docs/board_protocol.md).
 Publishes board samples in SI on raw_sample, sends actuator_command to the board
@@ -104,32 +104,44 @@ class DriverNode(Node):
 
     # -- receive path -------------------------------------------------------------
     def _rx_loop(self) -> None:
-        sock = self.sock
+        failures = 0
         while not self._stop.is_set():
             try:
-                ready, _, _ = select.select([sock], [], [], _POLL)
-            except (OSError, ValueError):
-                break           # socket closed under us: shutting down
-            samples: List[SampleSI] = []
-            if ready:
-                for _ in range(256):          # bounded burst per wake-up
-                    try:
-                        data, src = sock.recvfrom(pr.RECV_BUFFER_SIZE)
-                    except (BlockingIOError, InterruptedError):
-                        break
-                    except OSError:
-                        break
-                    now = time.monotonic()
-                    with self._lock:
-                        s = self.core.on_datagram(data, src, now)
-                    if s is not None:
-                        samples.append(s)
-            with self._lock:
-                self.core.poll(time.monotonic())
-                logs = self.core.drain_logs()
-            for s in samples:
-                self._publish_sample(s)
-            self._emit(logs)
+                self._rx_once()
+            except Exception as exc:  # noqa: BLE001 - the link must outlive a bug in one datagram
+                if self._stop.is_set():
+                    break
+                failures += 1
+                if failures == 1 or failures % 1000 == 0:
+                    self.get_logger().error(f"driver: receive loop error ({failures} so far): {exc!r}")
+
+    def _rx_once(self) -> None:
+        sock = self.sock
+        try:
+            ready, _, _ = select.select([sock], [], [], _POLL)
+        except (OSError, ValueError):
+            self._stop.wait(_POLL)      # socket closed under us: shutting down
+            return
+        samples: List[SampleSI] = []
+        if ready:
+            for _ in range(256):          # bounded burst per wake-up
+                try:
+                    data, src = sock.recvfrom(pr.RECV_BUFFER_SIZE)
+                except (BlockingIOError, InterruptedError):
+                    break
+                except OSError:
+                    break
+                now = time.monotonic()
+                with self._lock:
+                    s = self.core.on_datagram(data, src, now)
+                if s is not None:
+                    samples.append(s)
+        with self._lock:
+            self.core.poll(time.monotonic())
+            logs = self.core.drain_logs()
+        for s in samples:
+            self._publish_sample(s)
+        self._emit(logs)
 
     def _publish_sample(self, s: SampleSI) -> None:
         board_ns = int(round(s.board_time * 1e9))
@@ -152,9 +164,17 @@ class DriverNode(Node):
         self.pub.publish(msg)
 
     def _emit(self, logs) -> None:
+        # one call site per severity: rclpy caches the severity of each call site
         log = self.get_logger()
         for level, text in logs:
-            {DEBUG: log.debug, INFO: log.info, WARNING: log.warning, ERR: log.error}[level](text)
+            if level == ERR:
+                log.error(text)
+            elif level == WARNING:
+                log.warning(text)
+            elif level == INFO:
+                log.info(text)
+            else:
+                log.debug(text)
 
     # -- command path -------------------------------------------------------------
     def _on_command(self, msg: ActuatorCommand) -> None:

@@ -183,14 +183,14 @@ def run(count: int = 100_000, seed: int = 0) -> Dict[str, int]:
                 and core.link.counters.resyncs == before_resyncs:
             raise FuzzFailure(f"case {n} ({kind}): last seq moved back without a resync")
         core.drain_logs()
-    # the stream still works: a valid continuation is accepted
+    # the stream still works: after a silence (link lost) a restarted board is accepted,
+    # and so is its next sample
     now += 1.0
     core.poll(now)
-    last = core.link.last_seq or 0
-    follow = last + 1
-    data = pr.encode_sample(random_sample(rng, follow, follow * 1_000_000))
-    if core.on_datagram(data, BOARD, now) is None:
-        raise FuzzFailure("a valid sample after the fuzz run was not accepted")
+    for k in (0, 1):
+        data = pr.encode_sample(random_sample(rng, k, k * 1_000_000))
+        if core.on_datagram(data, BOARD, now + k * 1e-3) is None:
+            raise FuzzFailure(f"valid sample {k} after the fuzz run was not accepted")
     core.diagnostics(now)
     stats = dict(kinds)
     stats.update({f"rejected_{k}": v for k, v in core.link.counters.rejected.items()})

@@ -196,9 +196,9 @@ class NisMonitor:
 class SensorConfig:
     """Raw-channel fault tests (see module doc). Times in s."""
 
-    hall_range: tuple[float, float] = (0.0, 2.5)  #: ADC range of a Hall channel, input-referred (V)
-    current_range: tuple[float, float] = (0.0, 2.5)  #: ADC range of the current channel (A)
-    range_tol: float = 1.0e-4  #: a reading within this of a limit is "at the limit" (V or A)
+    hall_range: tuple[float, float] = (-10.0, 10.0)  #: A/D range of a Hall channel in h units (V): +-10 V DS1104
+    current_range: tuple[float, float] = (-10.0, 10.0)  #: A/D range of the current channel (A): 1 V/A
+    range_tol: float = 1.0e-3  #: a reading within this of a limit is "at the limit" (V or A; > 1 LSB)
     zero_tol_hall: float = 0.01  #: |h| below this reads as open circuit (V)
     zero_tol_current: float = 0.01  #: |i| below this reads as open circuit (A)
     current_expected_min: float = 0.2  #: judge the current channel only above this expected current (A)
@@ -245,6 +245,9 @@ class SensorDiagnostics:
     ``update(current, hall, expected_current, enabled, t)`` returns the list
     of faults active now (empty list when healthy; the same list object is
     reused, copy it to keep it). A fault latches until :meth:`reset`.
+    ``suspect`` is the first unconfirmed channel whose reading is implausible
+    in this very sample (at a range limit or ~0), -1 if none: the observer
+    leaves it out of this sample's update while the fault is being confirmed.
     """
 
     def __init__(self, config: SensorConfig, dt: float) -> None:
@@ -268,6 +271,7 @@ class SensorDiagnostics:
         self._sat = [0] * 5
         self._disc = [0] * 5
         self._latched = [0] * 5
+        self.suspect = -1
         self.faults.clear()
 
     @property
@@ -277,6 +281,7 @@ class SensorDiagnostics:
     def update(self, current: float, hall: Sequence[float], current_expected: float,
                enabled: bool, t: float) -> list[SensorFault]:
         judge_current = enabled and current_expected >= self.config.current_expected_min
+        self.suspect = -1
         for ch in range(5):
             v = float(current) if ch == 0 else float(hall[ch - 1])
             if v != v:  # NaN: treat as disconnected at once
@@ -289,6 +294,8 @@ class SensorDiagnostics:
             self._prev[ch] = v
             if self._latched[ch] or (ch == 0 and not judge_current):
                 continue
+            if self.suspect < 0 and (self._sat[ch] or self._disc[ch]):
+                self.suspect = ch  # implausible now, not yet confirmed
             code = 0
             if self._sat[ch] >= self.n_sat and abs(v) > self._zero[ch]:
                 code = FAULT_SATURATED

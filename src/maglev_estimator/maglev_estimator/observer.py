@@ -72,9 +72,9 @@ SOURCE_Q = (1.0e-3, 1.0, 1.0e-3, 1.0, 1.0e-3, 1.0, 100.0, 100.0, 100.0)
 #: (4.23) measurement-noise covariance, 7 outputs.
 SOURCE_R = (5.0e-6,) * 7
 #: Accuracy profile: no position random walk (1e-9 m^2/s keeps the DARE regular),
-#: force noise q_v = 1e-3 (m/s)^2/s vertical, 1e-3 horizontal; current and slider
-#: velocities as measured quantities (q_i = 100 keeps the LTR margins, q_s = 1e-4).
-ACCURATE_Q = (1.0e-9, 1.0e-3, 1.0e-9, 1.0e-3, 1.0e-9, 1.0e-3, 100.0, 1.0e-4, 1.0e-4)
+#: force noise q_v = 3e-4 (m/s)^2/s vertical, 1e-3 horizontal, q_i = 10 (the current is
+#: still mostly measured: peak sensitivity unchanged at 1.19), slider q_s = 1e-4.
+ACCURATE_Q = (1.0e-9, 3.0e-4, 1.0e-9, 1.0e-3, 1.0e-9, 1.0e-3, 10.0, 1.0e-4, 1.0e-4)
 ACCURATE_R = SOURCE_R
 
 #: Indices of the outputs watched by SensorDiagnostics (current, h1..h4).
@@ -385,6 +385,20 @@ class Observer:
             for drop in _RAW_OUTPUTS:
                 keep = tuple(j for j in range(N_OUTPUTS) if j != drop)
                 self._designs[keep] = design_filter(params, plain, self.dt, keep)
+        # gains for one sample without a suspect channel, same state (augmented too)
+        self._gated = {}
+        if config.isolate_faulty_sensor:
+            for drop in _RAW_OUTPUTS:
+                keep = [j for j in range(N_OUTPUTS) if j != drop]
+                try:
+                    dg = design_filter(params, config, self.dt, keep)
+                except np.linalg.LinAlgError:  # augmented without the current: hold the drift states
+                    dg = self._designs[tuple(keep)]
+                    Mg = np.zeros((self.n, len(keep)))
+                    Mg[:N_STATES] = dg.kalman.M
+                    self._gated[drop] = (np.array(keep), Mg, np.linalg.inv(dg.kalman.S))
+                    continue
+                self._gated[drop] = (np.array(keep), dg.kalman.M, np.linalg.inv(dg.kalman.S))
         self._bias_frozen = np.zeros(4)
         self._w_frozen = 0.0
         self.nis_monitor = NisMonitor(config.nis, N_OUTPUTS, self.dt)
@@ -486,16 +500,28 @@ class Observer:
         if faults and self.config.isolate_faulty_sensor and self._full:
             drop = _RAW_OUTPUTS[faults[0].channel]
             self._use_outputs(tuple(j for j in range(N_OUTPUTS) if j != drop))
+        # a reading implausible in this sample (at a range limit, ~0) is left out
+        # of this update while its fault is confirmed (steady-state filter only)
+        gate = None
+        if self.sensors.suspect >= 0 and self._full and self.config.steady_state and (
+                self.config.isolate_faulty_sensor):
+            drop = _RAW_OUTPUTS[self.sensors.suspect]
+            gate = self._gated[drop]
         # innovation
-        ys = y if self._full else y[self._idx]
         if self.config.output_model == "nonlinear":
             yhat = self._output_nonlinear(xp)
-            if not self._full:
-                yhat = yhat[self._idx]
         else:
-            yhat = self.C @ xp
-        nu = np.subtract(ys, yhat, out=self._nu)
-        if self.config.steady_state:
+            yhat = (self.C if gate is None else self.design.C) @ xp
+        if not self._full:
+            yhat = yhat[self._idx] if self.config.output_model == "nonlinear" else yhat
+            nu = np.subtract(y[self._idx], yhat, out=self._nu)
+        else:
+            nu = np.subtract(y, yhat, out=self._nu)
+        if gate is not None:
+            keep, M, S_inv = gate
+            nu = nu[keep]
+            nis = float(nu @ S_inv @ nu)
+        elif self.config.steady_state:
             M = self.M
             nis = float(nu @ self.S_inv @ nu)
         else:

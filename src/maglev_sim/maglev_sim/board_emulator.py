@@ -22,7 +22,6 @@ The backend is any object with the ``maglev_sim.rig.Rig`` API
 from __future__ import annotations
 
 import argparse
-import math
 import select
 import signal
 import socket
@@ -39,6 +38,9 @@ WAITING, RUN, TRIPPED = "waiting", "run", "tripped"
 
 #: maglev_sim.rig Sample.flags bits (= RawSample FLAG_POLE_CONTACT, FLAG_ON_SUPPORT)
 _SIM_POLE, _SIM_SUPPORT = 2, 4
+
+#: s, tolerance of time comparisons (board times are multiples of the period in float)
+_TIME_EPS = 1e-9
 
 REALTIME, LOCKSTEP = "realtime", "lockstep"
 
@@ -269,7 +271,7 @@ class BoardCore:
         if self.state == WAITING and pending is not None:
             self.state = RUN
         if self.state == RUN and self._last_valid_time is not None \
-                and now - self._last_valid_time > self.cfg.command_timeout:
+                and now - self._last_valid_time > self.cfg.command_timeout + _TIME_EPS:
             self.state = TRIPPED
             self._held = None
             c.trips += 1
@@ -361,15 +363,13 @@ class BoardEmulator:
             pass   # nobody listening (ECONNREFUSED on loopback): the board keeps sampling
 
     def _drain(self, timeout: float, now_fn) -> None:
-        """Receive commands until ``timeout`` (s, wall) passes; lockstep returns once answered."""
+        """Receive commands until ``timeout`` (s, wall) passes; lockstep returns once answered.
+
+        Whatever is queued is always read first, so a late tick never misses
+        commands that did arrive in time.
+        """
         deadline = time.monotonic() + max(0.0, timeout)
         while not self.stop_event.is_set():
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                return
-            ready, _, _ = select.select([self.sock], [], [], min(remaining, 0.05))
-            if not ready:
-                continue
             while True:
                 try:
                     data, src = self.sock.recvfrom(pr.RECV_BUFFER_SIZE)
@@ -379,6 +379,13 @@ class BoardEmulator:
                     break
                 self.core.receive(data, src, now_fn())
             if self.core.lockstep and self.core.answered():
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return
+            try:
+                select.select([self.sock], [], [], min(remaining, 0.05))
+            except (OSError, ValueError):
                 return
 
     def run(self, duration: Optional[float] = None) -> None:

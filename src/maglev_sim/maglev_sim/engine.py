@@ -41,6 +41,9 @@ __all__ = [
     "model_adapters",
 ]
 
+#: Smallest gap the Hall model is evaluated at (m): (3.16) diverges at gap 0.
+HALL_MIN_GAP = 0.5e-3
+
 #: Kinds of scheduled force (order = maglev_msgs/InjectDisturbance KIND_*).
 FORCE_KINDS = ("impulse", "step", "clear")
 
@@ -63,6 +66,7 @@ def hall_constant_array(params: ModelParams, options: SimOptions) -> np.ndarray:
     for j, col in enumerate((State.X, State.Y, State.Z, State.I)):
         hc[K.H_PS + 4 * (j + 1):K.H_PS + 4 * (j + 2)] = rows[:, col]
     hc[K.H_IEQ] = params.plant.I_eq
+    hc[K.H_XMIN] = HALL_MIN_GAP - params.plant.X1
     return hc
 
 
@@ -156,32 +160,40 @@ class Engine:
     ----------
     params : ModelParams
     options : SimOptions (mechanics, limits, support, integration binding).
+    buffers : kernel.Buffers to live in (the rig shares its buffers with the
+        sensors); default: its own.
 
     Attributes
     ----------
-    state : (11,) ndarray, the simulator state (see :mod:`maglev_model.signals`).
-    mode : (8,) int64 ndarray, contact flags and counters (``kernel.M_*``).
+    state : (11,) ndarray view, the simulator state (see :mod:`maglev_model.signals`).
+    mode : (8,) int64 ndarray view, contact flags and counters (``kernel.M_*``).
     forces : ForceSchedule
     """
 
-    def __init__(self, params: ModelParams, options: SimOptions):
+    def __init__(self, params: ModelParams, options: SimOptions, buffers: K.Buffers | None = None):
         self.params = params
+        self.b = K.Buffers() if buffers is None else buffers
         self.forces = ForceSchedule()
-        self.state = dynamics.equilibrium_state(params)
-        self.mode = np.zeros(K.N_MODE, dtype=np.int64)
-        self._work = np.zeros((8, 11))
-        self._stats = np.zeros(4)
-        self._u = np.zeros(3)
+        self.state = self.b.state
+        self.mode = self.b.mode
+        self.c = self.b.c
+        self.lim = self.b.lim
+        self.hc = self.b.hc
+        self.state[:] = dynamics.equilibrium_state(params)
         self.configure(options)
 
     # --- configuration -------------------------------------------------------------
     def configure(self, options: SimOptions) -> None:
-        """Apply ``options`` (keeps the state)."""
-        self.options = options
+        """Apply ``options`` (keeps the state and the present coil resistance)."""
         p = self.params.plant
-        self.c = plant_constant_array(self.params, options)
+        if options.support_x <= -p.X1:
+            raise ParameterError(f"support_x = {options.support_x!r}: expected > -X1 = {-p.X1!r} (m)")
+        self.options = options
+        resistance = self.c[K.C_R] if hasattr(self, "R0") else p.R
+        self.c[:] = plant_constant_array(self.params, options)
+        self.c[K.C_R] = resistance
         self.R0 = p.R
-        lim = np.zeros(K.N_LIM)
+        lim = self.lim
         lim[K.L_SUPPORT_X] = options.support_x
         lim[K.L_POLE_X] = -p.X1
         lim[K.L_I_LIMIT] = options.current_limit
@@ -191,17 +203,15 @@ class Engine:
         lim[K.L_RESTITUTION] = options.support_restitution
         lim[K.L_CURRENT_MODE] = 1.0 if options.amplifier_mode == "current" else 0.0
         lim[K.L_REST_SPEED] = 1.0e-3
-        self.lim = lim
-        self.hc = hall_constant_array(self.params, options)
+        self.hc[:] = hall_constant_array(self.params, options)
         self.hall_kind = 0 if options.hall_model == "nonlinear" else 1
+        self.b.iscalars[K.I_HALL_KIND] = self.hall_kind
         if options.use_numba and K.HAVE_NUMBA:
             self.k = K.kernels("numba")
             self.binding = "numba"
         else:
             self.k = K.kernels("python", *model_adapters(self.params, options))
             self.binding = "python"
-        if options.support_x <= -p.X1:
-            raise ParameterError(f"support_x = {options.support_x!r}: expected > -X1 = {-p.X1!r} (m)")
 
     @property
     def resistance(self) -> float:
@@ -218,6 +228,7 @@ class Engine:
 
         A given state is validated (11 finite values); the contact flags follow
         from it (on the support if ``x >= support_x``, on the pole if ``x <= -X1``).
+        The coil resistance returns to R (Table 2.1).
         """
         if state is None:
             s = np.zeros(11)
@@ -256,25 +267,19 @@ class Engine:
         return n, dt / n
 
     # --- integration ---------------------------------------------------------------------
-    def advance(self, u, t0: float, dt: float, sensors=None) -> np.ndarray:
+    def advance(self, u, t0: float, dt: float) -> np.ndarray:
         """Integrate ``[t0, t0 + dt)`` with the input ``u = [e, uy, uz]`` held (V, m/s, m/s).
 
-        ``u`` is applied as given (limits are the rig's business: see
-        :class:`maglev_sim.rig.Rig`). ``sensors``: optional tuple of the Hall
-        drift (4) and filter arrays, see :func:`maglev_sim.kernel.advance`.
+        The plant alone (no sensors, no thermal drift; the rig uses
+        :func:`maglev_sim.kernel.period`). ``u`` is applied as given: the
+        amplifier and slider-command limits are the rig's business.
         Returns ``stats`` ``[mean i^2 (A^2), fx, fy, fz (N)]``.
         """
         n, h = self.substeps(dt)
-        self._u[:] = u
+        b = self.b
+        b.u[:] = u
         rows = self.forces.rows
-        if sensors is None:
-            sensors = _NO_SENSORS
-        drift, filter_on, phi, ga, gb, cf, fx, fu, ana = sensors
-        self.k.advance(self.state, self.mode, self.c, self.lim, self._u, rows, len(rows), t0, h, n,
-                       self.hall_kind, self.hc, drift, filter_on, phi, ga, gb, cf, fx, fu,
-                       self._work, ana, self._stats)
-        return self._stats
-
-
-_NO_SENSORS = (np.zeros(4), False, np.eye(4), np.zeros(4), np.zeros(4), np.zeros(4),
-               np.zeros((5, 4)), np.zeros(5), np.zeros(5))
+        self.k.advance(b.state, b.mode, b.c, b.lim, b.u, rows, len(rows), t0, h, n,
+                       self.hall_kind, b.hc, b.drift, False, b.phi, b.ga, b.gb, b.cf, b.fx, b.fu,
+                       b.work, b.ana, b.stats)
+        return b.stats

@@ -77,7 +77,8 @@ N_MODE = 8
 H_NL = 0
 H_PS = 15
 H_IEQ = 35
-N_HC = 36
+H_XMIN = 36
+N_HC = 37
 
 #: sensor fault codes used in the kernel (index = position in options.FAULT_MODES)
 FAULT_CODES = {"none": 0, "stuck": 1, "saturated": 2, "open": 3}
@@ -92,7 +93,7 @@ _TWO_PI = 2.0 * math.pi
 # each argument; with ~40 separate arrays the dispatch alone took ~10 us).
 
 _F_FIELDS = (
-    ("state", 11), ("c", N_C), ("lim", 12), ("u", 3), ("hc", 36), ("drift", 4),
+    ("state", 11), ("c", N_C), ("lim", 12), ("u", 3), ("hc", N_HC), ("drift", 4),
     ("drift_size", 4), ("phi", 16), ("ga", 4), ("gb", 4), ("cf", 4), ("fx", 20), ("fu", 5),
     ("ana", 5), ("stats", 4), ("sigma", 5), ("pwm_amp", 5), ("pwm_theta", 10), ("adc_gain", 5),
     ("stuck", 5), ("meas", 5), ("enc", 4), ("work", 88), ("scalars", 24),
@@ -377,8 +378,15 @@ def rig_events(s, u, f, c, lim, mode, scratch):
 
 
 def analog_channels(s, hall_kind, hc, drift, scratch4, out):
-    """Analog board inputs ``[i, h1 + d1, ..., h4 + d4]`` (A, V) before the anti-alias filter."""
-    hall_voltages(hall_kind, hc, s[0], s[2], s[4], s[6], scratch4)
+    """Analog board inputs ``[i, h1 + d1, ..., h4 + d4]`` (A, V) before the anti-alias filter.
+
+    The Hall model sees the gap clamped to ``X1 + hc[H_XMIN]`` (0.5 mm): (3.16)
+    diverges at gap 0 (pole contact), where the real sensor saturates.
+    """
+    x = s[0]
+    if x < hc[H_XMIN]:
+        x = hc[H_XMIN]
+    hall_voltages(hall_kind, hc, x, s[2], s[4], s[6], scratch4)
     out[0] = s[6]
     for n in range(4):
         out[1 + n] = scratch4[n] + drift[n]
@@ -492,13 +500,15 @@ def sense(ana, s, noise, sigma, pwm_amp, pwm_gain, pwm_shift, pwm_phase, pwm_the
                     ay * math.sin(pwm_phase + pwm_theta[ch, 0] + pwm_shift)
                     + az * math.sin(pwm_phase + pwm_theta[ch, 1] + pwm_shift))
         v += sigma[ch] * noise[ch]
-        code = math.floor(v * adc_gain[ch] / adc_lsb + 0.5)
-        if code >= adc_max_code:
+        r = v * adc_gain[ch] / adc_lsb + 0.5
+        if not r < adc_max_code:  # also NaN
             code = adc_max_code
             flags |= FLAG_SATURATED_ADC
-        elif code <= -adc_max_code - 1.0:
+        elif r < -adc_max_code:
             code = -adc_max_code - 1.0
             flags |= FLAG_SATURATED_ADC
+        else:
+            code = float(math.floor(r))
         meas[ch] = code * adc_lsb / adc_gain[ch]
     cy = math.floor(s[7] / enc_q)
     cz = math.floor(s[9] / enc_q)
@@ -598,7 +608,7 @@ def _compile() -> types.SimpleNamespace:
     if _COMPILED is None:
         module = globals()
         for name in _KERNEL_NAMES:
-            module[name] = _numba.njit(cache=True)(_PY_FUNCS[name])
+            module[name] = _numba.njit(cache=True, error_model="numpy")(_PY_FUNCS[name])
         _COMPILED = types.SimpleNamespace(**{n: module[n] for n in _KERNEL_NAMES})
     return _COMPILED
 

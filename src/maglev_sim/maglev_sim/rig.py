@@ -29,7 +29,7 @@ from maglev_model.params import ModelParams
 from maglev_model.validation import ParameterError, check_choice, check_int
 
 from . import kernel as K
-from .engine import Engine, EngineEvents
+from .engine import FORCE_KINDS, Engine, EngineEvents
 from .options import CHANNELS, FAULT_MODES, SimOptions
 from .sensors import SensorChain, g5_discretise
 
@@ -103,21 +103,35 @@ class Rig:
         self.params = params
         self.options = SimOptions() if options is None else options
         self.seed = check_int("seed", seed, 0)
-        self.engine = Engine(params, self.options)
-        self._applied = np.zeros(3)
-        self._enabled = False
+        self.b = K.Buffers()
+        self.engine = Engine(params, self.options, self.b)
         self._filter_h = None
         self._sample: Sample | None = None
+        sc = self.b.scalars
+        sc[K.S_IEQ2] = params.plant.I_eq ** 2
+        self._step_cache = (None, 0, 0.0)
         self.reset()
 
     # --- configuration ---------------------------------------------------------------
     def configure(self, options: SimOptions) -> None:
-        """Change options at run time (state, time and noise stream are kept)."""
+        """Change options at run time (state, time, thermal states and noise stream are kept)."""
         self.options = options
         self.engine.configure(options)
-        self.engine.resistance = self._resistance()
+        self._configure_thermal(options)
         self.sensors.configure(options)
+        self._step_cache = (None, 0, 0.0)
         self._prepare_filter(self.engine.substeps(self.period)[1])
+
+    def _configure_thermal(self, options: SimOptions) -> None:
+        sc = self.b.scalars
+        sc[K.S_TAU_H] = options.hall_drift_tau
+        sc[K.S_TAU_R] = options.resistance_drift_tau
+        sc[K.S_R0] = self.engine.R0
+        sc[K.S_R_DRIFT] = options.resistance_drift
+        sc[K.S_THERMAL_POWER] = 1.0 if options.thermal_drive == "power" else 0.0
+        self.b.drift_size[:] = options.hall_drift
+        self.b.drift[:] = self.b.drift_size * sc[K.S_THETA_H]
+        self.engine.resistance = self.engine.R0 + options.resistance_drift * sc[K.S_THETA_R]
 
     def set_sensor_fault(self, channel: str, mode: str) -> None:
         """Inject (or clear with ``"none"``) a sensor fault.
@@ -131,16 +145,18 @@ class Rig:
         self.options = self.options.replace(**{"fault_" + channel: mode})
         self.sensors.set_fault(channel, mode)
 
-    def schedule_force(self, kind: str, force, start: float, duration: float) -> None:
+    def schedule_force(self, kind, force, start: float, duration: float) -> None:
         """Schedule an external force on the ball (N, x down), SPEC section 7.
 
         ``kind``: ``"impulse"`` (rectangular pulse of ``duration`` s),
-        ``"step"`` (``duration`` 0 = forever) or ``"clear"``. ``start`` (s, sim
-        time); a negative start means now.
+        ``"step"`` (``duration`` 0 = forever) or ``"clear"``, or the
+        InjectDisturbance KIND_* number (0, 1, 2). ``start``: sim time (s); a
+        negative start means now. Raises ``ParameterError`` on bad values.
         """
         if isinstance(kind, (int, np.integer)) and not isinstance(kind, bool):
-            kind = ("impulse", "step", "clear")[check_int("kind", kind, 0, 2)]
-        start = self.t if start is not None and start < 0.0 else start
+            kind = FORCE_KINDS[check_int("kind", kind, 0, 2)]
+        if kind != "clear" and isinstance(start, (int, float)) and start < 0.0:
+            start = self.t
         self.engine.forces.add(kind, force, start, duration)
 
     # --- state ----------------------------------------------------------------------------
@@ -161,53 +177,50 @@ class Rig:
         """
         if seed is not None:
             self.seed = check_int("seed", seed, 0)
+        b = self.b
         self.t = 0.0
         self.seq = 0
         self.period = 1.0e-3
         self.missing_commands = 0
         self.invalid_commands = 0
         self._late = False
-        self._applied[:] = 0.0
+        b.u[:] = 0.0
         self._enabled = False
         self.engine.forces.clear()
         self.engine.reset(state)
+        sc = b.scalars
+        sc[K.S_THETA_H] = sc[K.S_THETA_R] = self.options.thermal_initial
+        self._configure_thermal(self.options)
         noise_seq, pwm_seq = np.random.SeedSequence(self.seed).spawn(2)
         self.sensors = SensorChain(self.options, np.random.default_rng(noise_seq),
-                                   np.random.default_rng(pwm_seq))
-        self.theta_hall = self.theta_r = self.options.thermal_initial
-        self.engine.resistance = self._resistance()
-        self.hall_drift = np.asarray(self.options.hall_drift) * self.theta_hall
+                                   np.random.default_rng(pwm_seq), b)
         s = self.engine.state
         self.sensors.reset_encoders(s[7], s[9])
         if command is not None:
             self._latch(command)
-            self.missing_commands = 0
         elif self.options.amplifier_mode == "current":
             s[6] = 0.0
         self._prepare_filter(self.engine.substeps(self.period)[1], settle=True)
-        self._ana = np.zeros(5)
-        self._analog_now(self._ana)
-        if self.options.anti_alias_filter:
-            self._ana[:] = self._fu  # settled filter: output = input
-        self._make_sample(1.0)
-
-    def _resistance(self) -> float:
-        return self.engine.R0 + self.options.resistance_drift * self.theta_r
+        self._analog_now(b.ana)
+        sc[K.S_DT] = self.period
+        b.iscalars[K.I_SAMPLE] = 0
+        self._take_sample()
+        self.missing_commands = 0
 
     def _analog_now(self, out) -> None:
-        sc = np.zeros(4)
-        self.engine.k.analog_channels(self.engine.state, self.engine.hall_kind, self.engine.hc,
-                                      self.hall_drift, sc, out)
+        self.engine.k.analog_channels(self.engine.state, self.engine.hall_kind, self.b.hc,
+                                      self.b.drift, np.zeros(4), out)
 
     def _prepare_filter(self, h: float, settle: bool = False) -> None:
         """Discretise G5 for the substep ``h`` (cached) and, if ``settle``, start it settled."""
+        b = self.b
         if self._filter_h != h:
-            self._phi, self._ga, self._gb, self._cf, self._xunit = g5_discretise(h)
+            phi, ga, gb, cf, self._xunit = g5_discretise(h)
+            b.phi[:], b.ga[:], b.gb[:], b.cf[:] = phi, ga, gb, cf
             self._filter_h = h
-        if settle or not hasattr(self, "_fx"):
-            self._fu = np.zeros(5)
-            self._analog_now(self._fu)
-            self._fx = np.outer(self._fu, self._xunit)
+        if settle:
+            self._analog_now(b.fu)
+            b.fx[:] = np.outer(b.fu, self._xunit)
 
     # --- the loop -----------------------------------------------------------------------------
     def step(self, command, dt: float) -> None:
@@ -224,37 +237,38 @@ class Rig:
             ``maglev_model.signals.Command``; ``None`` when no answer arrived in
             time: the last command is held, the miss counted and the next sample
             flagged ``FLAG_LATE_COMMAND``.
-        dt : control period (s), > 0; split into RK4 substeps of about
-            ``internal_step``.
+        dt : control period (s), > 0; split into ``round(dt / internal_step)``
+            equal RK4 substeps.
         """
-        if not dt > 0.0:
-            raise ParameterError(f"dt = {dt!r}: expected a finite value > 0 (s)")
-        eng = self.engine
-        n, h = eng.substeps(dt)
-        if h != self._filter_h:
-            self._prepare_filter(h)
-        opt = self.options
-        stats = eng.advance(self._applied, self.t, dt,
-                            (self.hall_drift, opt.anti_alias_filter, self._phi, self._ga, self._gb,
-                             self._cf, self._fx, self._fu, self._ana))
-        # thermal states (first order, exact over the period)
-        if opt.thermal_drive == "power":
-            drive = stats[0] / self.params.plant.I_eq ** 2
-        else:
-            drive = 1.0
-        self.theta_hall += (drive - self.theta_hall) * -math.expm1(-dt / opt.hall_drift_tau)
-        self.theta_r += (drive - self.theta_r) * -math.expm1(-dt / opt.resistance_drift_tau)
-        eng.resistance = eng.R0 + opt.resistance_drift * self.theta_r
-        self.hall_drift = np.multiply(opt.hall_drift, self.theta_hall)
-        self.t = (self.seq + 1) * dt if dt == self.period else self.t + dt
+        cached_dt, n, h = self._step_cache
+        if dt != cached_dt:
+            if not dt > 0.0:
+                raise ParameterError(f"dt = {dt!r}: expected a finite value > 0 (s)")
+            n, h = self.engine.substeps(dt)
+            self._step_cache = (dt, n, h)
+            if h != self._filter_h:
+                self._prepare_filter(h)
+        b = self.b
+        fb, ib = b.fb, b.ib
+        fb[_S_T0] = self.t
+        fb[_S_H] = h
+        fb[_S_DT] = dt
+        ib[_I_NSUB] = n
+        ib[_I_SAMPLE] = 1
+        forces = self.engine.forces
+        rows = forces.rows
+        flags = self.engine.k.period(fb, ib, rows, len(rows), self.sensors.noise_row())
         self.seq += 1
+        self.t = self.seq * dt if dt == self.period else self.t + dt
         self.period = dt
         self._latch(command)
-        eng.forces.prune(self.t)
-        self._make_sample(dt)
+        if len(rows):
+            forces.prune(self.t)
+        self._finish_sample(flags)
 
     def _latch(self, command) -> None:
         opt = self.options
+        u = self.b.u
         if command is None:
             self.missing_commands += 1
             self._late = True
@@ -270,49 +284,63 @@ class Rig:
         if enable:
             lo, hi = opt.coil_voltage_limits
             vmax = opt.slider_speed_limit
-            self._applied[0] = min(max(e, lo), hi)
-            self._applied[1] = min(max(uy, -vmax), vmax)
-            self._applied[2] = min(max(uz, -vmax), vmax)
+            u[0] = lo if e < lo else (hi if e > hi else e)
+            u[1] = -vmax if uy < -vmax else (vmax if uy > vmax else uy)
+            u[2] = -vmax if uz < -vmax else (vmax if uz > vmax else uz)
         else:
-            self._applied[:] = 0.0
+            u[:] = 0.0
         self._enabled = enable
         if opt.amplifier_mode == "current":
-            i_ref = self._applied[0] / self.engine.R0
+            i_ref = u[0] / self.engine.R0
             lim = opt.current_limit
             self.engine.state[6] = min(max(i_ref, -lim), lim)
 
-    def _make_sample(self, dt: float) -> None:
-        sens = self.sensors
-        sens.advance_carrier(dt) if self.seq > 0 else None
-        s = self.engine.state
-        flags = self.engine.k.sense(
-            self._ana, s, sens.noise_row(), sens.sigma, sens.pwm_amp, sens.pwm_gain,
-            sens.pwm_shift, sens.pwm_phase, sens.pwm_theta, self.options.pwm_full_speed,
-            sens.faults, sens.stuck, sens.adc_lsb, sens.adc_gain, sens.adc_max_code, sens.enc_q,
-            dt, sens.counts, sens.meas, sens.enc)
-        mode = self.engine.mode
+    def _take_sample(self) -> None:
+        b = self.b
+        flags = self.engine.k.period(b.fb, b.ib, self.engine.forces.rows,
+                                     len(self.engine.forces.rows), self.sensors.noise_row())
+        self._finish_sample(flags)
+
+    def _finish_sample(self, flags: int) -> None:
+        mode = self.b.mode
         if mode[K.M_POLE]:
             flags |= FLAG_POLE_CONTACT
         if mode[K.M_ON_SUPPORT]:
             flags |= FLAG_ON_SUPPORT
         if self._late:
             flags |= FLAG_LATE_COMMAND
-        meas, enc, a = sens.meas, sens.enc, self._applied
-        self._sample = Sample(self.seq, self.t, dt, float(meas[0]), meas[1:5].copy(),
-                              enc[0:2].copy(), enc[2:4].copy(), float(a[0]), a[1:3].copy(),
-                              self._enabled, int(flags))
+        self._flags = flags
+        self._sample = None
 
     # --- outputs ------------------------------------------------------------------------------
     def sample(self) -> Sample:
         """The sample taken at the present tick ``t_k`` (the same object until the next step)."""
-        return self._sample
+        smp = self._sample
+        if smp is None:
+            b = self.b
+            meas, enc, u = b.meas, b.enc, b.u
+            smp = self._sample = Sample(
+                self.seq, self.t, self.period, float(meas[0]), meas[1:5].copy(), enc[0:2].copy(),
+                enc[2:4].copy(), float(u[0]), u[1:3].copy(), self._enabled, int(self._flags))
+        return smp
 
     def truth(self) -> Truth:
         """The true state at the present tick (a copy)."""
         eng = self.engine
-        force = eng.forces.at(self.t)
-        return Truth(self.seq, self.t, eng.state.copy(), force, np.array(self.hall_drift, dtype=float),
-                     eng.resistance, eng.pole_contact, eng.on_support, self.faults())
+        return Truth(self.seq, self.t, eng.state.copy(), eng.forces.at(self.t),
+                     self.b.drift.copy(), eng.resistance, eng.pole_contact, eng.on_support,
+                     self.faults())
+
+    @property
+    def hall_drift(self) -> np.ndarray:
+        """Thermal drift presently added to h1..h4 (V)."""
+        return self.b.drift.copy()
+
+    @property
+    def thermal_state(self) -> tuple[float, float]:
+        """(Hall, coil) thermal states, 0 cold, 1 settled at the levitation loss."""
+        sc = self.b.scalars
+        return float(sc[K.S_THETA_H]), float(sc[K.S_THETA_R])
 
     def faults(self) -> list[str]:
         """Active faults and fault events, human readable."""
@@ -337,3 +365,10 @@ class Rig:
     def state(self) -> np.ndarray:
         """The true 11-state (a view: do not modify)."""
         return self.engine.state
+
+
+_S_T0 = K.F_SCALARS[0] + K.S_T0
+_S_H = K.F_SCALARS[0] + K.S_H
+_S_DT = K.F_SCALARS[0] + K.S_DT
+_I_NSUB = K.I_ISCALARS[0] + K.I_NSUB
+_I_SAMPLE = K.I_ISCALARS[0] + K.I_SAMPLE

@@ -16,6 +16,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from . import kernel as K
 from .kernel import FAULT_CODES
 from .options import CHANNELS, SimOptions
 
@@ -89,49 +90,56 @@ def g5_discretise(h: float):
 class SensorChain:
     """A/D side of the rig: noise, PWM interference, A/D converter, encoders, faults.
 
-    Holds the per-channel constants and the sample-to-sample state (noise
-    stream, PWM carrier phase, encoder counts, stuck values). The analog values
-    arrive from the engine (after the optional G5); :meth:`measure` returns the
-    board's sample.
+    Writes its constants into the rig's packed buffers (:class:`maglev_sim.kernel.Buffers`)
+    and holds the random streams; the per-sample arithmetic is
+    :func:`maglev_sim.kernel.sense`.
 
     Parameters
     ----------
     options : SimOptions
-    rng : numpy.random.Generator for the white noise (a block is drawn at a time).
-    pwm_rng : numpy.random.Generator for the PWM phases and frequency jitter.
+    rng : numpy.random.Generator of the white noise and the PWM frequency jitter
+        (drawn a block at a time: deterministic per seed).
+    pwm_rng : numpy.random.Generator of the PWM phases.
+    buffers : kernel.Buffers
     """
 
     BLOCK = 4096
 
-    def __init__(self, options: SimOptions, rng: np.random.Generator, pwm_rng: np.random.Generator):
+    def __init__(self, options: SimOptions, rng: np.random.Generator, pwm_rng: np.random.Generator,
+                 buffers):
+        self.b = buffers
         self._rng = rng
-        self._pwm_rng = pwm_rng
-        self.pwm_theta = pwm_rng.uniform(0.0, 2.0 * math.pi, size=(5, 2))
-        self.pwm_phase = 0.0
-        self.counts = np.zeros(2, dtype=np.int64)
-        self.stuck = np.zeros(5)
-        self.meas = np.zeros(5)
-        self.enc = np.zeros(4)
-        self.faults = np.zeros(5, dtype=np.int64)
-        self._noise = np.empty((0, 5))
+        self.b.pwm_theta[:] = pwm_rng.uniform(0.0, 2.0 * math.pi, size=(5, 2))
+        self.b.scalars[K.S_PWM_PHASE] = 0.0
+        self.b.counts[:] = 0
+        self.b.stuck[:] = 0.0
+        self.b.meas[:] = 0.0
+        self.b.enc[:] = 0.0
+        self.b.faults[:] = 0
+        self._noise = np.empty((0, 6))
         self._noise_i = 0
         self.configure(options)
 
     def configure(self, options: SimOptions) -> None:
         """(Re)read the options (noise, PWM, A/D, encoder, faults); keeps the stream state."""
         self.options = options
-        self.sigma = np.sqrt([options.noise_variance_current] + [options.noise_variance_hall] * 4)
-        self.pwm_amp = np.array([options.pwm_amplitude_current] + [options.pwm_amplitude_hall] * 4)
+        b, sc = self.b, self.b.scalars
+        b.sigma[:] = np.sqrt([options.noise_variance_current] + [options.noise_variance_hall] * 4)
+        b.pwm_amp[:] = [options.pwm_amplitude_current] + [options.pwm_amplitude_hall] * 4
         if options.anti_alias_filter:
             g = complex(g5_response(options.pwm_frequency))
-            self.pwm_gain, self.pwm_shift = abs(g), math.atan2(g.imag, g.real)
+            sc[K.S_PWM_GAIN], sc[K.S_PWM_SHIFT] = abs(g), math.atan2(g.imag, g.real)
         else:
-            self.pwm_gain, self.pwm_shift = 1.0, 0.0
-        self.adc_gain = np.array([options.current_adc_gain] + [options.hall_adc_gain] * 4)
-        self.adc_max_code = float(2 ** (options.adc_bits - 1) - 1)
-        self.adc_lsb = options.adc_range / 2 ** (options.adc_bits - 1)
-        self.enc_q = options.encoder_quantum
-        for ch, name in enumerate(CHANNELS):
+            sc[K.S_PWM_GAIN], sc[K.S_PWM_SHIFT] = 1.0, 0.0
+        sc[K.S_PWM_FREQ] = options.pwm_frequency
+        sc[K.S_PWM_JITTER] = options.pwm_frequency_jitter
+        sc[K.S_V_FULL] = options.pwm_full_speed
+        b.adc_gain[:] = [options.current_adc_gain] + [options.hall_adc_gain] * 4
+        sc[K.S_ADC_MAX] = float(2 ** (options.adc_bits - 1) - 1)
+        sc[K.S_ADC_LSB] = options.adc_range / 2 ** (options.adc_bits - 1)
+        sc[K.S_ENC_Q] = options.encoder_quantum
+        b.iscalars[K.I_FILTER_ON] = 1 if options.anti_alias_filter else 0
+        for name in CHANNELS:
             self.set_fault(name, options.faults[name])
 
     # --- faults -----------------------------------------------------------------
@@ -142,28 +150,22 @@ class SensorChain:
         """
         ch = CHANNELS.index(channel)
         code = FAULT_CODES[mode]
-        if code == 1 and self.faults[ch] != 1:
-            self.stuck[ch] = self.meas[ch]
-        self.faults[ch] = code
+        if code == 1 and self.b.faults[ch] != 1:
+            self.b.stuck[ch] = self.b.meas[ch]
+        self.b.faults[ch] = code
 
     # --- per sample -----------------------------------------------------------------
     def reset_encoders(self, ys: float, zs: float) -> None:
         """Encoder counts at reset (absolute: the slider is homed at ys = zs = 0)."""
-        self.counts[0] = math.floor(ys / self.enc_q)
-        self.counts[1] = math.floor(zs / self.enc_q)
+        q = self.b.scalars[K.S_ENC_Q]
+        self.b.counts[0] = math.floor(ys / q)
+        self.b.counts[1] = math.floor(zs / q)
 
     def noise_row(self) -> np.ndarray:
-        """Next five standard normal deviates (drawn in blocks: deterministic per seed)."""
+        """Next six standard normal deviates (5 channels, PWM jitter)."""
         if self._noise_i >= len(self._noise):
-            self._noise = self._rng.standard_normal((self.BLOCK, 5))
+            self._noise = self._rng.standard_normal((self.BLOCK, 6))
             self._noise_i = 0
         row = self._noise[self._noise_i]
         self._noise_i += 1
         return row
-
-    def advance_carrier(self, dt: float) -> None:
-        """Advance the PWM carrier phase by one sample period ``dt`` (s), mod 2 pi."""
-        f = self.options.pwm_frequency
-        if self.options.pwm_frequency_jitter > 0.0:
-            f += self.options.pwm_frequency_jitter * self._pwm_rng.standard_normal()
-        self.pwm_phase = (self.pwm_phase + 2.0 * math.pi * f * dt) % (2.0 * math.pi)

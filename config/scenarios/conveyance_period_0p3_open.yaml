@@ -1,0 +1,15 @@
+# Conveyance move (SPEC section 8): triangular acceleration pulses of 2 Ty.
+name: conveyance_period_0p3_open
+description: >
+  Trajectory planned with Ty = 0.3 s on the 0.4 s plant, no vibration control: the ball swings during and after the move.
+source: "Fig. 5.12 (simulation), Fig. 5.19 (experiment)"
+duration: 5.0
+period: 1.0e-3
+seed: 0
+initial: levitating
+controller:
+  levitation_law: lqg
+  vibration_control: false
+  servo_law: none
+moves:
+  - {start: 1.0, distance_y: 0.250, distance_z: 0.0, max_speed: 0.225, period: 0.3}

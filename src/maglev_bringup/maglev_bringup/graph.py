@@ -1,0 +1,828 @@
+"""Start, watch and stop the node graph as separate processes (no launch files).
+
+Used by the entry scripts ``sim_rig`` and ``rig`` (:mod:`maglev_bringup.sim_rig`,
+:mod:`maglev_bringup.rig`), by ``./maglev demo`` and by the graph tests.
+
+Processes
+---------
+Every node runs as its own process, started from the installed executable
+``<prefix>/lib/<pkg>/<exe>`` (the prefixes of ``AMENT_PREFIX_PATH``, as
+``ros2 run`` finds them; ``install/<pkg>`` of the workspace first) with::
+
+    <exe> [args] --ros-args -r __node:=<name> --params-file config/<name>.yaml
+          -r __ns:=/<ns> [-r /clock:=/<ns>/clock] [-p use_sim_time:=true] [-p k:=v ...]
+
+Each child leads a process group of its own (``start_new_session``) and
+gets ``PR_SET_PDEATHSIG = SIGTERM``, so it also ends if the entry script is
+killed with SIGKILL. :meth:`Graph.stop` ends the children in reverse start
+order: SIGINT to each child's process group (a node's clean shutdown), wait,
+then SIGTERM, then SIGKILL to what is left of the group, and always reaps
+(``wait``) the child. It is idempotent and runs at exit too (``atexit``), so
+an error in the entry script never leaves a node behind.
+
+Fast DDS shared memory
+----------------------
+A Fast DDS participant killed without its shutdown leaves its
+shared-memory files in ``/dev/shm`` (``fastrtps_<16 hex>`` segments,
+``fastrtps_port<N>`` ports, each with an ``_el`` lock file, ports also with
+``sem.fastrtps_port<N>_mutex``). :func:`clean_stale_shm` removes such a file
+set only when it can prove nobody uses it: the lock file's ``flock`` is free
+(a live owner always holds it: this is the test of ``fastdds shm clean``),
+*and* no process visible in ``/proc`` has any file of the set open or mapped,
+*and* the files belong to this user and are older than ``min_age`` (closes
+the window between creating a segment and locking it). If some process'
+``/proc/<pid>/fd`` or ``maps`` cannot be read, nothing is removed (no proof).
+The lock is held while the files are removed.
+
+Lockstep and real time
+----------------------
+``lockstep``: the simulator advances one period only when the command
+answering the previous sample has arrived, publishes ``/clock`` and every
+other node runs with ``use_sim_time``: the run is deterministic and as fast as
+the graph can go. ``realtime``: the simulator (or the board) ticks on the wall
+clock and a late command is held over (``FLAG_LATE_COMMAND``). In a namespace
+``/clock`` is remapped to ``/<ns>/clock`` so that several lockstep rigs do
+not share one clock.
+
+The client
+----------
+:class:`RigClient` is the rclpy node of ``./maglev demo`` and of the graph
+tests: it calls the services (``controller/set_mode``, ``controller/move``,
+``sim/inject_disturbance``), waits on sim time, and records
+``ground_truth`` (and ``controller_status``, ``move_progress``) into growing
+numpy buffers.
+"""
+
+from __future__ import annotations
+
+import atexit
+import ctypes
+import errno
+import fcntl
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+
+__all__ = [
+    "GraphError",
+    "NodeSpec",
+    "Graph",
+    "RigClient",
+    "MODES",
+    "BOARDS",
+    "clean_stale_shm",
+    "find_executable",
+    "repo_root",
+    "rig_graph",
+    "sim_graph",
+    "validate_namespace",
+]
+
+#: Timing modes of the simulated graph.
+MODES = ("lockstep", "realtime")
+#: Sources of the raw samples: the ``sim`` node's topics or the board emulator + ``driver``.
+BOARDS = ("sim", "emulator")
+
+
+class GraphError(RuntimeError):
+    """A node could not be started, or died."""
+
+
+# ----------------------------------------------------------------------------
+# locations
+
+
+def repo_root(start: Path | None = None) -> Path:
+    """The workspace root: ``$MAGLEV_ROOT``, else the first directory holding
+    ``config/`` and ``install/`` above this file (also when installed), else the cwd."""
+    env = os.environ.get("MAGLEV_ROOT")
+    if env:
+        return Path(env).resolve()
+    for base in ([Path(start)] if start else []) + [Path(__file__).resolve(), Path.cwd()]:
+        for parent in [base, *base.parents]:
+            if (parent / "config").is_dir() and (parent / "install").is_dir():
+                return parent
+    return Path.cwd()
+
+
+def find_executable(package: str, executable: str, root: Path | None = None) -> Path:
+    """``install/<pkg>/lib/<pkg>/<exe>`` of the workspace, else of an ``AMENT_PREFIX_PATH`` prefix."""
+    root = repo_root() if root is None else Path(root)
+    prefixes = [root / "install" / package]
+    prefixes += [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in prefixes:
+        candidate = prefix / "lib" / package / executable
+        if candidate.is_file() and os.access(candidate, os.X_OK):
+            return candidate
+    raise GraphError(f"executable {package}/{executable} not found in install/{package}/lib/{package} "
+                     f"or AMENT_PREFIX_PATH (is the package built? ./maglev build)")
+
+
+_NS_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
+
+
+def validate_namespace(ns: str) -> str:
+    """``""`` (none) or a relative ROS namespace like ``rig1``; returns it without slashes at the ends."""
+    ns = (ns or "").strip().strip("/")
+    if ns and (not _NS_RE.match(ns) or "__" in ns):
+        raise ValueError(f"namespace = {ns!r}: expected letters, digits and '_' (tokens start with "
+                         "a letter, separated by '/')")
+    return ns
+
+
+# ----------------------------------------------------------------------------
+# process specs
+
+
+@dataclass
+class NodeSpec:
+    """One process of the graph.
+
+    ``ros``: a ROS node (gets ``--ros-args``: name, params file, namespace,
+    parameters); False for a plain process (the board emulator), which gets
+    ``args`` only.
+    """
+
+    name: str
+    package: str
+    executable: str
+    params_file: Path | None = None
+    parameters: dict[str, Any] = field(default_factory=dict)
+    args: list[str] = field(default_factory=list)
+    ros: bool = True
+    use_sim_time: bool = False
+
+    def command(self, root: Path, namespace: str = "") -> list[str]:
+        exe = find_executable(self.package, self.executable, root)
+        cmd = [str(exe), *map(str, self.args)]
+        if not self.ros:
+            return cmd
+        cmd += ["--ros-args", "-r", f"__node:={self.name}"]
+        if self.params_file is not None:
+            cmd += ["--params-file", str(self.params_file)]
+        if namespace:
+            cmd += ["-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]
+        params = dict(self.parameters)
+        if self.use_sim_time:
+            params.setdefault("use_sim_time", True)
+        for key, value in params.items():
+            cmd += ["-p", f"{key}:={_ros_value(value)}"]
+        return cmd
+
+
+def _ros_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(_ros_value(v) for v in value) + "]"
+    return str(value)
+
+
+def _params_file(root: Path, config_dir: Path | None, name: str) -> Path | None:
+    path = (Path(config_dir) if config_dir else root / "config") / f"{name}.yaml"
+    return path if path.is_file() else None
+
+
+def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
+              bag_dir: str | None = None, root: Path | None = None,
+              config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
+              board_port: int | None = None, driver_port: int | None = None) -> list[NodeSpec]:
+    """The processes of the simulated rig.
+
+    ``board="sim"``: ``sim`` publishes ``raw_sample`` and takes
+    ``actuator_command`` itself. ``board="emulator"``: the board emulator
+    (``maglev_sim/board_emulator``, UDP as docs/board_protocol.md) and the
+    ``driver`` node between it and the graph; ``sim`` is then not started (the
+    emulator has no ROS side: no ``ground_truth``, no ``sim/*`` services).
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode = {mode!r}: expected one of {list(MODES)}")
+    if board not in BOARDS:
+        raise ValueError(f"board = {board!r}: expected one of {list(BOARDS)}")
+    root = repo_root() if root is None else Path(root)
+    lockstep = mode == "lockstep"
+    specs: list[NodeSpec] = []
+    if board == "sim":
+        params = {"mode": mode}
+        params.update(sim_parameters or {})
+        specs.append(NodeSpec("sim", "maglev_sim", "sim", _params_file(root, config_dir, "sim"),
+                              parameters=params))
+    else:
+        args = ["--lockstep" if lockstep else "--realtime"]
+        board_cfg = (Path(config_dir) if config_dir else root / "config") / "board.yaml"
+        if board_cfg.is_file():
+            args += ["--config", str(board_cfg)]
+        if board_port is not None:
+            args += ["--port", str(board_port)]
+        if driver_port is not None:
+            args += ["--driver-port", str(driver_port)]
+        specs.append(NodeSpec("board_emulator", "maglev_sim", "board_emulator", args=args, ros=False))
+        dparams: dict[str, Any] = {}
+        if board_port is not None:
+            dparams["board_port"] = board_port
+        if driver_port is not None:
+            dparams["bind_port"] = driver_port
+        specs.append(NodeSpec("driver", "maglev_driver", "driver",
+                              _params_file(root, config_dir, "driver"), parameters=dparams))
+    specs.append(NodeSpec("estimator", "maglev_estimator", "estimator",
+                          _params_file(root, config_dir, "estimator"), use_sim_time=lockstep))
+    specs.append(NodeSpec("controller", "maglev_control", "controller",
+                          _params_file(root, config_dir, "controller"), use_sim_time=lockstep))
+    if record:
+        rparams: dict[str, Any] = {}
+        if bag_dir:
+            bag = Path(bag_dir).resolve()
+            rparams["output_dir"] = str(bag.parent)
+            rparams["bag_name"] = bag.name
+        specs.append(NodeSpec("recorder", "maglev_analysis", "recorder",
+                              _params_file(root, config_dir, "recorder"), parameters=rparams,
+                              use_sim_time=lockstep))
+    return specs
+
+
+def rig_graph(board_address: str | None = None, board_port: int | None = None,
+              record: bool = False, bag_dir: str | None = None, root: Path | None = None,
+              config_dir: Path | None = None) -> list[NodeSpec]:
+    """The processes of the real rig: ``driver`` (to the board of ``config/driver.yaml``,
+    or ``board_address``/``board_port``), ``estimator``, ``controller`` [, ``recorder``]."""
+    root = repo_root() if root is None else Path(root)
+    dparams: dict[str, Any] = {}
+    if board_address:
+        dparams["board_address"] = board_address
+    if board_port is not None:
+        dparams["board_port"] = int(board_port)
+    specs = [NodeSpec("driver", "maglev_driver", "driver", _params_file(root, config_dir, "driver"),
+                      parameters=dparams)]
+    specs += [s for s in sim_graph("realtime", "sim", record, bag_dir, root, config_dir)
+              if s.name != "sim"]
+    return specs
+
+
+# ----------------------------------------------------------------------------
+# the process group of one child
+
+_libc = None
+
+
+def _set_pdeathsig() -> None:  # runs in the child between fork and exec
+    global _libc
+    try:
+        if _libc is None:
+            _libc = ctypes.CDLL(None, use_errno=True)
+        _libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except Exception:  # noqa: BLE001 - best effort, never block the exec
+        pass
+
+
+def _group_members(pgid: int) -> list[int]:
+    """Live (not zombie) processes of process group ``pgid``."""
+    out = []
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return out
+    for name in entries:
+        if not name.isdigit():
+            continue
+        try:
+            with open(f"/proc/{name}/stat", "rb") as f:
+                stat = f.read().decode(errors="replace")
+        except OSError:
+            continue
+        fields = stat.rpartition(")")[2].split()
+        if len(fields) >= 3 and int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(name))
+    return out
+
+
+class Child:
+    """One started process (leader of its own process group), output to a log file."""
+
+    def __init__(self, spec: NodeSpec, argv: list[str], env: Mapping[str, str], log_path: Path | None,
+                 cwd: Path | None, pdeathsig: bool = True):
+        self.spec = spec
+        self.name = spec.name
+        self.argv = argv
+        self.log_path = log_path
+        self._log = open(log_path, "wb") if log_path is not None else None
+        self.popen = subprocess.Popen(
+            argv, env=dict(env), cwd=str(cwd) if cwd else None, stdin=subprocess.DEVNULL,
+            stdout=self._log if self._log else None, stderr=subprocess.STDOUT if self._log else None,
+            start_new_session=True, preexec_fn=_set_pdeathsig if pdeathsig else None)
+        self.pid = self.popen.pid
+        self.pgid = self.pid
+        self.started = time.monotonic()
+
+    @property
+    def returncode(self) -> int | None:
+        return self.popen.poll()
+
+    def members(self) -> list[int]:
+        return _group_members(self.pgid)
+
+    def signal_group(self, sig: int) -> None:
+        try:
+            os.killpg(self.pgid, sig)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+    def output(self, tail: int | None = None) -> str:
+        if self.log_path is None:
+            return ""
+        try:
+            text = self.log_path.read_text(errors="replace")
+        except OSError:
+            return ""
+        if tail is not None:
+            text = "\n".join(text.splitlines()[-tail:])
+        return text
+
+    def close_log(self) -> None:
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+
+
+class Graph:
+    """The processes of one rig (see the module docstring)."""
+
+    def __init__(self, specs: Sequence[NodeSpec], namespace: str = "", env: Mapping[str, str] | None = None,
+                 log_dir: Path | str | None = None, root: Path | None = None, cwd: Path | None = None,
+                 sigint_timeout: float = 5.0, sigterm_timeout: float = 3.0, sigkill_timeout: float = 3.0,
+                 pdeathsig: bool = True, clean_shm: bool = True):
+        self.specs = list(specs)
+        self.namespace = validate_namespace(namespace)
+        self.env = dict(os.environ if env is None else env)
+        self.root = repo_root() if root is None else Path(root)
+        self.cwd = Path(cwd) if cwd else None
+        self.log_dir = Path(log_dir) if log_dir is not None else None
+        self.timeouts = (sigint_timeout, sigterm_timeout, sigkill_timeout)
+        self.pdeathsig = pdeathsig
+        self.clean_shm = clean_shm
+        self.children: list[Child] = []
+        self.exit_codes: dict[str, int] = {}
+        self.shm_removed: list[str] = []
+        self._lock = threading.Lock()
+        self._stopped = False
+        self._atexit = False
+
+    # -- lifecycle ---------------------------------------------------------------
+    def commands(self) -> list[list[str]]:
+        """The argv of every process (without starting anything)."""
+        return [s.command(self.root, self.namespace) for s in self.specs]
+
+    def start(self) -> "Graph":
+        """Start every process in order; on a failure stop what started and raise GraphError."""
+        if not self._atexit:
+            atexit.register(self.stop)
+            self._atexit = True
+        if self.clean_shm:
+            self.shm_removed += clean_stale_shm()
+        if self.log_dir is not None:
+            self.log_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            for spec in self.specs:
+                argv = spec.command(self.root, self.namespace)
+                log = self.log_dir / f"{spec.name}.log" if self.log_dir is not None else None
+                with self._lock:
+                    self.children.append(Child(spec, argv, self.env, log, self.cwd, self.pdeathsig))
+        except BaseException:
+            self.stop()
+            raise
+        return self
+
+    def check(self) -> list[Child]:
+        """Children that have exited (not yet reported as stopped by :meth:`stop`)."""
+        return [c for c in self.children if c.returncode is not None]
+
+    def describe_exit(self, child: Child, tail: int = 20) -> str:
+        text = child.output(tail)
+        where = f" (log {child.log_path})" if child.log_path else ""
+        return (f"{child.name} exited with status {child.returncode}{where}"
+                + (":\n" + text if text else ""))
+
+    def stop(self) -> dict[str, int]:
+        """Stop every child (reverse order): SIGINT to its group, wait, SIGTERM, SIGKILL; reap.
+
+        Returns the exit status of every child by name. Idempotent.
+        """
+        with self._lock:
+            children = list(self.children)
+            if self._stopped and all(c.name in self.exit_codes for c in children):
+                return dict(self.exit_codes)
+            self._stopped = True
+        int_t, term_t, kill_t = self.timeouts
+        pending = [c for c in reversed(children) if c.name not in self.exit_codes]
+        for sig, timeout in ((signal.SIGINT, int_t), (signal.SIGTERM, term_t), (signal.SIGKILL, kill_t)):
+            alive = [c for c in pending if c.members() or c.returncode is None]
+            if not alive:
+                break
+            for c in alive:
+                c.signal_group(sig)
+            deadline = time.monotonic() + timeout
+            while time.monotonic() < deadline:
+                alive = [c for c in alive if c.returncode is None or c.members()]
+                if not alive:
+                    break
+                time.sleep(0.02)
+        for c in pending:
+            try:
+                code = c.popen.wait(timeout=kill_t)
+            except subprocess.TimeoutExpired:  # unkillable (D state): report, do not hang
+                code = -int(signal.SIGKILL)
+            self.exit_codes[c.name] = code
+            c.close_log()
+        if self.clean_shm:
+            self.shm_removed += clean_stale_shm()
+        return dict(self.exit_codes)
+
+    def __enter__(self) -> "Graph":
+        return self.start()
+
+    def __exit__(self, *exc: Any) -> None:
+        self.stop()
+
+    def pids(self) -> list[int]:
+        """Pids of every live process of every child's group."""
+        out = []
+        for c in self.children:
+            out += c.members()
+        return out
+
+    def child(self, name: str) -> Child:
+        for c in self.children:
+            if c.name == name:
+                return c
+        raise KeyError(name)
+
+
+# ----------------------------------------------------------------------------
+# Fast DDS shared memory
+
+_SHM_DIR = Path("/dev/shm")
+_SEGMENT_RE = re.compile(r"^fastrtps_[0-9a-f]{16}$")
+_PORT_RE = re.compile(r"^fastrtps_port\d{1,5}$")
+_FASTDDS_RE = re.compile(r"^(fastrtps|fastdds)_")
+
+
+def _open_shm_paths() -> set[str] | None:
+    """Every /dev/shm path open or mapped by a visible process, or None when some
+    process could not be inspected (then nothing can be proven unused)."""
+    used: set[str] = set()
+    me = os.getpid()
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        pid = int(name)
+        base = f"/proc/{name}"
+        try:
+            with open(f"{base}/maps", "r", errors="replace") as f:
+                for line in f:
+                    idx = line.find("/dev/shm/")
+                    if idx >= 0:
+                        used.add(line[idx:].strip().removesuffix(" (deleted)"))
+            for fd in os.listdir(f"{base}/fd"):
+                try:
+                    target = os.readlink(f"{base}/fd/{fd}")
+                except OSError:
+                    continue
+                if target.startswith("/dev/shm/"):
+                    used.add(target)
+        except FileNotFoundError:
+            continue  # exited meanwhile
+        except PermissionError:
+            if pid != me:
+                try:  # a zombie or kernel thread has nothing mapped
+                    with open(f"{base}/stat") as f:
+                        state = f.read().rpartition(")")[2].split()[0]
+                    if state == "Z":
+                        continue
+                except OSError:
+                    continue
+                return None
+        except OSError:
+            continue
+    return used
+
+
+def clean_stale_shm(shm_dir: Path = _SHM_DIR, min_age: float = 10.0) -> list[str]:
+    """Remove the Fast DDS shared-memory file sets nobody uses (see the module docstring).
+
+    Returns the removed paths. Never raises.
+    """
+    removed: list[str] = []
+    try:
+        names = set(os.listdir(shm_dir))
+    except OSError:
+        return removed
+    candidates = [n for n in names if _SEGMENT_RE.match(n) or _PORT_RE.match(n)]
+    if not candidates:
+        return removed
+    used = _open_shm_paths()
+    if used is None:
+        return removed
+    uid = os.geteuid()
+    now = time.time()
+    for name in sorted(candidates):
+        files = [name]
+        locks = [n for n in (name + "_el", name + "_sl") if n in names]
+        files += locks
+        if _PORT_RE.match(name) and f"sem.{name}_mutex" in names:
+            files.append(f"sem.{name}_mutex")
+        if not locks:
+            continue  # without a lock file there is no proof
+        paths = [shm_dir / f for f in files]
+        try:
+            stats = [p.lstat() for p in paths]
+        except OSError:
+            continue
+        if any(s.st_uid != uid or now - s.st_mtime < min_age for s in stats):
+            continue
+        if any(str(p) in used for p in paths):
+            continue
+        held: list[int] = []
+        try:
+            for lock in locks:
+                fd = os.open(shm_dir / lock, os.O_RDWR)
+                held.append(fd)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            for fd in held:
+                os.close(fd)
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.ENOENT, errno.EACCES):
+                pass
+            continue
+        try:
+            for p in paths:
+                try:
+                    p.unlink()
+                    removed.append(str(p))
+                except OSError:
+                    pass
+        finally:
+            for fd in held:
+                os.close(fd)
+    return removed
+
+
+# ----------------------------------------------------------------------------
+# the client node
+
+_CLIENT_COUNT = 0
+
+
+class _Buffer:
+    """Growing 2-D float buffer (amortised O(1) append, no per-sample allocation)."""
+
+    def __init__(self, width: int, capacity: int = 16384):
+        self.data = np.zeros((capacity, width))
+        self.n = 0
+
+    def row(self) -> np.ndarray:
+        if self.n == self.data.shape[0]:
+            grown = np.zeros((2 * self.data.shape[0], self.data.shape[1]))
+            grown[:self.n] = self.data
+            self.data = grown
+        r = self.data[self.n]
+        self.n += 1
+        return r
+
+    def array(self) -> np.ndarray:
+        return self.data[:self.n].copy()
+
+
+class RigClient:
+    """The rclpy node that drives a running rig (demo, graph tests).
+
+    ``RigClient(namespace="", use_sim_time=True)`` creates its own context
+    (``rclpy.init`` on a private context, so it coexists with other nodes in
+    the process), a node ``maglev_client``, subscriptions to ``ground_truth``,
+    ``controller_status`` and ``move_progress``, service clients, and a
+    spinning thread. :meth:`close` tears all of it down (idempotent; also the
+    context manager's exit).
+
+    Ground truth rows: ``[t, seq, state(11), force(3), pole_contact, on_support]``.
+    """
+
+    GT_WIDTH = 18
+
+    def __init__(self, namespace: str = "", use_sim_time: bool = True, name: str = "maglev_client"):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.parameter import Parameter
+
+        from maglev_msgs.msg import ControllerStatus, GroundTruth, MoveProgress
+        from maglev_msgs.srv import InjectDisturbance, Move, SetMode
+        from std_srvs.srv import Trigger
+
+        global _CLIENT_COUNT
+        _CLIENT_COUNT += 1
+        self._rclpy = rclpy
+        self.namespace = validate_namespace(namespace)
+        self.context = Context()
+        rclpy.init(context=self.context,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        ns = "/" + self.namespace if self.namespace else "/"
+        args = ["--ros-args", "-r", f"/clock:=/{self.namespace}/clock"] if self.namespace else None
+        self.node = rclpy.create_node(
+            f"{name}_{os.getpid()}_{_CLIENT_COUNT}", namespace=ns, context=self.context,
+            cli_args=args,
+            parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, bool(use_sim_time))])
+        self.use_sim_time = use_sim_time
+        from maglev_ros.qos import CONTROL, STATUS  # noqa: F401 - same profiles as the nodes
+
+        self._gt_lock = threading.Lock()
+        self._gt = _Buffer(self.GT_WIDTH)
+        self._status = _Buffer(4)  # t, seq, mode, move_active
+        self._progress: list[tuple[float, Any]] = []
+        self.last_status = None
+        self.last_progress = None
+        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, STATUS)
+        self.node.create_subscription(ControllerStatus, "controller_status", self._on_status, STATUS)
+        self.node.create_subscription(MoveProgress, "move_progress", self._on_progress, STATUS)
+        self.types = {"SetMode": SetMode, "Move": Move, "InjectDisturbance": InjectDisturbance,
+                      "Trigger": Trigger, "ControllerStatus": ControllerStatus}
+        self.clients = {
+            "set_mode": self.node.create_client(SetMode, "controller/set_mode"),
+            "move": self.node.create_client(Move, "controller/move"),
+            "cancel_move": self.node.create_client(Trigger, "controller/cancel_move"),
+            "inject_disturbance": self.node.create_client(InjectDisturbance, "sim/inject_disturbance"),
+            "reset": self.node.create_client(Trigger, "sim/reset"),
+        }
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="rig-client", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    # -- spinning ----------------------------------------------------------------
+    def _spin(self) -> None:
+        while not self._stop.is_set() and self.context.ok():
+            try:
+                self.executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutting down
+                if self._stop.is_set() or not self.context.ok():
+                    break
+                raise
+
+    def close(self) -> None:
+        if getattr(self, "_closed", True):
+            return
+        self._closed = True
+        self._stop.set()
+        self._thread.join(timeout=5.0)
+        try:
+            self.executor.remove_node(self.node)
+            self.executor.shutdown(timeout_sec=1.0)
+        except Exception:  # noqa: BLE001
+            pass
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+
+    def __enter__(self) -> "RigClient":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    # -- callbacks ---------------------------------------------------------------
+    @staticmethod
+    def _stamp(header) -> float:
+        return header.stamp.sec + 1e-9 * header.stamp.nanosec
+
+    def _on_truth(self, msg) -> None:
+        with self._gt_lock:
+            r = self._gt.row()
+            r[0] = self._stamp(msg.header)
+            r[1] = msg.seq
+            r[2:13] = msg.state
+            r[13:16] = msg.disturbance_force
+            r[16] = msg.pole_contact
+            r[17] = msg.on_support
+
+    def _on_status(self, msg) -> None:
+        self.last_status = msg
+        with self._gt_lock:
+            r = self._status.row()
+            r[0] = self._stamp(msg.header)
+            r[1] = msg.seq
+            r[2] = msg.mode
+            r[3] = msg.move_active
+
+    def _on_progress(self, msg) -> None:
+        self.last_progress = msg
+        self._progress.append((self._stamp(msg.header), msg))
+
+    # -- data --------------------------------------------------------------------
+    def truth(self) -> np.ndarray:
+        """Ground truth received so far, rows ``[t, seq, state(11), force(3), pole, support]``."""
+        with self._gt_lock:
+            return self._gt.array()
+
+    def status_history(self) -> np.ndarray:
+        """Rows ``[t, seq, mode, move_active]`` of ``controller_status``."""
+        with self._gt_lock:
+            return self._status.array()
+
+    def progress_history(self) -> list:
+        return list(self._progress)
+
+    def truth_count(self) -> int:
+        return self._gt.n
+
+    def sim_time(self) -> float:
+        """Time of the latest ground truth sample (s), nan before the first."""
+        with self._gt_lock:
+            return float(self._gt.data[self._gt.n - 1, 0]) if self._gt.n else math.nan
+
+    # -- waiting -----------------------------------------------------------------
+    def wait_for(self, predicate, timeout: float, poll: float = 0.01) -> bool:
+        """Wait (wall clock) until ``predicate()`` is true."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(poll)
+        return bool(predicate())
+
+    def wait_for_services(self, names: Iterable[str], timeout: float) -> list[str]:
+        """Wait for the named services; returns those still missing."""
+        deadline = time.monotonic() + timeout
+        missing = list(names)
+        while missing and time.monotonic() < deadline:
+            missing = [n for n in missing if not self.clients[n].service_is_ready()]
+            if missing:
+                time.sleep(0.05)
+        return missing
+
+    def wait_for_truth(self, timeout: float) -> bool:
+        return self.wait_for(lambda: self._gt.n > 0, timeout)
+
+    def wait_until(self, t_sim: float, timeout: float) -> bool:
+        """Wait until the ground truth reaches sim time ``t_sim`` (wall-clock ``timeout``)."""
+        return self.wait_for(lambda: self.sim_time() >= t_sim - 1e-9, timeout)
+
+    def call(self, name: str, request, timeout: float = 10.0):
+        """Call a service and wait for its response (None on time-out)."""
+        client = self.clients[name]
+        if not client.wait_for_service(timeout_sec=timeout):
+            return None
+        future = client.call_async(request)
+        done = threading.Event()
+        future.add_done_callback(lambda _f: done.set())
+        if not done.wait(timeout):
+            client.remove_pending_request(future)
+            return None
+        return future.result()
+
+    # -- requests ----------------------------------------------------------------
+    def set_mode(self, request: str, law: str = "", timeout: float = 10.0):
+        """``request`` one of levitate, land, estop, reset."""
+        SetMode = self.types["SetMode"]
+        codes = {"levitate": SetMode.Request.REQUEST_LEVITATE, "land": SetMode.Request.REQUEST_LAND,
+                 "estop": SetMode.Request.REQUEST_ESTOP, "reset": SetMode.Request.REQUEST_RESET}
+        req = SetMode.Request(request=codes[request], levitation_law=law)
+        return self.call("set_mode", req, timeout)
+
+    def move(self, distance_y: float, distance_z: float, max_speed: float, period: float = 0.0,
+             timeout: float = 10.0):
+        Move = self.types["Move"]
+        req = Move.Request(distance_y=float(distance_y), distance_z=float(distance_z),
+                           max_speed=float(max_speed), period=float(period))
+        return self.call("move", req, timeout)
+
+    def inject(self, force: Sequence[float], start_time: float, duration: float,
+               kind: str = "impulse", timeout: float = 10.0):
+        InjectDisturbance = self.types["InjectDisturbance"]
+        codes = {"impulse": InjectDisturbance.Request.KIND_IMPULSE,
+                 "step": InjectDisturbance.Request.KIND_STEP,
+                 "clear": InjectDisturbance.Request.KIND_CLEAR}
+        req = InjectDisturbance.Request(kind=codes[kind], force=[float(f) for f in force],
+                                        start_time=float(start_time), duration=float(duration))
+        return self.call("inject_disturbance", req, timeout)
+
+    def mode(self) -> int | None:
+        return None if self.last_status is None else int(self.last_status.mode)
+
+    def wait_for_mode(self, modes: int | Sequence[int], timeout: float) -> bool:
+        wanted = {modes} if isinstance(modes, int) else set(modes)
+        return self.wait_for(lambda: self.mode() in wanted, timeout)
+
+
+def _print(*args: Any) -> None:
+    print(*args, flush=True)
+    sys.stdout.flush()

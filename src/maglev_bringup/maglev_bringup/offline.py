@@ -1,0 +1,741 @@
+"""Offline closed loop: the graph's wiring without ROS, driven by a scenario (pure, no rclpy).
+
+It wires exactly what the nodes wire (docs/architecture.md)::
+
+    sample_k = rig.sample()                          # sim: raw_sample k
+    est_k    = observer.update(dt, sample_k)         # estimator: state_estimate k
+    cmd_k    = controller.update(dt, est_k, sample_k.current)   # controller: actuator_command k
+               (+ the conveyor's slider commands while a move runs, + the mode machine)
+    rig.step(cmd_k, dt)                              # sim: integrate [t_k, t_k+1) with cmd_{k-1},
+                                                     #      latch cmd_k for [t_k+1, t_k+2)
+
+so the one-sample delay of the timing convention is the rig's own latch: the
+command answering sample k acts over ``[t_{k+1}, t_{k+2})``, as in lockstep.
+Scenario events (``maglev_sim.scenarios``, ``config/scenarios/*.yaml``) are
+applied at the sample tick they name: forces are scheduled on the rig, mode
+requests go to the controller as the ``controller/set_mode`` service would
+pass them, moves to the conveyor as ``controller/move``.
+
+:func:`run` returns an :class:`OfflineResult` with the time histories
+(numpy arrays, one row per recorded sample: ``t``, ``truth`` (11),
+``estimate`` (9), ``command`` ``[e, uy, uz]``, ``enable``, ``mode``, ...) and
+:func:`compute_metrics`, computed with :mod:`maglev_analysis.metrics`:
+
+``max_abs_x_m``
+    largest ``|x|`` (true) while levitating (from the first LEVITATE sample
+    to the landing request);
+``touched_pole_face``
+    the ball touched the pole face at some sample (or the engine counted a contact);
+``settling_time_s``
+    vertical settling after lift-off (from the levitate request until
+    ``|x| <= settling_tolerance_m`` holds up to the next disturbance), or
+    after the first impulse when the run starts levitating;
+``ring_down_time_s``
+    ``{y, z}``: the largest, over the impulses, time from the impulse until the
+    swing ``|y - baseline|`` stays below 10 % of its peak (``null``: still
+    ringing at the end of the window up to the next event); per impulse in
+    ``ring_down``;
+``residual_swing_m``
+    ``{y, z}``: largest ``|y - mean|`` in 0.5..2.5 s after the planned end of the
+    last move, or, without a move, 2..3 s after the last impulse;
+``rms_estimation_error_m``
+    ``{x, y, z}``: rms of estimate minus truth while levitating;
+``final_position_error_m``
+    after a move: ``|slider travel - requested distance|`` (both axes, mean over
+    the last 0.5 s before landing / the end); without one: ``|x|`` likewise.
+
+Speed: one step is the rig's compiled integration plus two small mat-vec
+updates; the histories are preallocated (``record_every`` decimates them for
+long runs) and nothing is allocated per step here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import namedtuple
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from maglev_analysis import metrics as M
+
+__all__ = [
+    "Event",
+    "OfflineResult",
+    "OfflineScenario",
+    "compute_metrics",
+    "list_scenarios",
+    "load_scenario",
+    "run",
+    "run_scenario",
+    "to_jsonable",
+]
+
+try:  # the contract's Command
+    from maglev_model.signals import Command
+except ImportError:  # pragma: no cover - same fields until maglev_model has it
+    Command = namedtuple("Command", "coil_voltage slider_velocity enable")
+
+#: maglev_msgs/ControllerStatus MODE_* (the controller's mode numbers)
+MODE_IDLE, MODE_LIFTOFF, MODE_LEVITATE, MODE_LANDING, MODE_ESTOP, MODE_FAULT = range(6)
+MODE_NAMES = ("idle", "liftoff", "levitate", "landing", "estop", "fault")
+#: maglev_msgs/RawSample flags
+FLAG_POLE_CONTACT = 2
+FLAG_ON_SUPPORT = 4
+
+# 11-state indices
+_X, _XD, _Y, _YD, _Z, _ZD, _I, _YS, _YSD, _ZS, _ZSD = range(11)
+
+
+# ----------------------------------------------------------------------------
+# scenarios
+
+
+@dataclass(frozen=True)
+class Event:
+    """One scenario event at sim time ``t``.
+
+    ``action``: ``levitate``, ``land``, ``estop``, ``reset`` (mode requests),
+    ``force`` (``kind`` impulse/step/clear, ``force`` [3] N, ``duration`` s),
+    ``move`` (``distance_y``, ``distance_z`` m, ``max_speed`` m/s, ``period`` s),
+    ``cancel_move``, ``sensor_fault`` (``channel``, ``mode``).
+    """
+
+    t: float
+    action: str
+    args: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class OfflineScenario:
+    """What the offline loop needs of a scenario (built from ``maglev_sim.scenarios``)."""
+
+    name: str
+    duration: float
+    dt: float = 1.0e-3
+    seed: int = 0
+    initial: str = "support"  #: "support" (ball on the support, coil off) or "levitating"
+    sim: Mapping[str, Any] = field(default_factory=dict)  #: SimOptions overrides
+    estimator: Mapping[str, Any] = field(default_factory=dict)  #: estimator parameter overrides (flat)
+    controller: Mapping[str, Any] = field(default_factory=dict)  #: controller parameter overrides (flat)
+    events: list = field(default_factory=list)  #: [Event], sorted by t
+    description: str = ""
+    source: Any = None  #: the scenario object it was built from
+
+
+def _scenarios_module():
+    from maglev_sim import scenarios  # noqa: PLC0415 - optional until it exists
+    return scenarios
+
+
+def list_scenarios() -> list[str]:
+    """Names of the scenarios (``config/scenarios/*.yaml``)."""
+    mod = _scenarios_module()
+    names = mod.list_scenarios()
+    return sorted(names)
+
+
+def load_scenario(name: str) -> OfflineScenario:
+    """The named scenario as an :class:`OfflineScenario` (``KeyError`` when unknown)."""
+    mod = _scenarios_module()
+    if name not in list_scenarios():
+        raise KeyError(name)
+    return offline_scenario(mod.load_scenario(name))
+
+
+def _get(obj: Any, name: str, default: Any = None) -> Any:
+    if isinstance(obj, Mapping):
+        return obj.get(name, default)
+    return getattr(obj, name, default)
+
+
+def _flat(d: Any, prefix: str = "") -> dict:
+    out: dict = {}
+    if d is None:
+        return out
+    items = d.items() if isinstance(d, Mapping) else vars(d).items()
+    for k, v in items:
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, Mapping):
+            out.update(_flat(v, key))
+        else:
+            out[key] = v
+    return out
+
+
+def offline_scenario(sc: Any) -> OfflineScenario:
+    """Convert a ``maglev_sim.scenarios`` scenario (object or mapping) into an OfflineScenario."""
+    if isinstance(sc, OfflineScenario):
+        return sc
+    events = []
+    for ev in _get(sc, "events", []) or []:
+        events.append(_event(ev))
+    events.sort(key=lambda e: e.t)
+    sim = _get(sc, "sim", None)
+    if sim is None:
+        sim = _get(sc, "options", None)
+    if sim is not None and not isinstance(sim, Mapping):
+        from maglev_sim.options import options_to_dict
+        sim = options_to_dict(sim)
+    return OfflineScenario(
+        name=str(_get(sc, "name", "scenario")),
+        duration=float(_get(sc, "duration")),
+        dt=float(_get(sc, "dt", None) or _get(sc, "period", None) or 1.0e-3),
+        seed=int(_get(sc, "seed", 0) or 0),
+        initial=str(_get(sc, "initial", "support") or "support"),
+        sim=dict(sim or {}),
+        estimator=_flat(_get(sc, "estimator", None)),
+        controller=_flat(_get(sc, "controller", None)),
+        events=events,
+        description=str(_get(sc, "description", "") or ""),
+        source=sc,
+    )
+
+
+_ACTION_ALIASES = {"impulse": "force", "step": "force", "clear": "force", "disturbance": "force",
+                   "lift_off": "levitate", "liftoff": "levitate", "landing": "land",
+                   "cancel": "cancel_move"}
+
+
+def _event(ev: Any) -> Event:
+    if isinstance(ev, Event):
+        return ev
+    d = dict(ev) if isinstance(ev, Mapping) else dict(vars(ev))
+    t = float(d.pop("t", d.pop("time", d.pop("start", 0.0))))
+    action = str(d.pop("action", d.pop("type", d.pop("kind_of", ""))))
+    original = action
+    action = _ACTION_ALIASES.get(action, action)
+    if action == "force":
+        d.setdefault("kind", original if original in ("impulse", "step", "clear") else "impulse")
+        d.setdefault("duration", 0.01 if d["kind"] == "impulse" else 0.0)
+        d.setdefault("force", [0.0, 0.0, 0.0])
+    if action == "move":
+        d.setdefault("distance_z", 0.0)
+        d.setdefault("period", 0.0)
+    return Event(t, action, d)
+
+
+# ----------------------------------------------------------------------------
+# result
+
+
+@dataclass
+class OfflineResult:
+    """Time histories of one offline run (row i = recorded sample i) and its metrics."""
+
+    scenario: str
+    dt: float
+    t: np.ndarray  #: (N,) s
+    truth: np.ndarray  #: (N, 11) true state at t
+    estimate: np.ndarray  #: (N, 9) x_k|k (deviations)
+    command: np.ndarray  #: (N, 3) [e (V, absolute), uy, uz (m/s)] answering sample k
+    enable: np.ndarray  #: (N,) bool
+    mode: np.ndarray  #: (N,) int, ControllerStatus MODE_* after the update at t
+    current: np.ndarray  #: (N,) measured coil current (A)
+    flags: np.ndarray  #: (N,) RawSample flags
+    force: np.ndarray  #: (N, 3) external force scheduled at t (N)
+    events: list  #: [Event] applied
+    moves: list  #: one dict per move request: t, accepted, reason, distance, planned_end, start_slider
+    requests: list  #: [(t, request, accepted, reason)] mode requests
+    steps: int
+    wall_time: float  #: s
+    pole_contacts: int = 0
+    metrics: dict = field(default_factory=dict)
+
+    @property
+    def steps_per_second(self) -> float:
+        return self.steps / self.wall_time if self.wall_time > 0 else math.nan
+
+    def as_dict(self, histories: bool = False) -> dict:
+        out = {"scenario": self.scenario, "dt": self.dt, "steps": self.steps,
+               "wall_time_s": self.wall_time, "steps_per_second": self.steps_per_second,
+               "metrics": self.metrics, "moves": self.moves,
+               "requests": [list(r) for r in self.requests],
+               "events": [{"t": e.t, "action": e.action, **dict(e.args)} for e in self.events]}
+        if histories:
+            out["histories"] = {k: getattr(self, k) for k in
+                                ("t", "truth", "estimate", "command", "enable", "mode", "current",
+                                 "flags", "force")}
+        return to_jsonable(out)
+
+
+def to_jsonable(value: Any) -> Any:
+    """numpy -> lists, nan/inf -> None (strict JSON)."""
+    if isinstance(value, Mapping):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    return value
+
+
+# ----------------------------------------------------------------------------
+# the pieces (built the way the nodes build them, from config/<node>.yaml)
+
+
+def _node_parameters(node: str, overrides: Mapping[str, Any]) -> dict:
+    from maglev_model.params import config_path, load_ros_parameters
+
+    try:
+        flat = load_ros_parameters(config_path(f"{node}.yaml"), f"{node}_file")
+    except Exception:  # noqa: BLE001 - a missing file means the defaults
+        flat = {}
+    flat.update(dict(overrides or {}))
+    return flat
+
+
+def make_observer(params, dt: float, overrides: Mapping[str, Any] | None = None):
+    from maglev_estimator.observer import Observer, ObserverConfig
+
+    flat = _node_parameters("estimator", overrides or {})
+    return Observer(params, ObserverConfig.from_mapping(flat), dt)
+
+
+def make_controller(params, dt: float, overrides: Mapping[str, Any] | None = None):
+    from maglev_control import levitation as L
+
+    flat = _node_parameters("controller", overrides or {})
+    cfg_cls = getattr(L, "LevitationConfig", None) or getattr(L, "ControllerConfig", None)
+    config = None
+    if cfg_cls is not None:
+        for builder in ("from_mapping", "from_parameters", "from_dict"):
+            fn = getattr(cfg_cls, builder, None)
+            if fn is not None:
+                config = fn(flat)
+                break
+    return L.LevitationController(params, config, dt)
+
+
+def make_conveyor(params, dt: float, overrides: Mapping[str, Any] | None = None):
+    from maglev_control.conveyor import Conveyor, ConveyorConfig
+
+    flat = _node_parameters("controller", overrides or {})
+    section = {k[len("conveyor."):]: v for k, v in flat.items() if k.startswith("conveyor.")}
+    if "servo_q" in section:
+        section["servo_q"] = tuple(section["servo_q"])
+    return Conveyor(params, ConveyorConfig.from_dict(section), dt)
+
+
+class _ControllerPort:
+    """The controller core as the ``controller`` node drives it: mode requests, moves, update.
+
+    Talks to :class:`maglev_control.levitation.LevitationController` through
+    the methods it has (mode machine, integrated conveyor); where the core
+    does not own the conveyor, the harness runs :class:`Conveyor` next to it
+    exactly as the node does (its slider commands replace the LQR's while a
+    move is active).
+    """
+
+    def __init__(self, ctl, conveyor=None):
+        self.ctl = ctl
+        self.conveyor = conveyor
+        self._own_conveyor = conveyor is not None
+        self._sv = np.zeros(2)
+
+    def request(self, name: str, law: str = "") -> tuple[bool, str]:
+        ctl = self.ctl
+        for method in ("request", "set_mode", "request_mode"):
+            fn = getattr(ctl, method, None)
+            if fn is not None:
+                res = fn(name, law) if law else fn(name)
+                return _result(res)
+        fn = getattr(ctl, name, None)
+        if fn is not None:
+            return _result(fn())
+        raise AttributeError(f"LevitationController has no mode request API for {name!r}")
+
+    @property
+    def mode(self) -> int:
+        m = getattr(self.ctl, "mode", MODE_LEVITATE)
+        return int(m() if callable(m) else m)
+
+    def start_levitating(self) -> None:
+        for method in ("start_levitating", "force_levitate"):
+            fn = getattr(self.ctl, method, None)
+            if fn is not None:
+                fn()
+                return
+        self.request("levitate")
+
+    def move(self, dy: float, dz: float, vmax: float, period: float, slider_position) -> tuple[bool, str, dict]:
+        if not self._own_conveyor:
+            fn = getattr(self.ctl, "move", None) or getattr(self.ctl, "request_move", None)
+            res = fn(dy, dz, vmax, period, slider_position) if fn else None
+            ok, reason = _result(res)
+            return ok, reason, _fields(res)
+        if self.mode != MODE_LEVITATE:
+            return False, f"mode = {MODE_NAMES[self.mode]}: expected levitate for a move", {}
+        res = self.conveyor.request(dy, dz, vmax, period, slider_position)
+        return bool(res.accepted), str(res.reason), _fields(res)
+
+    def cancel_move(self) -> tuple[bool, str]:
+        if self._own_conveyor:
+            return _result(self.conveyor.cancel())
+        return _result(self.ctl.cancel_move())
+
+    def update(self, dt: float, est, sample):
+        cmd = self.ctl.update(dt, est, sample.current)
+        conv = self.conveyor
+        if self._own_conveyor and conv.active:
+            if self.mode != MODE_LEVITATE or not cmd.enable:
+                conv.abort(f"mode = {MODE_NAMES[self.mode]}: levitation ended")
+                return cmd
+            u = conv.update(dt, est.state, sample.slider_position, sample.slider_command)
+            if u is not None:
+                return Command(cmd.coil_voltage, (float(u[0]), float(u[1])), cmd.enable)
+        return cmd
+
+    @property
+    def progress(self):
+        if self._own_conveyor:
+            return self.conveyor.progress
+        return getattr(self.ctl, "move_progress", None)
+
+
+def _result(res: Any) -> tuple[bool, str]:
+    if res is None:
+        return True, ""
+    if isinstance(res, bool):
+        return res, ""
+    if isinstance(res, tuple) and len(res) >= 1 and isinstance(res[0], (bool, np.bool_)):
+        return bool(res[0]), str(res[1]) if len(res) > 1 else ""
+    for ok_name in ("success", "accepted", "ok"):
+        if hasattr(res, ok_name):
+            return bool(getattr(res, ok_name)), str(getattr(res, "reason", "") or getattr(res, "message", ""))
+    return True, ""
+
+
+def _fields(res: Any) -> dict:
+    if res is None:
+        return {}
+    out = {}
+    for name in ("move_id", "duration", "max_speed", "cruise_time", "accel_time"):
+        if hasattr(res, name):
+            out[name] = getattr(res, name)
+    return out
+
+
+def _controller_owns_conveyor(ctl) -> bool:
+    return any(hasattr(ctl, m) for m in ("move", "request_move"))
+
+
+def equilibrium_state(params) -> np.ndarray:
+    s = np.zeros(11)
+    s[_I] = params.plant.I_eq
+    return s
+
+
+# ----------------------------------------------------------------------------
+# the loop
+
+
+def run(scenario: OfflineScenario | str, *, params=None, duration: float | None = None,
+        record_every: int = 1, sim: Mapping[str, Any] | None = None,
+        estimator: Mapping[str, Any] | None = None, controller: Mapping[str, Any] | None = None,
+        seed: int | None = None, progress: Callable[[float], None] | None = None,
+        metrics: bool = True, metric_options: Mapping[str, Any] | None = None) -> OfflineResult:
+    """Run ``scenario`` (a name or an :class:`OfflineScenario`) in the offline closed loop.
+
+    ``duration`` overrides the scenario's; ``sim``/``estimator``/``controller``
+    are overrides on top of the scenario's (SimOptions names; flat parameter
+    names of config/estimator.yaml, config/controller.yaml); ``record_every``
+    keeps every n-th sample in the histories (the metrics then see the
+    decimated signals); ``progress(t)`` is called about once a simulated second.
+    """
+    from maglev_model.params import load_params
+    from maglev_sim.options import options_from_dict
+    from maglev_sim.rig import Rig
+
+    sc = load_scenario(scenario) if isinstance(scenario, str) else offline_scenario(scenario)
+    params = load_params() if params is None else params
+    dt = float(sc.dt)
+    T = float(sc.duration if duration is None else duration)
+    if not (T > 0 and math.isfinite(T)):
+        raise ValueError(f"duration = {T!r}: expected a finite value > 0 (s)")
+    record_every = max(1, int(record_every))
+    options = options_from_dict({**dict(sc.sim), **dict(sim or {})}, prefix="sim")
+    rig = Rig(params, options, int(sc.seed if seed is None else seed))
+    obs = make_observer(params, dt, {**sc.estimator, **dict(estimator or {})})
+    ctl = make_controller(params, dt, {**sc.controller, **dict(controller or {})})
+    conveyor = None if _controller_owns_conveyor(ctl) else make_conveyor(
+        params, dt, {**sc.controller, **dict(controller or {})})
+    port = _ControllerPort(ctl, conveyor)
+
+    if sc.initial == "levitating":
+        rig.reset(state=equilibrium_state(params),
+                  command=Command(params.plant.E1, (0.0, 0.0), True))
+        obs.reset()
+        port.start_levitating()
+    else:
+        rig.reset()
+
+    n_steps = int(round(T / dt))
+    n_rec = n_steps // record_every + 1
+    t_h = np.zeros(n_rec)
+    truth_h = np.zeros((n_rec, 11))
+    est_h = np.zeros((n_rec, 9))
+    cmd_h = np.zeros((n_rec, 3))
+    en_h = np.zeros(n_rec, dtype=bool)
+    mode_h = np.zeros(n_rec, dtype=np.int8)
+    cur_h = np.zeros(n_rec)
+    flags_h = np.zeros(n_rec, dtype=np.uint32)
+
+    events = list(sc.events)
+    ev_k = [int(round(e.t / dt)) for e in events]
+    # forces are scheduled up front (absolute start times), as sim/inject_disturbance would
+    for e in events:
+        if e.action == "force":
+            a = e.args
+            rig.schedule_force(a.get("kind", "impulse"), a.get("force", (0, 0, 0)), e.t,
+                               float(a.get("duration", 0.0)))
+    moves: list[dict] = []
+    requests: list = []
+    ei = 0
+    n_ev = len(events)
+    state = rig.state  # view
+    step = rig.step
+    update_obs = obs.update
+    update_ctl = port.update
+    sample_of = rig.sample
+    next_progress = 1.0
+    j = 0
+    t0 = time.perf_counter()
+    s = sample_of()
+    for k in range(n_steps + 1):
+        # scenario events at this tick (before the sample is answered, like a service call)
+        while ei < n_ev and ev_k[ei] <= k:
+            _apply_event(events[ei], port, rig, s, moves, requests)
+            ei += 1
+        est = update_obs(dt, s)
+        cmd = update_ctl(dt, est, s)
+        if k % record_every == 0:
+            t_h[j] = s.t
+            truth_h[j] = state
+            est_h[j] = est.state
+            sv = cmd.slider_velocity
+            c = cmd_h[j]
+            c[0] = cmd.coil_voltage
+            c[1] = sv[0]
+            c[2] = sv[1]
+            en_h[j] = cmd.enable
+            mode_h[j] = port.mode
+            cur_h[j] = s.current
+            flags_h[j] = s.flags
+            j += 1
+        if k == n_steps:
+            break
+        step(cmd, dt)
+        s = sample_of()
+        if progress is not None and s.t >= next_progress:
+            progress(s.t)
+            next_progress += 1.0
+    wall = time.perf_counter() - t0
+    force_h = _force_history(t_h[:j], events)
+    for mv in moves:
+        if mv.get("accepted"):
+            mv["end_progress"] = _progress_dict(port.progress)
+    res = OfflineResult(
+        scenario=sc.name, dt=dt * record_every, t=t_h[:j], truth=truth_h[:j], estimate=est_h[:j],
+        command=cmd_h[:j], enable=en_h[:j], mode=mode_h[:j], current=cur_h[:j], flags=flags_h[:j],
+        force=force_h, events=events, moves=moves, requests=requests, steps=n_steps, wall_time=wall,
+        pole_contacts=int(rig.events().pole_contacts))
+    if metrics:
+        res.metrics = compute_metrics(res, **dict(metric_options or {}))
+    return res
+
+
+def _progress_dict(p: Any) -> dict:
+    if p is None:
+        return {}
+    out = {}
+    for name in ("move_id", "state", "fraction", "position_error", "residual_swing", "message", "phase"):
+        if hasattr(p, name):
+            v = getattr(p, name)
+            out[name] = int(v) if name == "state" else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def _apply_event(e: Event, port: _ControllerPort, rig, s, moves: list, requests: list) -> None:
+    a = e.args
+    if e.action in ("levitate", "land", "estop", "reset"):
+        ok, reason = port.request(e.action, str(a.get("levitation_law", "") or ""))
+        requests.append((float(s.t), e.action, ok, reason))
+    elif e.action == "move":
+        pos = np.array(s.slider_position, dtype=float)
+        dy, dz = float(a.get("distance_y", 0.0)), float(a.get("distance_z", 0.0))
+        ok, reason, info = port.move(dy, dz, float(a.get("max_speed")), float(a.get("period", 0.0)),
+                                     pos)
+        mv = {"t": float(s.t), "accepted": ok, "reason": reason, "distance": [dy, dz],
+              "max_speed": float(a.get("max_speed")), "start_slider": pos.tolist(), **info}
+        if ok and "duration" in info:
+            mv["planned_end"] = float(s.t) + float(info["duration"])
+        moves.append(mv)
+    elif e.action == "cancel_move":
+        ok, reason = port.cancel_move()
+        requests.append((float(s.t), "cancel_move", ok, reason))
+    elif e.action == "sensor_fault":
+        rig.set_sensor_fault(str(a["channel"]), str(a.get("mode", "none")))
+    elif e.action == "force":
+        pass  # scheduled up front
+    else:
+        raise ValueError(f"event action = {e.action!r}: expected levitate, land, estop, reset, force, "
+                         "move, cancel_move or sensor_fault")
+
+
+def _force_history(t: np.ndarray, events: Sequence[Event]) -> np.ndarray:
+    f = np.zeros((t.size, 3))
+    eps = 1e-9
+    for e in events:
+        if e.action != "force":
+            continue
+        kind = e.args.get("kind", "impulse")
+        if kind == "clear":
+            f[t >= e.t - eps] = 0.0
+            continue
+        dur = float(e.args.get("duration", 0.0))
+        end = math.inf if (kind == "step" and dur == 0.0) else e.t + dur
+        sel = (t >= e.t - eps) & (t < end - eps)
+        f[sel] += np.asarray(e.args.get("force", (0, 0, 0)), dtype=float)
+    return f
+
+
+# ----------------------------------------------------------------------------
+# metrics
+
+
+def _axis(d: Any, names: str) -> dict:
+    return {n: (float(v) if v is not None else math.nan) for n, v in zip(names, d)}
+
+
+def compute_metrics(res: OfflineResult, settling_tolerance: float = 5.0e-5,
+                    ring_fraction: float = 0.1, ring_window: float = 3.5,
+                    swing_window: tuple = (0.5, 2.5), impulse_swing_window: tuple = (2.0, 3.0),
+                    final_window: float = 0.5) -> dict:
+    """The metrics of one run (see the module docstring), with :mod:`maglev_analysis.metrics`."""
+    t = res.t
+    x = res.truth[:, _X]
+    y = res.truth[:, _Y]
+    z = res.truth[:, _Z]
+    end = float(t[-1]) if t.size else 0.0
+    lev = np.nonzero(res.mode == MODE_LEVITATE)[0]
+    land_t = [r[0] for r in res.requests if r[1] in ("land", "estop") and r[2]]
+    if lev.size:
+        lev_start = float(t[lev[0]])
+        lev_end = min([end] + [lt for lt in land_t if lt >= lev_start])
+    else:
+        lev_start = lev_end = math.nan
+    out: dict[str, Any] = {"levitating_from_s": lev_start, "levitating_until_s": lev_end}
+    has_lev = lev.size > 0
+    out["max_abs_x_m"] = M.max_abs(x, t, lev_start, lev_end) if has_lev else math.nan
+    out["touched_pole_face"] = bool(np.any(res.flags & FLAG_POLE_CONTACT) or res.pole_contacts > 0)
+    out["max_abs_y_m"] = M.max_abs(y, t, lev_start, lev_end) if has_lev else math.nan
+    out["max_abs_z_m"] = M.max_abs(z, t, lev_start, lev_end) if has_lev else math.nan
+
+    impulses = [e for e in res.events if e.action == "force" and e.args.get("kind", "impulse") == "impulse"]
+    boundaries = sorted({e.t for e in res.events if e.action != "sensor_fault"} | set(land_t))
+
+    def next_boundary(after: float) -> float:
+        later = [b for b in boundaries if b > after + 1e-9]
+        return min(later) if later else end
+
+    # settling: after the levitate request (lift-off), else after the first impulse
+    lev_req = [r[0] for r in res.requests if r[1] == "levitate" and r[2]]
+    settle_from = lev_req[0] if lev_req else (impulses[0].t if impulses else math.nan)
+    if math.isfinite(settle_from) and has_lev:
+        until = min(next_boundary(settle_from), lev_end)
+        out["settling_time_s"] = M.settling_time(x, t, settling_tolerance, final=0.0,
+                                                 t_start=settle_from, t_end=until)
+    else:
+        out["settling_time_s"] = math.nan
+    out["settling_tolerance_m"] = settling_tolerance
+
+    # ring-down after each impulse, per horizontal axis with a force component
+    rings = []
+    for e in impulses:
+        f = np.asarray(e.args.get("force", (0, 0, 0)), dtype=float)
+        stop = min(next_boundary(e.t), e.t + ring_window, lev_end if has_lev else end)
+        entry: dict[str, Any] = {"t": e.t, "window_end": stop}
+        for name, sig, comp in (("y", y, f[1]), ("z", z, f[2])):
+            if comp == 0.0:
+                entry[name] = None
+                continue
+            _, before = M.window(t, sig, e.t - 0.2, e.t - 1e-9)
+            base = float(np.mean(before)) if before.size else 0.0
+            entry[name] = M.ring_down_time(sig, t, ring_fraction, t_start=e.t, t_end=stop, baseline=base)
+            entry[f"peak_{name}_m"] = M.max_abs(sig, t, e.t, stop, baseline=base)
+        rings.append(entry)
+    out["ring_down"] = rings
+
+    def worst(name: str) -> float | None:
+        vals = [r[name] for r in rings if r.get(name) is not None]
+        if not vals:
+            return None
+        if any(not math.isfinite(v) for v in vals):
+            return math.nan  # still ringing after some impulse
+        return max(vals)
+
+    out["ring_down_time_s"] = {"y": worst("y"), "z": worst("z")}
+    out["ring_down_fraction"] = ring_fraction
+
+    # residual swing
+    moves = [m for m in res.moves if m.get("accepted") and "planned_end" in m]
+    yz = res.truth[:, [_Y, _Z]]
+    if moves:
+        ref_end, window = moves[-1]["planned_end"], swing_window
+        out["residual_swing_after"] = "move"
+    elif impulses:
+        ref_end, window = impulses[-1].t, impulse_swing_window
+        out["residual_swing_after"] = "impulse"
+    else:
+        ref_end, window = None, swing_window
+        out["residual_swing_after"] = None
+    if ref_end is not None:
+        sw = M.residual_swing(t, yz, ref_end, window)
+        out["residual_swing_m"] = _axis(sw, "yz")
+    else:
+        out["residual_swing_m"] = {"y": math.nan, "z": math.nan}
+
+    # estimation error while levitating
+    if has_lev:
+        sel = (t >= lev_start) & (t <= lev_end)
+        errs = {}
+        for name, ti, ei in (("x", _X, 0), ("y", _Y, 2), ("z", _Z, 4)):
+            errs[name] = M.rms_error(res.estimate[sel, ei], res.truth[sel, ti])
+        out["rms_estimation_error_m"] = errs
+    else:
+        out["rms_estimation_error_m"] = {"x": math.nan, "y": math.nan, "z": math.nan}
+
+    # final position error
+    tf = lev_end if has_lev else end
+    sel = t <= tf + 1e-12
+    if moves and sel.any():
+        m = moves[-1]
+        i0 = int(np.searchsorted(t, m["t"] - 1e-9))
+        travel = res.truth[:, [_YS, _ZS]] - res.truth[i0, [_YS, _ZS]]
+        fe = M.final_error(travel[sel], np.asarray(m["distance"]), t[sel], final_window)
+        out["final_position_error_axes_m"] = _axis(np.abs(fe), "yz")
+        out["final_position_error_m"] = float(np.hypot(*fe))
+    elif has_lev and sel.any():
+        fe = M.final_error(x[sel], 0.0, t[sel], final_window)
+        out["final_position_error_axes_m"] = {"x": abs(fe)}
+        out["final_position_error_m"] = abs(fe)
+    else:
+        out["final_position_error_m"] = math.nan
+    out["steps_per_second"] = res.steps_per_second
+    return to_jsonable(out)
+
+
+def run_scenario(name: str, **kwargs: Any) -> OfflineResult:
+    """:func:`run` of a scenario by name."""
+    return run(name, **kwargs)

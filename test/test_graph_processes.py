@@ -1,0 +1,281 @@
+"""The entry scripts' process machinery (maglev_bringup.graph, sim_rig), with stub nodes.
+
+A temporary workspace (``MAGLEV_ROOT``) holds stub executables at
+``install/<pkg>/lib/<pkg>/<exe>`` that behave like the hardest real nodes:
+one ignores SIGINT (needs SIGTERM), one ignores SIGINT and SIGTERM (needs
+SIGKILL) and starts a grandchild in its process group. These tests need
+no ROS graph, so they run before the nodes exist; the real graph is in
+``test_graph_lockstep.py``.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from maglev_bringup import graph as G
+
+STUB = textwrap.dedent("""\
+    #!{python}
+    import os, signal, subprocess, sys, time
+    behaviour = {behaviour!r}
+    pidfile = os.environ["STUB_PIDS"]
+    with open(pidfile, "a") as f:
+        f.write(f"{{os.getpid()}} {{os.path.basename(sys.argv[0])}}\\n")
+    if behaviour in ("stubborn", "hard"):
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if behaviour == "hard":
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        child = subprocess.Popen([sys.executable, "-c",
+            "import signal, time; signal.signal(signal.SIGINT, signal.SIG_IGN); "
+            "signal.signal(signal.SIGTERM, signal.SIG_IGN); time.sleep(600)"])
+        with open(pidfile, "a") as f:
+            f.write(f"{{child.pid}} grandchild\\n")
+    print("stub", behaviour, "argv", sys.argv[1:], flush=True)
+    if behaviour == "crash":
+        time.sleep(0.5)
+        sys.exit(3)
+    while True:
+        time.sleep(0.1)
+""")
+
+
+def _workspace(tmp_path: Path, behaviours: dict) -> Path:
+    root = tmp_path / "ws"
+    (root / "config").mkdir(parents=True)
+    for node in ("sim", "estimator", "controller", "recorder", "driver"):
+        (root / "config" / f"{node}.yaml").write_text("/**:\n  ros__parameters: {}\n")
+    table = {"sim": ("maglev_sim", "sim"), "estimator": ("maglev_estimator", "estimator"),
+             "controller": ("maglev_control", "controller"), "recorder": ("maglev_analysis", "recorder"),
+             "driver": ("maglev_driver", "driver"), "board_emulator": ("maglev_sim", "board_emulator")}
+    for name, (pkg, exe) in table.items():
+        d = root / "install" / pkg / "lib" / pkg
+        d.mkdir(parents=True, exist_ok=True)
+        path = d / exe
+        path.write_text(STUB.format(python=sys.executable, behaviour=behaviours.get(name, "polite")))
+        path.chmod(0o755)
+    return root
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            state = f.read().rpartition(")")[2].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _pids(pidfile: Path) -> list[tuple[int, str]]:
+    if not pidfile.exists():
+        return []
+    return [(int(a), b) for a, b in (line.split() for line in pidfile.read_text().splitlines())]
+
+
+def _wait_pids(pidfile: Path, n: int, timeout: float = 10.0) -> list[tuple[int, str]]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = _pids(pidfile)
+        if len(got) >= n:
+            return got
+        time.sleep(0.05)
+    return _pids(pidfile)
+
+
+@pytest.fixture
+def stub_env(tmp_path):
+    def make(behaviours):
+        root = _workspace(tmp_path, behaviours)
+        env = dict(os.environ)
+        env["MAGLEV_ROOT"] = str(root)
+        env["AMENT_PREFIX_PATH"] = ""
+        env["STUB_PIDS"] = str(tmp_path / "pids.txt")
+        return root, env, tmp_path / "pids.txt"
+    return make
+
+
+def test_commands_have_params_file_namespace_and_sim_time(tmp_path, stub_env):
+    root, env, _ = stub_env({})
+    specs = G.sim_graph("lockstep", "sim", record=True, bag_dir=str(tmp_path / "bag"), root=root)
+    assert [s.name for s in specs] == ["sim", "estimator", "controller", "recorder"]
+    graph = G.Graph(specs, namespace="rig2", root=root)
+    cmds = {s.name: c for s, c in zip(specs, graph.commands())}
+    for name, cmd in cmds.items():
+        assert cmd[0] == str(root / "install" / specs[[s.name for s in specs].index(name)].package
+                             / "lib" / specs[[s.name for s in specs].index(name)].package
+                             / specs[[s.name for s in specs].index(name)].executable)
+        text = " ".join(cmd)
+        assert f"--params-file {root}/config/{name}.yaml" in text
+        assert "-r __ns:=/rig2" in text
+        assert "-r /clock:=/rig2/clock" in text
+        assert ("use_sim_time:=true" in text) == (name != "sim")
+    assert "mode:=lockstep" in " ".join(cmds["sim"])
+    assert f"bag_name:=bag" in " ".join(cmds["recorder"])
+    rt = G.Graph(G.sim_graph("realtime", "sim", root=root), root=root).commands()
+    assert not any("use_sim_time" in " ".join(c) for c in rt)
+    assert not any("__ns" in " ".join(c) for c in rt)
+    emu = G.sim_graph("lockstep", "emulator", root=root)
+    assert [s.name for s in emu] == ["board_emulator", "driver", "estimator", "controller"]
+    assert "--lockstep" in emu[0].args
+    real = G.rig_graph("10.0.0.5", 47002, root=root)
+    assert [s.name for s in real] == ["driver", "estimator", "controller"]
+    assert "board_address:=10.0.0.5" in " ".join(real[0].command(root))
+
+
+def test_bad_namespace_and_mode_are_refused():
+    with pytest.raises(ValueError, match="namespace"):
+        G.validate_namespace("9rig")
+    with pytest.raises(ValueError, match="mode"):
+        G.sim_graph("fast")
+    assert G.validate_namespace("/rig1/") == "rig1"
+
+
+def test_stop_escalates_and_reaps_everything(stub_env, tmp_path):
+    root, env, pidfile = stub_env({"estimator": "stubborn", "controller": "hard"})
+    graph = G.Graph(G.sim_graph("lockstep", "sim", root=root), env=env, root=root,
+                    log_dir=tmp_path / "logs", sigint_timeout=1.0, sigterm_timeout=1.0,
+                    clean_shm=False)
+    graph.start()
+    pids = _wait_pids(pidfile, 4)
+    assert len(pids) == 4, pids
+    assert all(_alive(p) for p, _ in pids)
+    t0 = time.monotonic()
+    codes = graph.stop()
+    assert time.monotonic() - t0 < 8.0
+    assert not [p for p, _ in pids if _alive(p)]
+    assert codes["sim"] in (-signal.SIGINT, 1)
+    assert codes["estimator"] == -signal.SIGTERM
+    assert codes["controller"] == -signal.SIGKILL
+    assert graph.stop() == codes  # idempotent
+    assert "stub polite" in (tmp_path / "logs" / "sim.log").read_text()
+
+
+def _start_sim_rig(env, tmp_path, *extra):
+    log = open(tmp_path / "sim_rig.out", "wb")
+    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.sim_rig", "--log-dir",
+                             str(tmp_path / "logs"), *extra], env=env, stdout=log,
+                            stderr=subprocess.STDOUT, start_new_session=True)
+    return proc, tmp_path / "sim_rig.out"
+
+
+def _wait_text(path: Path, text: str, timeout: float = 15.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if path.exists() and text in path.read_text(errors="replace"):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signal_to_sim_rig_leaves_no_child(stub_env, tmp_path, sig):
+    root, env, pidfile = stub_env({"estimator": "stubborn", "controller": "hard"})
+    proc, out = _start_sim_rig(env, tmp_path, "--record")
+    try:
+        assert _wait_text(out, "sim_rig: running"), out.read_text()
+        pids = _wait_pids(pidfile, 5)
+        assert len(pids) == 5, pids
+        os.kill(proc.pid, sig)
+        assert proc.wait(timeout=20) == 0, out.read_text()
+        survivors = [(p, n) for p, n in pids if _alive(p)]
+        assert not survivors, (survivors, out.read_text())
+        assert "stopping (signal" in out.read_text()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        for p, _ in _pids(pidfile):
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+
+
+def test_sim_rig_killed_hard_children_follow(stub_env, tmp_path):
+    """SIGKILL to the entry script: PR_SET_PDEATHSIG ends the (polite) nodes."""
+    root, env, pidfile = stub_env({})
+    proc, out = _start_sim_rig(env, tmp_path)
+    try:
+        assert _wait_text(out, "sim_rig: running"), out.read_text()
+        pids = _wait_pids(pidfile, 3)
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=5)
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and any(_alive(p) for p, _ in pids):
+            time.sleep(0.05)
+        assert not [p for p, _ in pids if _alive(p)]
+    finally:
+        for p, _ in _pids(pidfile):
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+
+
+def test_dying_node_stops_the_graph(stub_env, tmp_path):
+    root, env, pidfile = stub_env({"controller": "crash"})
+    proc, out = _start_sim_rig(env, tmp_path)
+    try:
+        assert proc.wait(timeout=20) == 1, out.read_text()
+        text = out.read_text()
+        assert "controller exited with status 3" in text
+        assert not [p for p, _ in _pids(pidfile) if _alive(p)]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_missing_executable_is_an_error(stub_env, tmp_path):
+    root, env, pidfile = stub_env({})
+    (root / "install" / "maglev_control" / "lib" / "maglev_control" / "controller").unlink()
+    proc, out = _start_sim_rig(env, tmp_path)
+    assert proc.wait(timeout=20) == 1
+    assert "maglev_control/controller not found" in out.read_text()
+    assert not [p for p, _ in _pids(pidfile) if _alive(p)]
+
+
+def test_bad_arguments_exit_2(stub_env, tmp_path):
+    root, env, _ = stub_env({})
+    r = subprocess.run([sys.executable, "-m", "maglev_bringup.sim_rig", "--ns", "1bad"], env=env,
+                       capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "namespace" in r.stderr
+
+
+def test_stale_shm_cleaning_only_removes_unlocked_unused_sets(tmp_path):
+    import fcntl
+    shm = tmp_path / "shm"
+    shm.mkdir()
+    old = time.time() - 3600
+    names = {
+        "stale": ["fastrtps_0123456789abcdef", "fastrtps_0123456789abcdef_el"],
+        "locked": ["fastrtps_aaaaaaaaaaaaaaaa", "fastrtps_aaaaaaaaaaaaaaaa_el"],
+        "young": ["fastrtps_bbbbbbbbbbbbbbbb", "fastrtps_bbbbbbbbbbbbbbbb_el"],
+        "nolock": ["fastrtps_cccccccccccccccc"],
+        "port": ["fastrtps_port7411", "fastrtps_port7411_el", "sem.fastrtps_port7411_mutex"],
+        "mapped": ["fastrtps_dddddddddddddddd", "fastrtps_dddddddddddddddd_el"],
+    }
+    for group, files in names.items():
+        for f in files:
+            (shm / f).write_bytes(b"\0" * 64)
+            if group != "young":
+                os.utime(shm / f, (old, old))
+    held = open(shm / "fastrtps_aaaaaaaaaaaaaaaa_el", "ab")
+    fcntl.flock(held, fcntl.LOCK_EX)
+    mapped = open(shm / "fastrtps_dddddddddddddddd", "rb")  # open by this process
+    try:
+        # the "used" check reads /dev/shm paths only; make this tmp dir count as one
+        real = G._open_shm_paths
+        G._open_shm_paths = lambda: {str(shm / "fastrtps_dddddddddddddddd")}
+        try:
+            removed = {Path(p).name for p in G.clean_stale_shm(shm)}
+        finally:
+            G._open_shm_paths = real
+    finally:
+        held.close()
+        mapped.close()
+    assert removed == set(names["stale"]) | set(names["port"])
+    left = {p.name for p in shm.iterdir()}
+    for group in ("locked", "young", "nolock", "mapped"):
+        assert set(names[group]) <= left

@@ -1,0 +1,331 @@
+"""Recorder: bags written from the running graph read back with rosbags.
+
+Graph tests start the installed ``recorder`` executable and a publisher
+process (RawSample at 1 kHz), stop the recorder with a signal and read the
+bag with ``rosbags.rosbag2.Reader`` and the registered maglev_msgs types.
+"""
+
+import json
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from maglev_analysis import bagio
+from maglev_analysis.bagwriter import SplitBagWriter
+
+RS = 'maglev_msgs/msg/RawSample'
+
+PUBLISHER = r'''
+import sys, time, rclpy
+from maglev_msgs.msg import RawSample, GroundTruth, StateEstimate, ActuatorCommand
+from maglev_ros import qos
+n, rate, ntopics = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+rclpy.init()
+node = rclpy.create_node('test_publisher')
+kinds = [('raw_sample', RawSample), ('ground_truth', GroundTruth),
+         ('state_estimate', StateEstimate), ('actuator_command', ActuatorCommand)][:ntopics]
+pubs = [(node.create_publisher(T, name, qos.CONTROL), T()) for name, T in kinds]
+deadline = time.monotonic() + 30
+while any(p.get_subscription_count() < 1 for p, _ in pubs) and time.monotonic() < deadline:
+    time.sleep(0.01)
+time.sleep(0.3)
+print('publishing', flush=True)
+t0 = time.monotonic()
+for k in range(n):
+    target = t0 + k / rate
+    while True:
+        now = time.monotonic()
+        if now >= target:
+            break
+        time.sleep(min(target - now, 0.0005))
+    for pub, msg in pubs:
+        msg.seq = k
+        msg.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(msg)
+    if k % 100 == 0:
+        print(f'sent {k} {time.time():.6f}', flush=True)
+elapsed = time.monotonic() - t0
+print(f'published {n} per topic in {elapsed:.3f} s', flush=True)
+time.sleep(0.5)
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+def _recorder_cmd(repo_root, out, name, *overrides):
+    exe = repo_root / 'install/maglev_analysis/lib/maglev_analysis/recorder'
+    args = [exe, '--ros-args', '--params-file', repo_root / 'config/recorder.yaml',
+            '-p', f'output_dir:={out}', '-p', f'bag_name:={name}']
+    for o in overrides:
+        args += ['-p', o]
+    return args
+
+
+def _graph_env(ros_env, domain):
+    env = dict(ros_env)
+    env['ROS_DOMAIN_ID'] = str(domain)  # isolate from other tests running concurrently
+    return env
+
+
+def _read_seqs(bag, topic='/raw_sample'):
+    seqs, stamps = [], []
+    for _topic, stamp, msg in bagio.read_messages(bag, [topic]):
+        seqs.append(int(msg.seq))
+        stamps.append(stamp)
+    return seqs, stamps
+
+
+def _check_metadata(bag: Path, storage='mcap'):
+    info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert info['version'] == 9
+    assert info['storage_identifier'] == storage
+    for rel in info['relative_file_paths']:
+        assert (bag / rel).is_file(), rel
+    assert [f['path'] for f in info['files']] == info['relative_file_paths']
+    assert info['message_count'] == sum(f['message_count'] for f in info['files'])
+    assert info['message_count'] == sum(t['message_count'] for t in info['topics_with_message_count'])
+    return info
+
+
+def _rosidl_hash(repo_root, msg):
+    desc = json.loads((repo_root / f'install/maglev_msgs/share/maglev_msgs/msg/{msg}.json').read_text())
+    return next(h['hash_string'] for h in desc['type_hashes']
+                if h['type_name'] == f'maglev_msgs/msg/{msg}')
+
+
+# ----------------------------------------------------------------------------
+# pure parts
+
+
+def test_recorder_types_match_rosidl_hashes(repo_root):
+    store = bagio.typestore()
+    for msg in ('RawSample', 'GroundTruth', 'StateEstimate', 'ActuatorCommand',
+                'ControllerStatus', 'MoveProgress'):
+        assert store.hash_rihs01(f'maglev_msgs/msg/{msg}') == _rosidl_hash(repo_root, msg)
+
+
+def _raw_sample(store, k):
+    T = store.types
+    msg = T[RS](header=T['std_msgs/msg/Header'](stamp=T['builtin_interfaces/msg/Time'](sec=k // 1000, nanosec=0),
+                                                  frame_id='magnet'),
+                seq=k, period=1e-3, current=0.7, hall=[1.25] * 4, slider_position=[0.0, 0.0],
+                slider_velocity=[0.0, 0.0], coil_voltage=3.5, slider_command=[0.0, 0.0],
+                enabled=True, flags=0)
+    import numpy as np
+    for field in ('hall', 'slider_position', 'slider_velocity', 'slider_command'):
+        setattr(msg, field, np.asarray(getattr(msg, field), dtype=float))
+    return store.serialize_cdr(msg, RS)
+
+
+class FakeClock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_recorder_split_writer_rules(tmp_path, storage):
+    store = bagio.typestore()
+    clock = FakeClock()
+    bag = tmp_path / 'bag'
+    w = SplitBagWriter(bag, store, storage=storage, split_size=0, split_duration=0.5,
+                       flush_period=0.2, clock=clock)
+    h = w.add_topic('/raw_sample', RS)
+    n = 0
+    # 1) duration rule: 1 message per ms of receive time
+    for k in range(1200):
+        w.write(h, 10**9 + k * 10**6, _raw_sample(store, n)); n += 1
+        w.poll()
+    files_after_duration = w.stats.files_closed
+    assert files_after_duration == 2  # 0.5 s spans of receive time
+    # 2) flush rule: wall clock passes, file closed although small
+    w.write(h, 3 * 10**9, _raw_sample(store, n)); n += 1
+    clock.t += 0.25
+    assert w.poll()
+    assert w.stats.files_closed == files_after_duration + 1
+    # an empty file is not rotated by the flush rule
+    clock.t += 1.0
+    assert not w.poll()
+    # 3) size rule
+    w.split_size = 50_000
+    size0 = w.stats.files_closed
+    for k in range(600):
+        w.write(h, 4 * 10**9, _raw_sample(store, n)); n += 1
+        w.poll()
+    assert w.stats.files_closed - size0 >= 600 * 150 // 50_000
+    # metadata on disk covers every closed file while the writer is open
+    info = _check_metadata(bag, storage)
+    assert info['message_count'] == w.stats.messages_closed
+    h2 = w.add_topic('/other', 'std_msgs/msg/String')
+    w.write(h2, 5 * 10**9, store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
+                                                'std_msgs/msg/String'))
+    w.close()
+    info = _check_metadata(bag, storage)
+    assert info['message_count'] == n + 1
+    assert not (bag / '.open').exists()
+    seqs, _ = _read_seqs(bag)
+    assert seqs == list(range(n))
+    assert bagio.topic_counts(bag) == {'/raw_sample': n, '/other': 1}
+
+
+def test_recorder_salvage_truncated_mcap(tmp_path):
+    """What a SIGKILL leaves of an open file: complete MCAP chunks are recoverable."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    store = bagio.typestore()
+    src = tmp_path / 'src'
+    with Writer(src, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        c = w.add_connection('/raw_sample', RS, typestore=store)
+        for k in range(20000):  # ~4 MiB: several 1 MiB chunks
+            w.write(c, 10**9 + k * 10**6, _raw_sample(store, k))
+    mcap = next(src.glob('*.mcap'))
+    data = mcap.read_bytes()
+    cut = tmp_path / 'cut'
+    cut.mkdir()
+    (cut / 'cut.mcap').write_bytes(data[: int(len(data) * 0.7)])  # no summary, no footer
+    n = bagio.salvage(cut, tmp_path / 'recovered')
+    assert 0 < n < 20000
+    seqs, _ = _read_seqs(tmp_path / 'recovered')
+    assert seqs == list(range(n))
+
+
+def test_recorder_help_and_bad_parameter(repo_root, ros_env, tmp_path):
+    import subprocess
+    exe = repo_root / 'install/maglev_analysis/lib/maglev_analysis/recorder'
+    out = subprocess.run([exe, '--help'], env=ros_env, capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0
+    for name in ('topics', 'storage', 'split_size', 'split_duration', 'flush_period', 'queue_size'):
+        assert name in out.stdout
+    out = subprocess.run(_recorder_cmd(repo_root, tmp_path, 'x', 'storage:=zip'),
+                         env=_graph_env(ros_env, 91), capture_output=True, text=True, timeout=30)
+    assert out.returncode == 1
+    assert 'storage' in out.stderr and 'zip' in out.stderr
+
+
+def test_recorder_config_mirrors_specs(config_dir):
+    from maglev_analysis.recorder_node import SPECS
+    params = yaml.safe_load((config_dir / 'recorder.yaml').read_text())['/**']['ros__parameters']
+    assert set(params) == {s.name for s in SPECS}
+    for s in SPECS:
+        assert type(params[s.name]) is type(s.default), s.name
+        assert s.reason_to_reject(params[s.name]) is None
+
+
+# ----------------------------------------------------------------------------
+# graph
+
+
+def _run_publisher(ros_process, env, n, rate, ntopics=1):
+    return ros_process([sys.executable, '-c', PUBLISHER, str(n), str(rate), str(ntopics)], env=env)
+
+
+def _wait_exit(proc, timeout):
+    deadline = time.monotonic() + timeout
+    while proc.returncode is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return proc.returncode
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
+def test_recorder_graph_1khz_counts_sigint(repo_root, ros_env, ros_process, tmp_path, storage):
+    env = _graph_env(ros_env, 92 if storage == 'mcap' else 93)
+    n = 3000
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'run', f'storage:={storage}'), env=env)
+    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    pub = _run_publisher(ros_process, env, n, 1000.0)
+    assert _wait_exit(pub, 30) == 0, pub.output()
+    time.sleep(0.5)
+    os.killpg(rec.pgid, signal.SIGINT)
+    assert _wait_exit(rec, 20) == 0, rec.output()
+    assert '0 dropped' in rec.output() and 'bag closed' in rec.output(), rec.output()
+    bag = tmp_path / 'run'
+    info = _check_metadata(bag, storage)
+    counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
+    assert counts['/raw_sample'] == n
+    hashes = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
+              for t in info['topics_with_message_count']}
+    assert hashes['/raw_sample'] == _rosidl_hash(repo_root, 'RawSample')
+    seqs, _ = _read_seqs(bag)
+    assert seqs == list(range(n))
+    # the recorder's own diagnostics (recorded too) report zero drops
+    drops = []
+    for _t, _s, msg in bagio.read_messages(bag, ['/diagnostics']):
+        for st in msg.status:
+            if st.name.endswith('recorder'):
+                drops.append(int({kv.key: kv.value for kv in st.values}['dropped']))
+    assert drops and max(drops) == 0
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_recorder_graph_four_topics_1khz_zero_drops(repo_root, ros_env, ros_process, tmp_path):
+    env = _graph_env(ros_env, 94)
+    n = 5000
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'multi'), env=env)
+    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    pub = _run_publisher(ros_process, env, n, 1000.0, ntopics=4)
+    assert _wait_exit(pub, 40) == 0, pub.output()
+    time.sleep(0.5)
+    os.killpg(rec.pgid, signal.SIGINT)
+    assert _wait_exit(rec, 20) == 0, rec.output()
+    counts = bagio.topic_counts(tmp_path / 'multi')
+    for topic in ('/raw_sample', '/ground_truth', '/state_estimate', '/actuator_command'):
+        assert counts[topic] == n, (topic, counts)
+    assert '0 dropped' in rec.output()
+
+
+def _publisher_times(output):
+    """(index, wall time) of the publisher's progress lines."""
+    rows = []
+    for line in output.splitlines():
+        if line.startswith('sent '):
+            _, k, t = line.split()
+            rows.append((int(k), float(t)))
+    return rows
+
+
+@pytest.mark.graph
+def test_recorder_graph_sigterm_keeps_everything(repo_root, ros_env, ros_process, tmp_path):
+    env = _graph_env(ros_env, 95)
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'term', "topics:=['raw_sample']"), env=env)
+    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    pub = _run_publisher(ros_process, env, 20000, 1000.0)
+    assert pub.wait_for_output('sent 2500', timeout=30), pub.output()
+    os.killpg(rec.pgid, signal.SIGTERM)
+    t_signal = time.time()
+    assert _wait_exit(rec, 20) == 0, rec.output()
+    bag = tmp_path / 'term'
+    _check_metadata(bag)
+    seqs, stamps = _read_seqs(bag)
+    assert seqs == list(range(len(seqs)))
+    # everything received up to the signal is in the bag
+    assert stamps[-1] / 1e9 > t_signal - 0.05
+    assert len(seqs) >= 2500
+
+
+@pytest.mark.graph
+def test_recorder_graph_sigkill_loses_at_most_flush_period(repo_root, ros_env, ros_process, tmp_path):
+    flush = 1.0
+    env = _graph_env(ros_env, 96)
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'kill', "topics:=['raw_sample']",
+                                    f'flush_period:={flush}'), env=env)
+    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    pub = _run_publisher(ros_process, env, 20000, 1000.0)
+    assert pub.wait_for_output('sent 3300', timeout=30), pub.output()
+    os.killpg(rec.pgid, signal.SIGKILL)
+    t_kill = time.time()
+    _wait_exit(rec, 10)
+    bag = tmp_path / 'kill'
+    info = _check_metadata(bag)  # metadata of the closed files is there
+    assert info['message_count'] > 0
+    seqs, stamps = _read_seqs(bag)
+    assert seqs == list(range(len(seqs)))  # nothing missing before the last flush
+    lost = t_kill - stamps[-1] / 1e9
+    assert lost <= flush + 0.2, lost  # documented bound: flush_period (+ close time)
