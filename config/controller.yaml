@@ -14,3 +14,56 @@
       q_diag: [50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 50.0, 200.0, 200.0]
       # Input weight R_f = diag(...) on [e, uy, uz], (4.22) / Table 4.1.
       r_diag: [1.0, 200.0, 200.0]
+    # --- controller node (maglev_control.controller_node; every entry is a declared parameter,
+    # maglev_control/node_config.py; design entries are read-only: the gains are designed at start)
+    # Levitation law: lqg (LQR gains on the filtered estimate, (4.10)) | lqi (constant current, (6.2)-(6.7)).
+    levitation_law: lqg
+    # Horizontal vibration control through the slider (false: slider commands 0, Fig. 4.9).
+    vibration_control: true
+    lqi:
+      # Weight of the current-error integral w, Q_e(10,10) of (6.7): integral pole about -0.84 rad/s.
+      q_integral: 50.0
+      # |w| clamp (A s), anti-windup; w = 0.5 A s is 3.3 V of coil voltage.
+      integral_limit: 0.5
+    limits:
+      coil_voltage: [-15.0, 15.0]   # V, command range (the simulated amplifier's +-15 V)
+      current: 2.0                  # A, coil current limit
+      slider_speed: 0.5             # m/s, slider command clamp (+-10 V analog range, (2.2))
+    # Equilibrium current/voltage feed-forward along the lift-off/landing reference (2.21), (2.22).
+    feedforward: true
+    # Landing support below the nominal point (m); the simulator uses the same default.
+    support_x: 1.5e-3
+    liftoff:
+      hold: 0.3              # s, pre-charge at the support under a current loop only
+      precharge_level: 0.95  # fraction of the lift-off current (pull < weight: the ball stays)
+      precharge_ramp: 0.15   # s, minimum-jerk current ramp within the pre-charge
+      precharge_gain: 20.0   # V/A, current-loop gain of the pre-charge
+      duration: 1.0          # s, minimum-jerk ramp support -> nominal gap
+    landing:
+      duration: 1.0          # s, minimum-jerk ramp nominal gap -> support
+      overtravel: 0.3e-3     # m, reference beyond the support at the end (the ball is pressed on it)
+      off_delay: 0.1         # s at the end of the ramp before the coil is cut
+    reset_off_time: 0.5      # s of coil off before reset leaves estop/fault
+    fault:
+      invalid_count: 5       # consecutive invalid estimates (sensor fault) -> controlled landing
+      innovation_time: 1.0   # s of a sustained innovation-only fault -> controlled landing
+    watchdog:
+      periods: 20            # no state_estimate for 20 periods -> controlled landing
+      cut_periods: 200       # ... for 200 periods -> coil off
+    status_decimation: 10    # controller_status every 10th estimate (and on every mode change)
+    # Conveyance (maglev_control.conveyor.ConveyorConfig), wired to controller/move.
+    conveyor:
+      speed_limit: 0.5
+      travel_y_min: -0.3
+      travel_y_max: 0.3
+      travel_z_min: -0.3
+      travel_z_max: 0.3
+      settle_time: 2.5
+      swing_window_start: 0.5
+      swing_window_end: 2.5
+      servo_mode: 2dof
+      servo_q: [50.0, 50.0, 200.0]
+      servo_r: 200.0
+      servo_w: 1000.0
+      ff_time_constant: 0.0
+      abort_swing: 0.01

@@ -13,7 +13,6 @@ from maglev_model import dynamics, hall
 from maglev_model.params import MechanicsOptions, default_params
 from maglev_model.signals import STATE_NAMES
 from maglev_sim import kernel as K
-from maglev_sim.engine import model_adapters
 from maglev_sim.options import SimOptions
 from maglev_sim.reference import Command, TruthStateFeedback
 from maglev_sim.rig import FLAG_LATE_COMMAND, FLAG_ON_SUPPORT, FLAG_POLE_CONTACT, Rig
@@ -342,3 +341,29 @@ def test_bad_options_are_rejected():
         SimOptions(coil_voltage_limits=(5.0, 1.0))
     with pytest.raises(ValueError, match="no such key"):
         SimOptions().replace(supportx=1.0)
+
+
+def test_rk4_matches_a_tight_reference_solver(params):
+    """0.2 s open loop with a varying held input: the 0.1 ms RK4 agrees with DOP853 (rtol 1e-12)
+    to 1e-5 of each state's range (RK4's error on the 1 ms slider lag is ~5e-7 per period)."""
+    from scipy.integrate import solve_ivp
+    opts = SimOptions(slider_accel_limit=1000.0, **QUIET)   # the model has no actuator limits
+    rig = Rig(params, opts)
+    s0 = levitating(params, x=2e-6, y=0.5e-3, z=-0.3e-3)
+    cmds = [Command(params.plant.E1 + 0.3 * math.sin(k / 9.0), (0.02 * math.cos(k / 13.0), 0.01), True)
+            for k in range(201)]
+    rig.reset(s0, command=cmds[0])
+    x = s0.copy()
+    ref, sim = [], []
+    for k in range(200):
+        c = cmds[k]
+        u = (c.coil_voltage, *c.slider_velocity)
+        sol = solve_ivp(lambda t, s: dynamics.derivative(t, s, u, params, options=opts.mechanics),
+                        (0.0, DT), x, method="DOP853", rtol=1e-12, atol=1e-15)
+        x = sol.y[:, -1]
+        ref.append(x)
+        rig.step(cmds[k + 1], DT)
+        sim.append(rig.state.copy())
+    ref, sim = np.array(ref), np.array(sim)
+    scale = np.abs(ref).max(axis=0)
+    assert np.all(np.abs(sim - ref).max(axis=0) <= 1e-5 * scale), np.abs(sim - ref).max(axis=0) / scale

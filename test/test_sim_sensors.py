@@ -218,3 +218,17 @@ def test_sensor_faults(params):
         rig.set_sensor_fault("h5", "open")
     with pytest.raises(ValueError, match="mode"):
         rig.set_sensor_fault("h1", "broken")
+
+
+def test_options_change_at_run_time_keeps_state_and_time(params):
+    rig = Rig(params, SimOptions(), seed=3)
+    for _ in range(600):                            # current settled (L/R = 29 ms)
+        rig.step(Command(4.0, (0.0, 0.0), True), DT)
+    state, t, seq = rig.state.copy(), rig.t, rig.seq
+    rig.configure(rig.options.replace(noise_variance_hall=0.0, noise_variance_current=0.0,
+                                      anti_alias_filter=True, adc_bits=24))
+    assert rig.t == t and rig.seq == seq
+    np.testing.assert_array_equal(rig.state, state)
+    rec = hall_record(rig, 50, Command(4.0, (0.0, 0.0), True))
+    assert np.ptp(rec[-10:, 1]) < 1e-5              # noise off from now on
+    assert rig.current_limited is False

@@ -19,6 +19,7 @@ setup(
     entry_points={
         'console_scripts': [
             'board_emulator = maglev_sim.board_emulator:main',
+            'sim = maglev_sim.sim_node:main',
         ],
     },
 )

@@ -74,21 +74,24 @@ def _cmd(e: float, uy: float = 0.0, uz: float = 0.0, enable: bool = True):
 
 
 def liftoff(params: ModelParams, seed: int = 0, positions: Any = None, ramp: float = 0.2,
-            start_fraction: float = 0.9, dt: float = 1.0e-3, average: float = 0.01,
+            start_fraction: float = 0.9, dt: float = 1.0e-3, average: float = 0.2,
             **options: Any) -> dict[str, np.ndarray]:
     """Lift-off current at each stage position (m, >= 0: the stage is below the
     nominal point), Sec. 2.5 / Fig. 2.9.
 
     The voltage starts at ``start_fraction`` of the expected lift-off voltage
-    and rises at ``ramp`` V/s. The recorded current is the mean of the
-    measured samples over the last ``average`` seconds before the rig
-    reports the ball off the stage (the current ramps by ~0.04 mA per ms).
+    and rises at ``ramp`` V/s. The recorded current is a line fitted to the
+    measured current over the last ``average`` seconds before the rig
+    reports the ball off the stage, evaluated at that instant (averages the
+    noise without lagging the ramp).
     """
-    positions = np.arange(0.0, 4.01e-3, 0.5e-3) if positions is None else np.asarray(positions, float)
+    positions = np.arange(0.0, 4.01e-3, 0.25e-3) if positions is None else np.asarray(positions, float)
     p = params.plant
     xs, currents = [], []
+    rig = make_rig(params, seed, support_x=float(positions[0]), **options)
     for n, x in enumerate(positions):
-        rig = make_rig(params, seed + n, support_x=float(x), **options)
+        rig.configure(rig.options.replace(support_x=float(x)))
+        rig.reset(seed=seed + n)
         expected = math.sqrt(p.m * p.g / p.k) * (p.X + x) * p.R
         e0 = start_fraction * expected
         rig.reset(command=_cmd(e0))
@@ -107,7 +110,10 @@ def liftoff(params: ModelParams, seed: int = 0, positions: Any = None, ramp: flo
         if not lifted:
             raise RuntimeError(f"lift-off experiment at x = {x}: the ball never left the stage")
         xs.append(float(x))
-        currents.append(float(np.mean(history)))
+        hist = np.asarray(history)
+        tk = np.arange(-len(hist) + 1, 1) * dt
+        slope, icpt = np.polyfit(tk, hist, 1) if len(hist) > 2 else (0.0, float(np.mean(hist)))
+        currents.append(float(icpt + slope * dt))  # at the sample that saw the ball leave
     return {"x": np.asarray(xs), "i": np.asarray(currents)}
 
 
@@ -115,39 +121,46 @@ def liftoff(params: ModelParams, seed: int = 0, positions: Any = None, ramp: flo
 # (2.19) LR step responses
 
 
-def lr_steps(params: ModelParams, seed: int = 0, positions: Any = None, e_low: float = 0.5,
-             e_high: float = 2.5, dt: float = 1.0e-4, settle: float = 0.25, record: float = 0.25,
-             **options: Any) -> dict[str, np.ndarray]:
-    """Current step responses with the ball held at each position.
+def lr_steps(params: ModelParams, seed: int = 0, positions: Any = None, e_low: float = 0.3,
+             e_high: float = 3.0, dt: float = 1.0e-4, settle: float = 0.3, segment: float = 0.2,
+             repeats: int = 4, **options: Any) -> dict[str, np.ndarray]:
+    """Coil voltage steps with the ball held at each position (Sec. 2.5, Fig. 2.10).
 
     The ball rests on the support at ``x`` (the currents stay below the
-    lift-off current, so it is held as by the plates of Sec. 2.5). The coil
-    voltage steps from ``e_low`` to ``e_high`` at ``t = 0``; the current is
-    sampled every ``dt`` (the board's Ts) from ``-0.01 s`` to ``record``.
+    lift-off current, so it is held as by the plates of the source). After
+    ``settle`` s at ``e_low`` the voltage steps up to ``e_high`` and back
+    ``repeats`` times, each level held ``segment`` s (~7 time constants);
+    the applied voltage and the current are sampled every ``dt`` (the
+    board's Ts). Columns ``x, t, e, i``; :func:`maglev_analysis.identify.split_steps`
+    cuts each position's record into step responses.
     """
-    positions = np.arange(0.0, 5.01e-3, 0.5e-3) if positions is None else np.asarray(positions, float)
+    positions = np.arange(0.0, 10.01e-3, 0.5e-3) if positions is None else np.asarray(positions, float)
     p = params.plant
     cols: dict[str, list] = {"x": [], "t": [], "e": [], "i": []}
+    rig = make_rig(params, seed, support_x=float(positions[0]), **options)
+    n_seg = int(round(segment / dt))
     for n, x in enumerate(positions):
         lift = math.sqrt(p.m * p.g / p.k) * (p.X + x)
-        if e_high / p.R >= 0.95 * lift:
-            raise ValueError(f"lr_steps: e_high = {e_high} V lifts the ball at x = {x} m")
-        rig = make_rig(params, seed + n, support_x=float(x), **options)
+        if max(e_high, e_low) / p.R >= 0.95 * lift:
+            raise ValueError(f"lr_steps: {max(e_high, e_low)} V lifts the ball at x = {x} m")
+        rig.configure(rig.options.replace(support_x=float(x)))
         state = rig.state.copy()
+        state[:] = 0.0
+        state[NLState.X] = x
         state[NLState.I] = e_low / p.R  # start settled at the low voltage
-        rig.reset(state=state, command=_cmd(e_low))
-        for _ in range(int(round(settle / dt))):
-            rig.step(_cmd(e_low), dt)
-        pre = int(round(0.01 / dt))
-        t0 = rig.t + pre * dt
-        for k in range(pre + int(round(record / dt))):
+        rig.reset(state=state, command=_cmd(e_low), seed=seed + n)
+        levels = [e_low] * int(round(settle / dt))
+        for _ in range(repeats):
+            levels += [e_high] * n_seg + [e_low] * n_seg
+        for k, level in enumerate(levels):
             s = rig.sample()
             cols["x"].append(float(x))
-            cols["t"].append(s.t - t0)
+            cols["t"].append(s.t)
             cols["e"].append(s.coil_voltage)
             cols["i"].append(s.current)
-            # the command sent now is applied from the next tick: step at t0
-            rig.step(_cmd(e_high if k >= pre - 1 else e_low), dt)
+            # the command sent now is applied from the next tick
+            nxt = levels[k + 1] if k + 1 < len(levels) else level
+            rig.step(_cmd(nxt), dt)
     return {k: np.asarray(v) for k, v in cols.items()}
 
 
@@ -155,17 +168,17 @@ def lr_steps(params: ModelParams, seed: int = 0, positions: Any = None, e_low: f
 # (3.16)-(3.20) Hall sweeps
 
 
-def hall_sweeps(params: ModelParams, seed: int = 0, samples: int = 20, currents: Any = None,
+def hall_sweeps(params: ModelParams, seed: int = 0, samples: int = 60, currents: Any = None,
                 xs: Any = None, lateral: Any = None, I1: float | None = None,
                 **options: Any) -> dict[str, np.ndarray]:
     """Hall voltages with the ball fixed at the points of Figs 3.9-3.12.
 
-    Current sweep 0.5-1.0 A in 0.05 A steps at x = y = z = 0; x sweep
+    Current sweep 0.1-1.0 A in 0.05 A steps at x = y = z = 0; x sweep
     -2..3 mm, y and z sweeps -3..3 mm (0.5 mm steps) at ``I1`` (default the
     model's equilibrium current). Each point is sampled ``samples`` times
     (independent noise); ``i`` is the measured current.
     """
-    currents = np.round(np.arange(0.5, 1.001, 0.05), 4) if currents is None else np.asarray(currents, float)
+    currents = np.round(np.arange(0.1, 1.001, 0.05), 4) if currents is None else np.asarray(currents, float)
     xs = np.round(np.arange(-2.0e-3, 3.001e-3, 0.5e-3), 7) if xs is None else np.asarray(xs, float)
     lateral = np.round(np.arange(-3.0e-3, 3.001e-3, 0.5e-3), 7) if lateral is None else np.asarray(lateral, float)
     I1 = params.plant.I_eq if I1 is None else float(I1)
@@ -266,26 +279,30 @@ def free_vibration(params: ModelParams, seed: int = 0, y0: float = 1.5e-3, durat
 # (2.23) slider frequency response
 
 
-def slider_sweep(params: ModelParams, seed: int = 0, frequencies: Any = None, dt: float = 1.0e-3,
-                 accel: float = 4.0, speed: float = 0.05, periods: int = 20, min_time: float = 1.0,
-                 **options: Any) -> dict[str, np.ndarray]:
-    """Stepped-sine velocity commands to the y slider (ball on the support, coil off).
+def slider_sweep(params: ModelParams, seed: int = 0, frequencies: Any = None, dt: float = 1.0e-4,
+                 accel: float = 8.0, speed: float = 0.05, periods: int = 10, min_time: float = 1.0,
+                 settle: float = 0.2, T_guess: float = 1.0e-3, **options: Any) -> dict[str, np.ndarray]:
+    """Stepped-sine velocity commands to the y slider (ball on the support, coil off), Fig. 2.14.
 
-    At each frequency (Hz) the command is ``U sin(w t)`` with
-    ``U = min(speed, accel / w)`` (keeps the acceleration below the drive's
-    limit), for ``max(periods / f, min_time)`` seconds after one settling
-    second. Recorded: the applied command ``u`` and the encoder position
-    ``ys`` at each sample.
+    At each frequency (Hz) the command is ``U sin(w t)`` sampled and held
+    every ``dt`` (default the board's Ts = 0.1 ms), with
+    ``U = min(speed, accel / (w (1 + dt / T_guess)))``: the slider's peak
+    acceleration (the smooth lag plus the command's staircase steps) stays
+    near ``accel``, below the drive's limit, so the response stays linear
+    while the encoder position moves as many counts as possible. Each tone
+    lasts ``max(periods / f, min_time)`` seconds after ``settle``. The
+    default frequencies are incommensurate with the sampling so that the
+    encoder's quantisation error averages out. Recorded: the applied command
+    ``u`` and the encoder position ``ys`` at each sample.
     """
-    freqs = np.array([1, 2, 5, 10, 20, 50, 80, 120, 160, 200, 250, 300], float) \
+    freqs = np.array([1.13, 2.31, 4.73, 9.71, 19.3, 31.7, 49.3, 70.1, 97.3, 131.9, 163.7, 199.1])\
         if frequencies is None else np.asarray(frequencies, float)
     cols: dict[str, list] = {"f": [], "t": [], "u": [], "ys": []}
+    rig = make_rig(params, seed, **options)
     for n, f in enumerate(freqs):
-        rig = make_rig(params, seed + n, **options)
-        rig.reset()
+        rig.reset(seed=seed + n)
         w = 2 * math.pi * f
-        U = min(speed, accel / w)
-        settle = 1.0
+        U = min(speed, accel / (w * (1.0 + dt / T_guess)))
         total = settle + max(periods / f, min_time)
         for k in range(int(round(total / dt))):
             s = rig.sample()

@@ -50,7 +50,9 @@ __all__ = [
     "fit_hall_gap",
     "fit_hall_lateral",
     "fit_hall_per_sensor",
+    "fit_envelope",
     "fit_inductance",
+    "fit_inductance_steps",
     "fit_liftoff",
     "fit_lr_step",
     "fit_slider_time_constant",
@@ -59,6 +61,8 @@ __all__ = [
     "relative_errors",
     "sine_response",
     "slider_position_response",
+    "split_steps",
+    "windowed_vibration",
 ]
 
 #: Sign of y and z in (3.16) for sensors h1..h4.
@@ -140,6 +144,68 @@ def fit_lr_step(t: Any, i: Any, t_step: float = 0.0, e_before: float | None = No
     if R is not None:
         out["R"] = float(R)
         out["L"] = float(R) * tau
+    return out
+
+
+def split_steps(t: Any, e: Any, i: Any, min_step: float | None = None,
+                pre: float = 0.005) -> list[dict[str, Any]]:
+    """Cut a record of voltage steps into step responses.
+
+    A step is a change of the applied voltage ``e`` larger than
+    ``min_step`` (default a quarter of its range). Each response holds the
+    samples from the step to the next one (``t`` relative to the step),
+    the mean voltage over ``pre`` s before it and the voltage after it.
+    """
+    t = np.asarray(t, dtype=float)
+    e = np.asarray(e, dtype=float)
+    i = np.asarray(i, dtype=float)
+    if min_step is None:
+        min_step = 0.25 * float(np.ptp(e))
+    if min_step <= 0:
+        return []
+    jumps = np.nonzero(np.abs(np.diff(e)) > min_step)[0] + 1
+    out = []
+    for n, k in enumerate(jumps):
+        end = jumps[n + 1] if n + 1 < len(jumps) else len(t)
+        before = (t >= t[k] - pre) & (t < t[k])
+        if not np.any(before) or end - k < 10:
+            continue
+        # the sample at the step is still the pre-step current: keep it as t = 0
+        out.append({"t": t[k:end] - t[k], "i": i[k:end], "e_before": float(np.mean(e[before])),
+                    "e_after": float(np.mean(e[k:end])), "t_step": float(t[k])})
+    return out
+
+
+def fit_inductance_steps(x: Any, t: Any, e: Any, i: Any, X: float, R: float | None = None) -> dict[str, Any]:
+    """Q and L0 from voltage-step records at several ball positions (Sec. 2.5).
+
+    Per position (equal ``x``): the record is cut into step responses
+    (:func:`split_steps`), each fitted with :func:`fit_lr_step` (time
+    constant tau and the current change); the coil resistance is the pooled
+    ``sum |de| / sum |di|`` over every step (one coil, one resistance)
+    unless ``R`` is given; ``L = R tau`` averaged per position; then
+    :func:`fit_inductance`.
+    """
+    x = np.asarray(x, dtype=float)
+    t, e, i = (np.asarray(v, dtype=float) for v in (t, e, i))
+    positions = np.unique(x)
+    taus: dict[float, list[float]] = {}
+    de_sum = di_sum = 0.0
+    for pos in positions:
+        m = x == pos
+        for step in split_steps(t[m], e[m], i[m]):
+            fit = fit_lr_step(step["t"], step["i"], 0.0)
+            taus.setdefault(float(pos), []).append(fit["tau"])
+            de_sum += abs(step["e_after"] - step["e_before"])
+            di_sum += abs(fit["i_final"] - fit["i_initial"])
+    if len(taus) < 2:
+        raise ValueError("inductance data: expected voltage steps at two or more positions")
+    R_used = float(R) if R is not None else de_sum / di_sum
+    xs = np.array(sorted(taus))
+    L = np.array([R_used * float(np.mean(taus[p])) for p in xs])
+    out = fit_inductance(xs, L, X)
+    out.update({"R": R_used, "positions": xs.tolist(), "L": L.tolist(),
+                "steps": int(sum(len(v) for v in taus.values()))})
     return out
 
 
@@ -366,14 +432,15 @@ def _global_damped_fit(tt: np.ndarray, y: np.ndarray, guess: dict) -> np.ndarray
     return popt
 
 
-def windowed_vibration(t: Any, y: Any, omega: float, periods: float = 4.0) -> dict[str, np.ndarray]:
+def windowed_vibration(t: Any, y: Any, omega: float, periods: float = 4.0,
+                       decay: float = 0.0) -> dict[str, np.ndarray]:
     """Amplitude and frequency of a slowly decaying oscillation, window by window.
 
-    Non-overlapping windows of ``periods`` periods; in each a sinusoid
-    ``A cos(w t) + B sin(w t) + c`` with its own ``w`` is fitted
-    (``curve_fit``). Returns arrays ``t`` (window centres), ``amplitude``,
-    ``omega``. (Within a window the decay scales every amplitude by the same
-    factor, so the decay rate of the amplitudes is unbiased.)
+    Non-overlapping windows of ``periods`` periods; in each,
+    ``exp(-decay (t - tc)) (A cos(w (t - tc)) + B sin(w (t - tc))) + c``
+    with its own ``w`` is fitted (``curve_fit``; ``decay`` a prior estimate,
+    e.g. of a global fit). Returns arrays ``t`` (window centres tc),
+    ``amplitude`` (at tc), ``omega``.
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -384,11 +451,13 @@ def windowed_vibration(t: Any, y: Any, omega: float, periods: float = 4.0) -> di
         m = (t >= start) & (t < start + width)
         tc = start + width / 2
         tw, yw = t[m] - tc, y[m]
-        A = np.column_stack([np.cos(omega * tw), np.sin(omega * tw), np.ones_like(tw)])
+        env = np.exp(-decay * tw)
+        A = np.column_stack([env * np.cos(omega * tw), env * np.sin(omega * tw), np.ones_like(tw)])
         (ca, sa, c0), *_ = np.linalg.lstsq(A, yw, rcond=None)
 
         def f(tt, a, b, w, c):
-            return a * np.cos(w * tt) + b * np.sin(w * tt) + c
+            e = np.exp(-decay * tt)
+            return e * (a * np.cos(w * tt) + b * np.sin(w * tt)) + c
 
         try:
             (a, b, w, _c), _ = curve_fit(f, tw, yw, p0=[ca, sa, omega, c0], maxfev=5000)
@@ -399,6 +468,35 @@ def windowed_vibration(t: Any, y: Any, omega: float, periods: float = 4.0) -> di
         omegas.append(abs(w))
         start += width
     return {"t": np.asarray(centres), "amplitude": np.asarray(amps), "omega": np.asarray(omegas)}
+
+
+def fit_envelope(t: Any, amplitude: Any) -> dict[str, float]:
+    """Decay of an oscillation's amplitude with amplitude-dependent damping.
+
+    Fits ``dA/dt = -sigma A - beta A^3`` (linear damping ``sigma`` plus the
+    lowest-order amplitude dependence), whose solution is
+    ``A(t) = 1 / sqrt((A0^-2 + beta/sigma) exp(2 sigma t) - beta/sigma)``,
+    to amplitudes ``A`` at times ``t`` (least squares on A). ``sigma`` is the
+    small-amplitude decay rate; ``beta = 0`` is the plain exponential.
+    """
+    t = np.asarray(t, dtype=float)
+    A = np.asarray(amplitude, dtype=float)
+    slope, icpt = np.polyfit(t, np.log(A), 1)
+    s0 = max(-slope, 1e-9)
+
+    def model(q: np.ndarray) -> np.ndarray:
+        a0, sig, beta = q
+        if abs(sig) < 1e-12:
+            sig = 1e-12
+        u = (a0**-2 + beta / sig) * np.exp(2 * sig * t) - beta / sig
+        return 1.0 / np.sqrt(np.maximum(u, 1e-30))
+
+    sol = least_squares(lambda q: model(q) - A, x0=[math.exp(icpt), s0, 0.0],
+                        x_scale=[A[0], s0, s0 / A[0] ** 2])
+    a0, sig, beta = sol.x
+    return {"decay": float(sig), "beta": float(beta), "A0": float(a0),
+            "exponential_decay": float(-slope),
+            "residual_rms": float(np.sqrt(np.mean(sol.fun**2)))}
 
 
 def fit_free_vibration(t: Any, y: Any, m: float, method: str = "windowed",
@@ -413,11 +511,14 @@ def fit_free_vibration(t: Any, y: Any, m: float, method: str = "windowed",
     (``curve_fit``, initial guess from :func:`log_decrement`), as the source
     fits its +-3 mm record. ``method="windowed"`` (default): the record is
     cut into windows of ``periods`` periods (:func:`windowed_vibration`);
-    sigma is the slope of ``ln(amplitude)`` over time, and ``omega_d^2`` is
-    extrapolated to zero amplitude (a line in amplitude^2), which removes the
-    softening of the restoring force at larger amplitude that the source
-    avoids by staying within +-3 mm (a single global fit drifts in phase
-    when the frequency changes with the amplitude).
+    sigma is the small-amplitude decay rate of the window amplitudes
+    (:func:`fit_envelope`, ``dA/dt = -sigma A - beta A^3``), and
+    ``omega_d^2`` is extrapolated to zero amplitude (a line in
+    amplitude^2). Both remove amplitude-dependent effects that the source
+    avoids by staying within +-3 mm: the softening of the restoring force
+    and, with the vertical/horizontal coupling, the pumping of the swing by
+    the levitation loop's response to the 2-omega vertical pull (a single
+    exponential then under-estimates c_y by 5 % at 1.5 mm, 18 % at 2.5 mm).
     """
     t = np.asarray(t, dtype=float)
     y = np.asarray(y, dtype=float)
@@ -437,14 +538,15 @@ def fit_free_vibration(t: Any, y: Any, m: float, method: str = "windowed",
     if method == "global":
         decay, w_d2 = decay_g, w_d_g**2
     elif method == "windowed":
-        win = windowed_vibration(tt, y, abs(w_d_g), periods)
+        win = windowed_vibration(tt, y, abs(w_d_g), periods, decay=max(float(decay_g), 0.0))
         if win["t"].size < 3:
             raise ValueError("free vibration: record too short for the windowed fit (>= 3 windows)")
-        wts = win["amplitude"]  # ln(A) has noise ~ sigma_noise / A
-        slope, _ = np.polyfit(win["t"], np.log(win["amplitude"]), 1, w=wts)
-        decay = -float(slope)
+        wts = win["amplitude"]
+        env = fit_envelope(win["t"], win["amplitude"])
+        decay = env["decay"]
         coeffs = np.polyfit(win["amplitude"] ** 2, win["omega"] ** 2, 1, w=wts)
         w_d2 = float(coeffs[1])
+        out["damping_amplitude_coefficient"] = env["beta"]
         out["stiffness_amplitude_slope"] = float(coeffs[0]) * m  # N/m per m^2 of amplitude
         out["windows"] = int(win["t"].size)
     else:
@@ -495,18 +597,33 @@ def slider_position_response(T: float, omega: Any, dt: float) -> np.ndarray:
 
 
 def fit_slider_time_constant(omega: Any, response: Any, dt: float | None = None,
-                             T0: float = 1e-3) -> dict[str, float]:
+                             T0: float = 1e-3, part: str = "auto") -> dict[str, float]:
     """T of (2.23) from a measured frequency response.
 
     ``response`` at angular frequencies ``omega`` (rad/s) is either, with
     ``dt`` given, the discrete response from the applied command samples to
     the sampled slider *position* (:func:`slider_position_response`, exact),
     or, with ``dt=None``, a continuous velocity response ``ys_dot / uy``
-    (e.g. a table of gain and phase) fitted with ``1 / (T s + 1)``. Complex
-    least squares on the relative error, T on a log scale.
+    (e.g. a table of gain and phase) fitted with ``1 / (T s + 1)``.
+
+    ``part``: ``"both"`` fits the complex ratio (log gain and phase),
+    ``"phase"`` the phase only. ``"auto"`` (default) uses the phase only for
+    encoder data (``dt`` given): at high frequency the position moves a few
+    encoder counts and the quantiser's describing function biases the gain
+    by several per cent, but a memoryless quantiser adds no phase, so the
+    phase stays exact (0.01 deg in the simulated sweep). T on a log scale,
+    least squares.
     """
     w = np.asarray(omega, dtype=float)
     H = np.asarray(response, dtype=complex)
+    keep = np.isfinite(H) & (np.abs(H) > 0)
+    w, H = w[keep], H[keep]
+    if w.size < 2:
+        raise ValueError("slider response: expected at least two frequencies with a measurable response")
+    if part == "auto":
+        part = "phase" if dt is not None else "both"
+    if part not in ("both", "phase"):
+        raise ValueError(f"part = {part!r}: expected 'both', 'phase' or 'auto'")
 
     def model(T: float) -> np.ndarray:
         if dt is None:
@@ -514,12 +631,18 @@ def fit_slider_time_constant(omega: Any, response: Any, dt: float | None = None,
         return slider_position_response(T, w, dt)
 
     def residual(p: np.ndarray) -> np.ndarray:
-        r = (model(math.exp(p[0])) - H) / np.abs(H)
-        return np.concatenate([r.real, r.imag])
+        ratio = model(math.exp(p[0])) / H
+        phase = np.angle(ratio)
+        if part == "phase":
+            return phase
+        return np.concatenate([np.log(np.abs(ratio)), phase])
 
     sol = least_squares(residual, x0=[math.log(T0)], method="lm")
     T = math.exp(sol.x[0])
-    return {"T": T, "cutoff": 1.0 / T, "residual_rms": float(np.sqrt(np.mean(sol.fun**2))),
+    ratio = model(T) / H
+    return {"T": T, "cutoff": 1.0 / T, "part": part,
+            "phase_residual_rms_deg": float(np.degrees(np.sqrt(np.mean(np.angle(ratio) ** 2)))),
+            "gain_residual_rms": float(np.sqrt(np.mean(np.log(np.abs(ratio)) ** 2))),
             "points": int(w.size)}
 
 

@@ -82,6 +82,7 @@ __all__ = [
     "BOARDS",
     "clean_stale_shm",
     "find_executable",
+    "free_udp_ports",
     "repo_root",
     "rig_graph",
     "sim_graph",
@@ -195,6 +196,19 @@ def _params_file(root: Path, config_dir: Path | None, name: str) -> Path | None:
     return path if path.is_file() else None
 
 
+def _sim_clock_parameter() -> str:
+    """Name of the sim node's lockstep/realtime parameter (maglev_sim.node_config)."""
+    try:
+        from maglev_sim.node_config import NODE_PARAMS
+    except ImportError:
+        return "mode"
+    names = {p.name for p in NODE_PARAMS}
+    for name in ("clock_mode", "mode"):
+        if name in names:
+            return name
+    return "mode"
+
+
 def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               bag_dir: str | None = None, root: Path | None = None,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
@@ -212,15 +226,16 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
     if board not in BOARDS:
         raise ValueError(f"board = {board!r}: expected one of {list(BOARDS)}")
     root = repo_root() if root is None else Path(root)
-    lockstep = mode == "lockstep"
+    # /clock comes from the sim node; the board emulator's clock is not on the graph
+    lockstep = mode == "lockstep" and board == "sim"
     specs: list[NodeSpec] = []
     if board == "sim":
-        params = {"mode": mode}
+        params = {_sim_clock_parameter(): mode}
         params.update(sim_parameters or {})
         specs.append(NodeSpec("sim", "maglev_sim", "sim", _params_file(root, config_dir, "sim"),
                               parameters=params))
     else:
-        args = ["--lockstep" if lockstep else "--realtime"]
+        args = ["--lockstep" if mode == "lockstep" else "--realtime"]
         board_cfg = (Path(config_dir) if config_dir else root / "config") / "board.yaml"
         if board_cfg.is_file():
             args += ["--config", str(board_cfg)]
@@ -268,6 +283,24 @@ def rig_graph(board_address: str | None = None, board_port: int | None = None,
     specs += [s for s in sim_graph("realtime", "sim", record, bag_dir, root, config_dir)
               if s.name != "sim"]
     return specs
+
+
+def free_udp_ports(n: int = 2) -> list:
+    """``n`` distinct free UDP ports on the loopback (bound, read, released): the
+    board emulator and the driver of one simulated rig, so rigs side by side do not clash."""
+    import socket
+
+    socks, ports = [], []
+    try:
+        for _ in range(n):
+            sk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            sk.bind(("127.0.0.1", 0))
+            socks.append(sk)
+            ports.append(sk.getsockname()[1])
+    finally:
+        for sk in socks:
+            sk.close()
+    return ports
 
 
 # ----------------------------------------------------------------------------
@@ -580,6 +613,16 @@ def clean_stale_shm(shm_dir: Path = _SHM_DIR, min_age: float = 10.0) -> list[str
 # ----------------------------------------------------------------------------
 # the client node
 
+
+def _sim_period() -> float:
+    """``period`` of config/sim.yaml (the sim node's sample period), default 1 ms."""
+    try:
+        from maglev_model.params import config_path, load_ros_parameters
+
+        return float(load_ros_parameters(config_path("sim.yaml", "maglev_sim")).get("period", 1.0e-3))
+    except Exception:  # noqa: BLE001
+        return 1.0e-3
+
 _CLIENT_COUNT = 0
 
 
@@ -613,18 +656,22 @@ class RigClient:
     spinning thread. :meth:`close` tears all of it down (idempotent; also the
     context manager's exit).
 
-    Ground truth rows: ``[t, seq, state(11), force(3), pole_contact, on_support]``.
+    Ground truth rows: ``[t, seq, state(11), force(3), pole_contact, on_support, stamp]``,
+    ``t`` the sim time of the sample: its header stamp in lockstep (the sim's
+    clock), ``seq * period`` in real time (the stamps are then wall-clock
+    times; ``sim/inject_disturbance`` takes sim time).
     """
 
-    GT_WIDTH = 18
+    GT_WIDTH = 19
 
-    def __init__(self, namespace: str = "", use_sim_time: bool = True, name: str = "maglev_client"):
+    def __init__(self, namespace: str = "", use_sim_time: bool = True, name: str = "maglev_client",
+                 period: float | None = None):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
 
-        from maglev_msgs.msg import ControllerStatus, GroundTruth, MoveProgress
+        from maglev_msgs.msg import ControllerStatus, GroundTruth, MoveProgress, StateEstimate
         from maglev_msgs.srv import InjectDisturbance, Move, SetMode
         from std_srvs.srv import Trigger
 
@@ -642,16 +689,19 @@ class RigClient:
             cli_args=args,
             parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, bool(use_sim_time))])
         self.use_sim_time = use_sim_time
-        from maglev_ros.qos import CONTROL, STATUS  # noqa: F401 - same profiles as the nodes
+        self.period = float(period) if period else _sim_period()
+        from maglev_ros.qos import CONTROL, STATUS  # the nodes' profiles
 
         self._gt_lock = threading.Lock()
         self._gt = _Buffer(self.GT_WIDTH)
         self._status = _Buffer(4)  # t, seq, mode, move_active
+        self._est = _Buffer(11)  # t, seq, state(9)
         self._progress: list[tuple[float, Any]] = []
         self.last_status = None
         self.last_progress = None
         self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, STATUS)
         self.node.create_subscription(ControllerStatus, "controller_status", self._on_status, STATUS)
+        self.node.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL)
         self.node.create_subscription(MoveProgress, "move_progress", self._on_progress, STATUS)
         self.types = {"SetMode": SetMode, "Move": Move, "InjectDisturbance": InjectDisturbance,
                       "Trigger": Trigger, "ControllerStatus": ControllerStatus}
@@ -707,18 +757,27 @@ class RigClient:
     def _on_truth(self, msg) -> None:
         with self._gt_lock:
             r = self._gt.row()
-            r[0] = self._stamp(msg.header)
+            stamp = self._stamp(msg.header)
+            r[0] = stamp if self.use_sim_time else msg.seq * self.period
+            r[18] = stamp
             r[1] = msg.seq
             r[2:13] = msg.state
             r[13:16] = msg.disturbance_force
             r[16] = msg.pole_contact
             r[17] = msg.on_support
 
+    def _on_estimate(self, msg) -> None:
+        with self._gt_lock:
+            r = self._est.row()
+            r[0] = self._stamp(msg.header) if self.use_sim_time else msg.seq * self.period
+            r[1] = msg.seq
+            r[2:11] = msg.state
+
     def _on_status(self, msg) -> None:
         self.last_status = msg
         with self._gt_lock:
             r = self._status.row()
-            r[0] = self._stamp(msg.header)
+            r[0] = self._stamp(msg.header) if self.use_sim_time else msg.seq * self.period
             r[1] = msg.seq
             r[2] = msg.mode
             r[3] = msg.move_active
@@ -741,8 +800,23 @@ class RigClient:
     def progress_history(self) -> list:
         return list(self._progress)
 
+    def estimates(self) -> np.ndarray:
+        """Rows ``[t, seq, state(9)]`` of ``state_estimate``."""
+        with self._gt_lock:
+            return self._est.array()
+
     def truth_count(self) -> int:
         return self._gt.n
+
+    def estimate_count(self) -> int:
+        return self._est.n
+
+    def latest_seq(self) -> int:
+        """Largest sample seq seen on ground_truth or state_estimate (0 before any)."""
+        with self._gt_lock:
+            a = int(self._gt.data[self._gt.n - 1, 1]) if self._gt.n else 0
+            b = int(self._est.data[self._est.n - 1, 1]) if self._est.n else 0
+        return max(a, b)
 
     def sim_time(self) -> float:
         """Time of the latest ground truth sample (s), nan before the first."""
@@ -822,7 +896,3 @@ class RigClient:
         wanted = {modes} if isinstance(modes, int) else set(modes)
         return self.wait_for(lambda: self.mode() in wanted, timeout)
 
-
-def _print(*args: Any) -> None:
-    print(*args, flush=True)
-    sys.stdout.flush()

@@ -139,83 +139,38 @@ def list_scenarios() -> list[str]:
 
 
 def load_scenario(name: str) -> OfflineScenario:
-    """The named scenario as an :class:`OfflineScenario` (``KeyError`` when unknown)."""
-    mod = _scenarios_module()
-    if name not in list_scenarios():
-        raise KeyError(name)
-    return offline_scenario(mod.load_scenario(name))
-
-
-def _get(obj: Any, name: str, default: Any = None) -> Any:
-    if isinstance(obj, Mapping):
-        return obj.get(name, default)
-    return getattr(obj, name, default)
-
-
-def _flat(d: Any, prefix: str = "") -> dict:
-    out: dict = {}
-    if d is None:
-        return out
-    items = d.items() if isinstance(d, Mapping) else vars(d).items()
-    for k, v in items:
-        key = f"{prefix}.{k}" if prefix else str(k)
-        if isinstance(v, Mapping):
-            out.update(_flat(v, key))
-        else:
-            out[key] = v
-    return out
+    """The named scenario as an :class:`OfflineScenario` (``ParameterError`` naming the
+    valid ones when unknown)."""
+    return offline_scenario(_scenarios_module().load_scenario(name))
 
 
 def offline_scenario(sc: Any) -> OfflineScenario:
-    """Convert a ``maglev_sim.scenarios`` scenario (object or mapping) into an OfflineScenario."""
+    """Convert a :class:`maglev_sim.scenarios.Scenario` into an :class:`OfflineScenario`.
+
+    ``mode_requests`` become mode events, ``disturbances`` force events,
+    ``moves`` move events and ``sensor_faults`` sensor-fault events; the
+    ``controller`` mapping (levitation_law, vibration_control, servo_law,
+    servo_W, ...) is passed to the controller as parameter overrides.
+    """
     if isinstance(sc, OfflineScenario):
         return sc
     events = []
-    for ev in _get(sc, "events", []) or []:
-        events.append(_event(ev))
+    for r in sc.mode_requests:
+        events.append(Event(float(r.time), r.request,
+                            {"levitation_law": r.levitation_law} if r.levitation_law else {}))
+    for d in sc.disturbances:
+        events.append(Event(float(d.start), "force", {"kind": d.kind, "force": list(d.force),
+                                                      "duration": float(d.duration)}))
+    for m in sc.moves:
+        events.append(Event(float(m.start), "move", {"distance_y": m.distance_y, "distance_z": m.distance_z,
+                                                     "max_speed": m.max_speed, "period": m.period}))
+    for f in sc.sensor_faults:
+        events.append(Event(float(f.time), "sensor_fault", {"channel": f.channel, "mode": f.mode}))
     events.sort(key=lambda e: e.t)
-    sim = _get(sc, "sim", None)
-    if sim is None:
-        sim = _get(sc, "options", None)
-    if sim is not None and not isinstance(sim, Mapping):
-        from maglev_sim.options import options_to_dict
-        sim = options_to_dict(sim)
     return OfflineScenario(
-        name=str(_get(sc, "name", "scenario")),
-        duration=float(_get(sc, "duration")),
-        dt=float(_get(sc, "dt", None) or _get(sc, "period", None) or 1.0e-3),
-        seed=int(_get(sc, "seed", 0) or 0),
-        initial=str(_get(sc, "initial", "support") or "support"),
-        sim=dict(sim or {}),
-        estimator=_flat(_get(sc, "estimator", None)),
-        controller=_flat(_get(sc, "controller", None)),
-        events=events,
-        description=str(_get(sc, "description", "") or ""),
-        source=sc,
-    )
-
-
-_ACTION_ALIASES = {"impulse": "force", "step": "force", "clear": "force", "disturbance": "force",
-                   "lift_off": "levitate", "liftoff": "levitate", "landing": "land",
-                   "cancel": "cancel_move"}
-
-
-def _event(ev: Any) -> Event:
-    if isinstance(ev, Event):
-        return ev
-    d = dict(ev) if isinstance(ev, Mapping) else dict(vars(ev))
-    t = float(d.pop("t", d.pop("time", d.pop("start", 0.0))))
-    action = str(d.pop("action", d.pop("type", d.pop("kind_of", ""))))
-    original = action
-    action = _ACTION_ALIASES.get(action, action)
-    if action == "force":
-        d.setdefault("kind", original if original in ("impulse", "step", "clear") else "impulse")
-        d.setdefault("duration", 0.01 if d["kind"] == "impulse" else 0.0)
-        d.setdefault("force", [0.0, 0.0, 0.0])
-    if action == "move":
-        d.setdefault("distance_z", 0.0)
-        d.setdefault("period", 0.0)
-    return Event(t, action, d)
+        name=sc.name, duration=float(sc.duration), dt=float(sc.period), seed=int(sc.seed),
+        initial=sc.initial, sim=dict(sc.sim), controller=dict(sc.controller), events=events,
+        description=sc.description, source=sc)
 
 
 # ----------------------------------------------------------------------------
@@ -303,122 +258,25 @@ def make_observer(params, dt: float, overrides: Mapping[str, Any] | None = None)
 
 
 def make_controller(params, dt: float, overrides: Mapping[str, Any] | None = None):
-    from maglev_control import levitation as L
+    """:class:`maglev_control.levitation.LevitationController` from config/controller.yaml
+    + ``overrides`` (flat names, or the scenario vocabulary: levitation_law,
+    vibration_control, servo_law, servo_W)."""
+    from maglev_control.levitation import LevitationConfig, LevitationController
 
     flat = _node_parameters("controller", overrides or {})
-    cfg_cls = getattr(L, "LevitationConfig", None) or getattr(L, "ControllerConfig", None)
-    config = None
-    if cfg_cls is not None:
-        for builder in ("from_mapping", "from_parameters", "from_dict"):
-            fn = getattr(cfg_cls, builder, None)
-            if fn is not None:
-                config = fn(flat)
-                break
-    return L.LevitationController(params, config, dt)
+    return LevitationController(params, LevitationConfig.from_mapping(flat), dt)
 
 
-def make_conveyor(params, dt: float, overrides: Mapping[str, Any] | None = None):
-    from maglev_control.conveyor import Conveyor, ConveyorConfig
+def sim_options(overrides: Mapping[str, Any] | None = None):
+    """SimOptions as the ``sim`` node has them: config/sim.yaml (when present) + ``overrides``."""
+    from maglev_sim.options import option_fields, options_from_dict
 
-    flat = _node_parameters("controller", overrides or {})
-    section = {k[len("conveyor."):]: v for k, v in flat.items() if k.startswith("conveyor.")}
-    if "servo_q" in section:
-        section["servo_q"] = tuple(section["servo_q"])
-    return Conveyor(params, ConveyorConfig.from_dict(section), dt)
-
-
-class _ControllerPort:
-    """The controller core as the ``controller`` node drives it: mode requests, moves, update.
-
-    Talks to :class:`maglev_control.levitation.LevitationController` through
-    the methods it has (mode machine, integrated conveyor); where the core
-    does not own the conveyor, the harness runs :class:`Conveyor` next to it
-    exactly as the node does (its slider commands replace the LQR's while a
-    move is active).
-    """
-
-    def __init__(self, ctl, conveyor=None):
-        self.ctl = ctl
-        self.conveyor = conveyor
-        self._own_conveyor = conveyor is not None
-        self._sv = np.zeros(2)
-
-    def request(self, name: str, law: str = "") -> tuple[bool, str]:
-        ctl = self.ctl
-        for method in ("request", "set_mode", "request_mode"):
-            fn = getattr(ctl, method, None)
-            if fn is not None:
-                res = fn(name, law) if law else fn(name)
-                return _result(res)
-        fn = getattr(ctl, name, None)
-        if fn is not None:
-            return _result(fn())
-        raise AttributeError(f"LevitationController has no mode request API for {name!r}")
-
-    @property
-    def mode(self) -> int:
-        m = getattr(self.ctl, "mode", MODE_LEVITATE)
-        return int(m() if callable(m) else m)
-
-    def start_levitating(self) -> None:
-        for method in ("start_levitating", "force_levitate"):
-            fn = getattr(self.ctl, method, None)
-            if fn is not None:
-                fn()
-                return
-        self.request("levitate")
-
-    def move(self, dy: float, dz: float, vmax: float, period: float, slider_position) -> tuple[bool, str, dict]:
-        if not self._own_conveyor:
-            fn = getattr(self.ctl, "move", None) or getattr(self.ctl, "request_move", None)
-            res = fn(dy, dz, vmax, period, slider_position) if fn else None
-            ok, reason = _result(res)
-            return ok, reason, _fields(res)
-        if self.mode != MODE_LEVITATE:
-            return False, f"mode = {MODE_NAMES[self.mode]}: expected levitate for a move", {}
-        res = self.conveyor.request(dy, dz, vmax, period, slider_position)
-        return bool(res.accepted), str(res.reason), _fields(res)
-
-    def cancel_move(self) -> tuple[bool, str]:
-        if self._own_conveyor:
-            return _result(self.conveyor.cancel())
-        return _result(self.ctl.cancel_move())
-
-    def update(self, dt: float, est, sample):
-        cmd = self.ctl.update(dt, est, sample.current)
-        conv = self.conveyor
-        if self._own_conveyor and conv.active:
-            if self.mode != MODE_LEVITATE or not cmd.enable:
-                conv.abort(f"mode = {MODE_NAMES[self.mode]}: levitation ended")
-                return cmd
-            u = conv.update(dt, est.state, sample.slider_position, sample.slider_command)
-            if u is not None:
-                return Command(cmd.coil_voltage, (float(u[0]), float(u[1])), cmd.enable)
-        return cmd
-
-    @property
-    def progress(self):
-        if self._own_conveyor:
-            return self.conveyor.progress
-        return getattr(self.ctl, "move_progress", None)
-
-
-def _result(res: Any) -> tuple[bool, str]:
-    if res is None:
-        return True, ""
-    if isinstance(res, bool):
-        return res, ""
-    if isinstance(res, tuple) and len(res) >= 1 and isinstance(res[0], (bool, np.bool_)):
-        return bool(res[0]), str(res[1]) if len(res) > 1 else ""
-    for ok_name in ("success", "accepted", "ok"):
-        if hasattr(res, ok_name):
-            return bool(getattr(res, ok_name)), str(getattr(res, "reason", "") or getattr(res, "message", ""))
-    return True, ""
+    names = set(option_fields())
+    base = {k: v for k, v in _node_parameters("sim", {}).items() if k in names}
+    return options_from_dict({**base, **dict(overrides or {})}, prefix="sim")
 
 
 def _fields(res: Any) -> dict:
-    if res is None:
-        return {}
     out = {}
     for name in ("move_id", "duration", "max_speed", "cruise_time", "accel_time"):
         if hasattr(res, name):
@@ -426,14 +284,11 @@ def _fields(res: Any) -> dict:
     return out
 
 
-def _controller_owns_conveyor(ctl) -> bool:
-    return any(hasattr(ctl, m) for m in ("move", "request_move"))
-
-
 def equilibrium_state(params) -> np.ndarray:
-    s = np.zeros(11)
-    s[_I] = params.plant.I_eq
-    return s
+    """The 11-state of the levitated ball at rest (``maglev_model.dynamics.equilibrium_state``)."""
+    from maglev_model.dynamics import equilibrium_state as eq
+
+    return np.asarray(eq(params), dtype=float)
 
 
 # ----------------------------------------------------------------------------
@@ -454,7 +309,6 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     decimated signals); ``progress(t)`` is called about once a simulated second.
     """
     from maglev_model.params import load_params
-    from maglev_sim.options import options_from_dict
     from maglev_sim.rig import Rig
 
     sc = load_scenario(scenario) if isinstance(scenario, str) else offline_scenario(scenario)
@@ -464,19 +318,16 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     if not (T > 0 and math.isfinite(T)):
         raise ValueError(f"duration = {T!r}: expected a finite value > 0 (s)")
     record_every = max(1, int(record_every))
-    options = options_from_dict({**dict(sc.sim), **dict(sim or {})}, prefix="sim")
+    options = sim_options({**dict(sc.sim), **dict(sim or {})})
     rig = Rig(params, options, int(sc.seed if seed is None else seed))
     obs = make_observer(params, dt, {**sc.estimator, **dict(estimator or {})})
     ctl = make_controller(params, dt, {**sc.controller, **dict(controller or {})})
-    conveyor = None if _controller_owns_conveyor(ctl) else make_conveyor(
-        params, dt, {**sc.controller, **dict(controller or {})})
-    port = _ControllerPort(ctl, conveyor)
 
     if sc.initial == "levitating":
         rig.reset(state=equilibrium_state(params),
                   command=Command(params.plant.E1, (0.0, 0.0), True))
         obs.reset()
-        port.start_levitating()
+        ctl.start_levitating()
     else:
         rig.reset()
 
@@ -506,7 +357,7 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     state = rig.state  # view
     step = rig.step
     update_obs = obs.update
-    update_ctl = port.update
+    update_ctl = ctl.update
     sample_of = rig.sample
     next_progress = 1.0
     j = 0
@@ -515,10 +366,10 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     for k in range(n_steps + 1):
         # scenario events at this tick (before the sample is answered, like a service call)
         while ei < n_ev and ev_k[ei] <= k:
-            _apply_event(events[ei], port, rig, s, moves, requests)
+            _apply_event(events[ei], ctl, rig, s, moves, requests)
             ei += 1
         est = update_obs(dt, s)
-        cmd = update_ctl(dt, est, s)
+        cmd = update_ctl(dt, est, s.current)
         if k % record_every == 0:
             t_h[j] = s.t
             truth_h[j] = state
@@ -529,7 +380,7 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
             c[1] = sv[0]
             c[2] = sv[1]
             en_h[j] = cmd.enable
-            mode_h[j] = port.mode
+            mode_h[j] = ctl.mode
             cur_h[j] = s.current
             flags_h[j] = s.flags
             j += 1
@@ -544,7 +395,7 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     force_h = _force_history(t_h[:j], events)
     for mv in moves:
         if mv.get("accepted"):
-            mv["end_progress"] = _progress_dict(port.progress)
+            mv["end_progress"] = _progress_dict(ctl.move_progress)
     res = OfflineResult(
         scenario=sc.name, dt=dt * record_every, t=t_h[:j], truth=truth_h[:j], estimate=est_h[:j],
         command=cmd_h[:j], enable=en_h[:j], mode=mode_h[:j], current=cur_h[:j], flags=flags_h[:j],
@@ -566,24 +417,25 @@ def _progress_dict(p: Any) -> dict:
     return out
 
 
-def _apply_event(e: Event, port: _ControllerPort, rig, s, moves: list, requests: list) -> None:
+def _apply_event(e: Event, ctl, rig, s, moves: list, requests: list) -> None:
+    """One scenario event at sample ``s``, as the node's service / parameter callbacks apply it."""
     a = e.args
     if e.action in ("levitate", "land", "estop", "reset"):
-        ok, reason = port.request(e.action, str(a.get("levitation_law", "") or ""))
-        requests.append((float(s.t), e.action, ok, reason))
+        ok, reason = ctl.request(e.action, str(a.get("levitation_law", "") or ""))
+        requests.append((float(s.t), e.action, bool(ok), str(reason)))
     elif e.action == "move":
         pos = np.array(s.slider_position, dtype=float)
         dy, dz = float(a.get("distance_y", 0.0)), float(a.get("distance_z", 0.0))
-        ok, reason, info = port.move(dy, dz, float(a.get("max_speed")), float(a.get("period", 0.0)),
-                                     pos)
-        mv = {"t": float(s.t), "accepted": ok, "reason": reason, "distance": [dy, dz],
-              "max_speed": float(a.get("max_speed")), "start_slider": pos.tolist(), **info}
-        if ok and "duration" in info:
-            mv["planned_end"] = float(s.t) + float(info["duration"])
+        vmax, period = float(a["max_speed"]), float(a.get("period", 0.0))
+        res = ctl.move(dy, dz, vmax, period, pos)
+        mv = {"t": float(s.t), "accepted": bool(res.accepted), "reason": str(res.reason),
+              "distance": [dy, dz], "max_speed": vmax, "start_slider": pos.tolist(), **_fields(res)}
+        if res.accepted:
+            mv["planned_end"] = float(s.t) + float(res.duration)
         moves.append(mv)
     elif e.action == "cancel_move":
-        ok, reason = port.cancel_move()
-        requests.append((float(s.t), "cancel_move", ok, reason))
+        res = ctl.cancel_move()
+        requests.append((float(s.t), "cancel_move", bool(res.success), str(res.message)))
     elif e.action == "sensor_fault":
         rig.set_sensor_fault(str(a["channel"]), str(a.get("mode", "none")))
     elif e.action == "force":
@@ -654,7 +506,7 @@ def compute_metrics(res: OfflineResult, settling_tolerance: float = 5.0e-5,
     settle_from = lev_req[0] if lev_req else (impulses[0].t if impulses else math.nan)
     if math.isfinite(settle_from) and has_lev:
         until = min(next_boundary(settle_from), lev_end)
-        out["settling_time_s"] = M.settling_time(x, t, settling_tolerance, final=0.0,
+        out["settling_time_s"] = M.settling_time(x, t, settling_tolerance,
                                                  t_start=settle_from, t_end=until)
     else:
         out["settling_time_s"] = math.nan
@@ -723,6 +575,8 @@ def compute_metrics(res: OfflineResult, settling_tolerance: float = 5.0e-5,
         m = moves[-1]
         i0 = int(np.searchsorted(t, m["t"] - 1e-9))
         travel = res.truth[:, [_YS, _ZS]] - res.truth[i0, [_YS, _ZS]]
+        # at the end of the move's settle window, before the levitation LQR takes the slider back
+        sel = t <= min(tf, m["planned_end"] + swing_window[1]) + 1e-12
         fe = M.final_error(travel[sel], np.asarray(m["distance"]), t[sel], final_window)
         out["final_position_error_axes_m"] = _axis(np.abs(fe), "yz")
         out["final_position_error_m"] = float(np.hypot(*fe))

@@ -5,7 +5,8 @@ Starts ``sim``, ``estimator``, ``controller`` (``--record``: also
 instead of ``sim``'s direct topics), each from
 ``install/<pkg>/lib/<pkg>/<exe>`` with ``--ros-args --params-file
 config/<node>.yaml -r __ns:=/<ns>``, in lockstep (default, with
-``use_sim_time``) or real time, and keeps them running until Ctrl-C, SIGTERM
+``use_sim_time``; the emulator's clock is not on the graph, so with
+``--board emulator`` the nodes keep the system clock) or real time, and keeps them running until Ctrl-C, SIGTERM
 or SIGHUP (or ``--duration`` wall seconds, or a node dies). Then it stops
 every one of them (:meth:`maglev_bringup.graph.Graph.stop`: SIGINT to each
 child's process group, wait, SIGTERM, SIGKILL, reap) and exits 0 (1 when a
@@ -26,7 +27,8 @@ import threading
 import time
 from pathlib import Path
 
-from .graph import BOARDS, MODES, Graph, GraphError, repo_root, sim_graph, validate_namespace
+from .graph import (BOARDS, MODES, Graph, GraphError, free_udp_ports, repo_root, sim_graph,
+                    validate_namespace)
 
 READY_LINE = "sim_rig: running"
 
@@ -132,8 +134,10 @@ def main(argv: list[str] | None = None) -> int:
                 raise ValueError(f"--sim-param {item!r}: expected NAME:=VALUE")
             extra[key] = value
         root = repo_root()
+        ports = free_udp_ports(2) if args.board == "emulator" else (None, None)
         specs = sim_graph(args.mode, args.board, record=args.record or bool(args.bag), bag_dir=args.bag,
-                          root=root, config_dir=args.config_dir, sim_parameters=extra)
+                          root=root, config_dir=args.config_dir, sim_parameters=extra,
+                          board_port=ports[0], driver_port=ports[1])
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)
         return 2

@@ -14,7 +14,7 @@ Two independent detectors, both O(1) per sample with no allocation:
     by the union bound over the ``horizon / dt`` overlapping windows, the false
     alarm probability over a horizon is ``<= horizon/dt * P_w``
     (:func:`nis_false_alarm_probability`). The default design (alpha = 1e-3,
-    count 10 of 40 samples) gives ~1e-16 over 10 min at 1 kHz.
+    count 10 of 40 samples) gives 5e-16 over 10 min at 1 kHz.
 
 :class:`SensorDiagnostics`
     Tells three failures of a raw channel apart, naming the sensor:

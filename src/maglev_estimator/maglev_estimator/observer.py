@@ -47,7 +47,7 @@ from maglev_model.synthesis import DiscreteKalman, kalman_continuous, kalman_dis
 
 from .design import process_noise_covariance
 
-from .health import (CHANNEL_NAMES, FAULT_INNOVATION, FAULT_NONE, NisConfig, NisMonitor,
+from .health import (FAULT_INNOVATION, FAULT_NONE, NisConfig, NisMonitor,
                      SensorConfig, SensorDiagnostics)
 
 __all__ = [
@@ -135,7 +135,7 @@ class ObserverConfig:
     output_model: str = "linear"  #: "linear" (C_p) or "nonlinear" ((3.16) at the prior)
     steady_state: bool = True  #: False: time-varying gain
     augmented: bool = False  #: Hall-bias and coil-voltage disturbance states
-    q_bias: float = 1.0e-7  #: Hall-bias random walk intensity (V^2/s)
+    q_bias: float = 1.0e-8  #: Hall-bias random walk intensity (V^2/s)
     q_voltage: float = 1.0e-3  #: coil-voltage disturbance random walk intensity (V^2/s)
     isolate_faulty_sensor: bool = True
     initial_std: tuple[float, ...] = (1e-3, 1e-2, 1e-3, 1e-2, 1e-3, 1e-2, 0.1, 1e-2, 1e-2)
@@ -375,30 +375,26 @@ class Observer:
             self.H1 = hall_steady_voltages(params, config.hall_steady)
         # non-linear output model: (3.16) deviation from its own operating point
         self._h_model0 = hall_nonlinear(0.0, 0.0, 0.0, self.I_eq, params)
-        # designs per output subset (all, and each raw sensor dropped)
+        # Designs per output subset: all, and each raw sensor dropped. Reduced designs
+        # are plain (9 states): the augmented filter's drift states are not all
+        # observable without the dropped channel, so after a confirmed fault they are
+        # frozen at their last estimate and applied as known offsets. ``_gated``: the
+        # gain for a single sample without a *suspect* channel, on the full state.
         self._designs = {tuple(range(N_OUTPUTS)): d}
+        self._gated = {}
         if config.isolate_faulty_sensor:
-            # reduced designs are plain (9 states): the bias states of the augmented
-            # filter are not all observable without the dropped channel, so they are
-            # frozen at their last estimate and applied as known offsets.
             plain = replace(config, augmented=False)
             for drop in _RAW_OUTPUTS:
                 keep = tuple(j for j in range(N_OUTPUTS) if j != drop)
-                self._designs[keep] = design_filter(params, plain, self.dt, keep)
-        # gains for one sample without a suspect channel, same state (augmented too)
-        self._gated = {}
-        if config.isolate_faulty_sensor:
-            for drop in _RAW_OUTPUTS:
-                keep = [j for j in range(N_OUTPUTS) if j != drop]
-                try:
-                    dg = design_filter(params, config, self.dt, keep)
-                except np.linalg.LinAlgError:  # augmented without the current: hold the drift states
-                    dg = self._designs[tuple(keep)]
-                    Mg = np.zeros((self.n, len(keep)))
-                    Mg[:N_STATES] = dg.kalman.M
-                    self._gated[drop] = (np.array(keep), Mg, np.linalg.inv(dg.kalman.S))
-                    continue
-                self._gated[drop] = (np.array(keep), dg.kalman.M, np.linalg.inv(dg.kalman.S))
+                reduced = self._designs[keep] = design_filter(params, plain, self.dt, keep)
+                gain, S = reduced.kalman.M, reduced.kalman.S
+                if config.augmented:
+                    try:
+                        g = design_filter(params, config, self.dt, keep).kalman
+                        gain, S = g.M, g.S
+                    except np.linalg.LinAlgError:  # without the current: hold the drift states
+                        gain = np.vstack([gain, np.zeros((self.n - N_STATES, len(keep)))])
+                self._gated[drop] = (np.array(keep), gain, np.linalg.inv(S))
         self._bias_frozen = np.zeros(4)
         self._w_frozen = 0.0
         self.nis_monitor = NisMonitor(config.nis, N_OUTPUTS, self.dt)
@@ -431,7 +427,6 @@ class Observer:
         self.Rd = d.Rd
         self._std_post = d.kalman.sigma_post.copy()
         self._nu = np.zeros(len(outputs))
-        self._ys = np.zeros(len(outputs))
         self.nis_monitor.set_dof(len(outputs))
 
     def reset(self, state: Sequence[float] | None = None) -> None:
@@ -469,26 +464,8 @@ class Observer:
         this sample, remember this sample's applied input."""
         if abs(dt - self.dt) > 1e-6 * self.dt + 1e-12:
             raise ValueError(f"dt = {dt!r}: expected the design period {self.dt} s (rebuild the Observer)")
-        nx = self._nx
-        x, xp, u, y = self._x[:nx], self._xp[:nx], self._u, self._y
-        # prior: x_k|k-1 = Ad x + Bd u_{k-1}
-        np.dot(self.Ad, x, out=xp)
-        if self._have_u:
-            xp += self.Bd @ u
-        # measurement deviations
         hall = sample.hall
         current = float(sample.current)
-        y[Output.I] = current - self.I_eq
-        H1 = self.H1
-        y[1] = hall[0] - H1[0]
-        y[2] = hall[1] - H1[1]
-        y[3] = hall[2] - H1[2]
-        y[4] = hall[3] - H1[3]
-        if nx < self.n:
-            y[1:5] -= self._bias_frozen
-        sv = sample.slider_velocity
-        y[Output.YS_DOT] = sv[0]
-        y[Output.ZS_DOT] = sv[1]
         # sensor health first: it decides which outputs are used
         t = float(sample.t)
         self._i_expected += (max(float(sample.coil_voltage), 0.0) / self.R - self._i_expected) * (
@@ -500,6 +477,24 @@ class Observer:
         if faults and self.config.isolate_faulty_sensor and self._full:
             drop = _RAW_OUTPUTS[faults[0].channel]
             self._use_outputs(tuple(j for j in range(N_OUTPUTS) if j != drop))
+        nx = self._nx
+        x, xp, u, y = self._x[:nx], self._xp[:nx], self._u, self._y
+        # prior: x_k|k-1 = Ad x + Bd u_{k-1}
+        np.dot(self.Ad, x, out=xp)
+        if self._have_u:
+            xp += self.Bd @ u
+        # measurement deviations
+        y[Output.I] = current - self.I_eq
+        H1 = self.H1
+        y[1] = hall[0] - H1[0]
+        y[2] = hall[1] - H1[1]
+        y[3] = hall[2] - H1[2]
+        y[4] = hall[3] - H1[3]
+        if nx < self.n:
+            y[1:5] -= self._bias_frozen
+        sv = sample.slider_velocity
+        y[Output.YS_DOT] = sv[0]
+        y[Output.ZS_DOT] = sv[1]
         # a reading implausible in this sample (at a range limit, ~0) is left out
         # of this update while its fault is confirmed (steady-state filter only)
         gate = None
@@ -594,6 +589,3 @@ class Observer:
             "fault": self.fault_detail or "none",
         }
 
-
-def channel_name(index: int) -> str:
-    return CHANNEL_NAMES[index]

@@ -14,6 +14,11 @@ compiles, and exist in two bindings (:func:`kernels`):
   maglev_model's numpy functions, so the model equations used by the check
   path are the model's own (slow; for testing the compiled path).
 
+One dispatch per control period: :func:`period` takes the packed buffers of
+:class:`Buffers` (one float64 and one int64 array holding everything below as
+named slices) and runs :func:`advance` (RK4 substeps, events, anti-alias
+filter), the thermal drift and :func:`sense` (A/D sample).
+
 Array layouts (all float64 unless noted; indices are module constants):
 
 ``s`` (11)
@@ -28,7 +33,7 @@ Array layouts (all float64 unless noted; indices are module constants):
     contact state and event counters, ``M_*`` indices.
 ``fs`` (n, 5)
     scheduled forces ``[start, end, fx, fy, fz]`` (s, s, N, N, N).
-``hc`` (36)
+``hc`` (37)
     Hall constants, ``H_*`` offsets.
 """
 
@@ -52,8 +57,9 @@ __all__ = [
     "L_ZS_MIN", "L_ZS_MAX", "L_RESTITUTION", "L_CURRENT_MODE", "L_REST_SPEED", "N_LIM",
     "M_ON_SUPPORT", "M_POLE", "M_POLE_EVENTS", "M_TRAVEL_Y", "M_TRAVEL_Z", "M_CURRENT_LIMITED",
     "M_LANDINGS", "N_MODE",
-    "H_NL", "H_PS", "H_IEQ", "N_HC",
-    "FAULT_CODES", "FLAG_SATURATED_ADC",
+    "H_NL", "H_PS", "H_IEQ", "H_XMIN", "N_HC",
+    "FAULT_CODES", "FLAG_SATURATED_ADC", "FLAG_POLE_CONTACT", "FLAG_ON_SUPPORT",
+    "Buffers", "F_SLICES", "I_SLICES",
 ]
 
 HAVE_NUMBA = _numba is not None
@@ -82,8 +88,10 @@ N_HC = 37
 
 #: sensor fault codes used in the kernel (index = position in options.FAULT_MODES)
 FAULT_CODES = {"none": 0, "stuck": 1, "saturated": 2, "open": 3}
-#: RawSample.FLAG_SATURATED_ADC
+#: RawSample.FLAG_SATURATED_ADC, FLAG_POLE_CONTACT, FLAG_ON_SUPPORT
 FLAG_SATURATED_ADC = 1
+FLAG_POLE_CONTACT = 2
+FLAG_ON_SUPPORT = 4
 
 _TWO_PI = 2.0 * math.pi
 
@@ -93,10 +101,12 @@ _TWO_PI = 2.0 * math.pi
 # each argument; with ~40 separate arrays the dispatch alone took ~10 us).
 
 _F_FIELDS = (
-    ("state", 11), ("c", N_C), ("lim", 12), ("u", 3), ("hc", N_HC), ("drift", 4),
+    # meas, enc, u contiguous: one copy makes a Sample
+    ("meas", 5), ("enc", 4), ("u", 3),
+    ("state", 11), ("c", N_C), ("lim", 12), ("hc", N_HC), ("drift", 4),
     ("drift_size", 4), ("phi", 16), ("ga", 4), ("gb", 4), ("cf", 4), ("fx", 20), ("fu", 5),
     ("ana", 5), ("stats", 4), ("sigma", 5), ("pwm_amp", 5), ("pwm_theta", 10), ("adc_gain", 5),
-    ("stuck", 5), ("meas", 5), ("enc", 4), ("work", 88), ("scalars", 24),
+    ("stuck", 5), ("work", 88), ("scalars", 24),
 )
 _I_FIELDS = (("mode", 8), ("counts", 2), ("faults", 5), ("iscalars", 8))
 
@@ -112,8 +122,8 @@ def _offsets(spec):
 F_SLICES, F_SIZE = _offsets(_F_FIELDS)
 I_SLICES, I_SIZE = _offsets(_I_FIELDS)
 # the same as module constants (numba freezes global tuples; it cannot read dicts)
-F_STATE, F_C, F_LIM, F_U, F_HC, F_DRIFT, F_DRIFT_SIZE, F_PHI, F_GA, F_GB, F_CF, F_FX, F_FU, \
-    F_ANA, F_STATS, F_SIGMA, F_PWM_AMP, F_PWM_THETA, F_ADC_GAIN, F_STUCK, F_MEAS, F_ENC, F_WORK, \
+F_MEAS, F_ENC, F_U, F_STATE, F_C, F_LIM, F_HC, F_DRIFT, F_DRIFT_SIZE, F_PHI, F_GA, F_GB, F_CF, \
+    F_FX, F_FU, F_ANA, F_STATS, F_SIGMA, F_PWM_AMP, F_PWM_THETA, F_ADC_GAIN, F_STUCK, F_WORK, \
     F_SCALARS = (F_SLICES[name] for name, _ in _F_FIELDS)
 I_MODE, I_COUNTS, I_FAULTS, I_ISCALARS = (I_SLICES[name] for name, _ in _I_FIELDS)
 
@@ -122,7 +132,7 @@ I_MODE, I_COUNTS, I_FAULTS, I_ISCALARS = (I_SLICES[name] for name, _ in _I_FIELD
  S_ADC_LSB, S_ADC_MAX, S_ENC_Q, S_THETA_H, S_THETA_R, S_TAU_H, S_TAU_R, S_R0, S_R_DRIFT,
  S_IEQ2, S_THERMAL_POWER) = range(20)
 # int scalars (ib[iscalars])
-I_NSUB, I_HALL_KIND, I_FILTER_ON, I_FLAGS, I_SAMPLE = range(5)
+I_NSUB, I_HALL_KIND, I_FILTER_ON, I_FLAGS = range(4)
 
 _FS0 = F_SCALARS[0]
 _IS0 = I_ISCALARS[0]
@@ -179,7 +189,8 @@ def plant_derivative(s, e, uy, uz, fx, fy, fz, c, out):
         shape = 1.0
         potential = 0.5 * q
     if c[C_COUP] > 0.5:
-        ratio = (i / c[C_IEQ]) ** 2
+        ratio = i / c[C_IEQ]
+        ratio = ratio * ratio
         scale = ratio * X / gap
         f_couple = potential * ratio * X / (gap * gap)
     else:
@@ -187,7 +198,8 @@ def plant_derivative(s, e, uy, uz, fx, fy, fz, c, out):
         f_couple = 0.0
     f_y = -c[C_KY] * y * shape * scale
     f_z = -c[C_KZ] * z * shape * scale
-    xdd = c[C_G] - (c[C_K] / m) * (i / gap) ** 2 + (f_couple + fx) / m  # (2.21)
+    i_gap = i / gap
+    xdd = c[C_G] - (c[C_K] / m) * (i_gap * i_gap) + (f_couple + fx) / m  # (2.21)
     inductance = c[C_Q] / gap + c[C_L0]  # (2.19)
     i_dot = (e - c[C_R] * i + c[C_Q] * i * xd / (gap * gap)) / inductance  # (2.22)
     ysdd = (uy - ysd) / c[C_T]  # (2.23)
@@ -405,7 +417,8 @@ def advance(s, mode, c, lim, u, fs, nf, t0, h, nsub, hall_kind, hc, drift,
 
     On return ``ana`` (5) holds the analog channels at ``t0 + nsub h`` (after the
     filter if on), ``stats[0]`` the mean of ``i^2`` over the period (A^2) and
-    ``stats[1:4]`` the force at the last substep (N). ``work`` is (8, 11) scratch.
+    ``stats[1:4]`` the force at the last substep (N), ``mode[M_CURRENT_LIMITED]``
+    whether the current limit acted in the period. ``work`` is (8, 11) scratch.
     """
     k1 = work[0]
     k2 = work[1]
@@ -416,6 +429,7 @@ def advance(s, mode, c, lim, u, fs, nf, t0, h, nsub, hall_kind, hc, drift,
     a5 = work[6]
     sc4 = work[7]
     i2 = 0.0
+    mode[M_CURRENT_LIMITED] = 0
     for n in range(nsub):
         tm = t0 + (n + 0.5) * h
         scheduled_force(fs, nf, tm, f)
@@ -495,7 +509,7 @@ def sense(ana, s, noise, sigma, pwm_amp, pwm_gain, pwm_shift, pwm_phase, pwm_the
         v = 0.0
         if code_f != 3:
             v = ana[ch]
-            if pwm_amp[ch] != 0.0:
+            if pwm_amp[ch] != 0.0 and (ay > 0.0 or az > 0.0):
                 v += pwm_amp[ch] * pwm_gain * (
                     ay * math.sin(pwm_phase + pwm_theta[ch, 0] + pwm_shift)
                     + az * math.sin(pwm_phase + pwm_theta[ch, 1] + pwm_shift))
@@ -538,16 +552,21 @@ def thermal_update(fb, dt, mean_i2):
     fb[o + S_THETA_R] += (drive - fb[o + S_THETA_R]) * -math.expm1(-dt / fb[o + S_TAU_R])
 
 
-def period(fb, ib, fs, nf, noise):
+def period(fb, ib, fs, nf, noise, t0, h, dt, nsub):
     """One control period: :func:`advance`, thermal drift, carrier phase, then :func:`sense`.
 
     ``fb``/``ib`` are the packed buffers (:class:`Buffers`), ``fs``/``nf`` the
     force schedule, ``noise`` (6) standard normal deviates (5 channels + the
-    PWM frequency jitter). With ``ib[I_SAMPLE] == 0`` only the sample is taken
-    (at reset). Returns the A/D flags.
+    PWM frequency jitter), ``t0`` the period's start (s), ``nsub`` substeps of
+    ``h`` (s) making ``dt`` (s). With ``nsub == 0`` only the sample is taken (at
+    reset). Returns the RawSample flags (A/D saturation, pole contact, on support).
     """
     o = _FS0
     io = _IS0
+    fb[o + S_T0] = t0
+    fb[o + S_H] = h
+    fb[o + S_DT] = dt
+    ib[io + I_NSUB] = nsub
     s = fb[F_STATE[0]:F_STATE[1]]
     c = fb[F_C[0]:F_C[1]]
     drift = fb[F_DRIFT[0]:F_DRIFT[1]]
@@ -555,8 +574,7 @@ def period(fb, ib, fs, nf, noise):
     ana = fb[F_ANA[0]:F_ANA[1]]
     stats = fb[F_STATS[0]:F_STATS[1]]
     mode = ib[I_MODE[0]:I_MODE[1]]
-    dt = fb[o + S_DT]
-    if ib[io + I_SAMPLE] != 0:
+    if nsub > 0:
         lim = fb[F_LIM[0]:F_LIM[1]]
         u = fb[F_U[0]:F_U[1]]
         hc = fb[F_HC[0]:F_HC[1]]
@@ -567,7 +585,7 @@ def period(fb, ib, fs, nf, noise):
         fx = fb[F_FX[0]:F_FX[1]].reshape((5, 4))
         fu = fb[F_FU[0]:F_FU[1]]
         work = fb[F_WORK[0]:F_WORK[1]].reshape((8, 11))
-        advance(s, mode, c, lim, u, fs, nf, fb[o + S_T0], fb[o + S_H], ib[io + I_NSUB],
+        advance(s, mode, c, lim, u, fs, nf, t0, h, nsub,
                 ib[io + I_HALL_KIND], hc, drift, ib[io + I_FILTER_ON] != 0, phi, ga, gb, cf,
                 fx, fu, work, ana, stats)
         thermal_update(fb, dt, stats[0])
@@ -589,6 +607,10 @@ def period(fb, ib, fs, nf, noise):
                   fb[o + S_PWM_PHASE], pwm_theta, fb[o + S_V_FULL], faults, stuck,
                   fb[o + S_ADC_LSB], adc_gain, fb[o + S_ADC_MAX], fb[o + S_ENC_Q], dt, counts,
                   meas, enc)
+    if mode[M_POLE] != 0:
+        flags |= FLAG_POLE_CONTACT
+    if mode[M_ON_SUPPORT] != 0:
+        flags |= FLAG_ON_SUPPORT
     ib[io + I_FLAGS] = flags
     return flags
 

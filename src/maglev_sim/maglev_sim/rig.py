@@ -110,6 +110,9 @@ class Rig:
         sc = self.b.scalars
         sc[K.S_IEQ2] = params.plant.I_eq ** 2
         self._step_cache = (None, 0, 0.0)
+        self._fb, self._ib = self.b.fb, self.b.ib
+        self._forces = self.engine.forces
+        self._out = self.b.fb[K.F_MEAS[0]:K.F_U[1]]
         self.reset()
 
     # --- configuration ---------------------------------------------------------------
@@ -194,6 +197,7 @@ class Rig:
         noise_seq, pwm_seq = np.random.SeedSequence(self.seed).spawn(2)
         self.sensors = SensorChain(self.options, np.random.default_rng(noise_seq),
                                    np.random.default_rng(pwm_seq), b)
+        self._noise_row = self.sensors.noise_row
         s = self.engine.state
         self.sensors.reset_encoders(s[7], s[9])
         if command is not None:
@@ -202,8 +206,6 @@ class Rig:
             s[6] = 0.0
         self._prepare_filter(self.engine.substeps(self.period)[1], settle=True)
         self._analog_now(b.ana)
-        sc[K.S_DT] = self.period
-        b.iscalars[K.I_SAMPLE] = 0
         self._take_sample()
         self.missing_commands = 0
 
@@ -248,23 +250,21 @@ class Rig:
             self._step_cache = (dt, n, h)
             if h != self._filter_h:
                 self._prepare_filter(h)
-        b = self.b
-        fb, ib = b.fb, b.ib
-        fb[_S_T0] = self.t
-        fb[_S_H] = h
-        fb[_S_DT] = dt
-        ib[_I_NSUB] = n
-        ib[_I_SAMPLE] = 1
-        forces = self.engine.forces
+        forces = self._forces
         rows = forces.rows
-        flags = self.engine.k.period(fb, ib, rows, len(rows), self.sensors.noise_row())
+        flags = self._period(self._fb, self._ib, rows, len(rows), self._noise_row(), self.t, h, dt, n)
         self.seq += 1
         self.t = self.seq * dt if dt == self.period else self.t + dt
         self.period = dt
         self._latch(command)
         if len(rows):
             forces.prune(self.t)
-        self._finish_sample(flags)
+        self._flags = flags | FLAG_LATE_COMMAND if self._late else flags
+        self._sample = None
+
+    @property
+    def _period(self):
+        return self.engine.k.period
 
     def _latch(self, command) -> None:
         opt = self.options
@@ -296,20 +296,11 @@ class Rig:
             self.engine.state[6] = min(max(i_ref, -lim), lim)
 
     def _take_sample(self) -> None:
-        b = self.b
-        flags = self.engine.k.period(b.fb, b.ib, self.engine.forces.rows,
-                                     len(self.engine.forces.rows), self.sensors.noise_row())
-        self._finish_sample(flags)
-
-    def _finish_sample(self, flags: int) -> None:
-        mode = self.b.mode
-        if mode[K.M_POLE]:
-            flags |= FLAG_POLE_CONTACT
-        if mode[K.M_ON_SUPPORT]:
-            flags |= FLAG_ON_SUPPORT
-        if self._late:
-            flags |= FLAG_LATE_COMMAND
-        self._flags = flags
+        """Sample the present state without advancing (at reset)."""
+        rows = self._forces.rows
+        flags = self._period(self._fb, self._ib, rows, len(rows), self._noise_row(), self.t, 0.0,
+                             self.period, 0)
+        self._flags = flags | FLAG_LATE_COMMAND if self._late else flags
         self._sample = None
 
     # --- outputs ------------------------------------------------------------------------------
@@ -317,11 +308,10 @@ class Rig:
         """The sample taken at the present tick ``t_k`` (the same object until the next step)."""
         smp = self._sample
         if smp is None:
-            b = self.b
-            meas, enc, u = b.meas, b.enc, b.u
+            v = self._out.copy()  # meas (5), enc (4), u (3): contiguous in the buffer
             smp = self._sample = Sample(
-                self.seq, self.t, self.period, float(meas[0]), meas[1:5].copy(), enc[0:2].copy(),
-                enc[2:4].copy(), float(u[0]), u[1:3].copy(), self._enabled, int(self._flags))
+                self.seq, self.t, self.period, float(v[0]), v[1:5], v[5:7], v[7:9], float(v[9]),
+                v[10:12], self._enabled, self._flags)
         return smp
 
     def truth(self) -> Truth:
@@ -362,13 +352,13 @@ class Rig:
         return self.engine.events()
 
     @property
+    def current_limited(self) -> bool:
+        """The amplifier current limit acted during the last period."""
+        return bool(self.b.mode[K.M_CURRENT_LIMITED])
+
+    @property
     def state(self) -> np.ndarray:
         """The true 11-state (a view: do not modify)."""
         return self.engine.state
 
 
-_S_T0 = K.F_SCALARS[0] + K.S_T0
-_S_H = K.F_SCALARS[0] + K.S_H
-_S_DT = K.F_SCALARS[0] + K.S_DT
-_I_NSUB = K.I_ISCALARS[0] + K.I_NSUB
-_I_SAMPLE = K.I_ISCALARS[0] + K.I_SAMPLE

@@ -47,7 +47,6 @@ from maglev_model.dynamics import equilibrium_state
 from maglev_model.params import CONFIG_DIR_ENV, ModelParams, load_yaml
 from maglev_model.validation import (
     ParameterError,
-    check_bool,
     check_choice,
     check_finite,
     check_int,

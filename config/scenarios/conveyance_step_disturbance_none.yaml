@@ -1,0 +1,19 @@
+# Constant force during conveyance (SPEC section 8, Figs. 5.17-5.18).
+name: conveyance_step_disturbance_none
+description: >
+  Conveyance of 250 mm at 225 mm/s starting at 1.5 s; a constant 0.05 N force in
+  the conveyance direction (+y) from 2.5 s on. Servo: no vibration control: the swing from the move settles, the force makes it oscillate.
+  (The source does not print the distance here; 250 mm at 225 mm/s as in Fig. 5.9.)
+source: "Fig. 5.17 (no vibration control)"
+duration: 6.0
+period: 1.0e-3
+seed: 0
+initial: levitating
+controller:
+  levitation_law: lqg
+  vibration_control: false
+  servo_law: none
+moves:
+  - {start: 1.5, distance_y: 0.250, distance_z: 0.0, max_speed: 0.225, period: 0.0}
+disturbances:
+  - {kind: step, force: [0.0, 0.05, 0.0], start: 2.5}

@@ -1,0 +1,20 @@
+# Slider-motor PWM noise and the anti-alias filter (SPEC section 9, Figs. 6.12-6.16).
+name: pwm_noise_without_filter
+description: >
+  LQG levitation while the slider moves back and forth (conveyance 100 mm and
+  back), without the anti-alias filter: the slider drives' PWM noise aliases over the whole sampled band. A carrier jitter spreads the aliased tone (broadband, as measured).
+source: "Fig. 6.12"
+duration: 6.0
+period: 1.0e-3
+seed: 0
+initial: levitating
+sim:
+  anti_alias_filter: false
+  pwm_frequency_jitter: 200.0
+controller:
+  levitation_law: lqg
+  vibration_control: true
+  servo_law: two_dof
+moves:
+  - {start: 0.5, distance_y: 0.100, distance_z: 0.0, max_speed: 0.150, period: 0.0}
+  - {start: 3.0, distance_y: -0.100, distance_z: 0.0, max_speed: 0.150, period: 0.0}

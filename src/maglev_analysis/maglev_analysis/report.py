@@ -1,0 +1,715 @@
+"""Thesis-style reports from rosbag2 bags (pure, no rclpy): metrics and figures.
+
+``./maglev analyze BAG --json [--plots DIR]`` is :func:`analyze`:
+
+1. :func:`load_run` reads whatever of the graph's topics the bag holds
+   (any namespace; ``raw_sample``, ``ground_truth``, ``state_estimate``,
+   ``actuator_command``, ``controller_status``, ``move_progress``,
+   ``/diagnostics``) into numpy arrays, and reconstructs the run's events:
+   mode requests from the controller's mode transitions (LIFTOFF = levitate
+   request, LANDING = land request), impulses and steps from the ground
+   truth's disturbance force, moves from ``move_progress`` (planned end =
+   stamp + time left) and ``controller_status`` (distance = change of the
+   slider reference).
+2. :func:`summary_metrics` computes the run's summary with the definitions
+   of the offline runner and the demo (``maglev_bringup.offline.
+   compute_metrics``: the same :mod:`maglev_analysis.metrics` functions on the
+   same windows), from the ground truth, or from the state estimate on the
+   real rig. :func:`extra_metrics` adds what only a bag has: deviations and
+   tracking error, estimation error against the ground truth, deadline
+   statistics from seq numbers and stamps (missing seqs, sample -> command
+   latency), the recorder's drop counters.
+3. :func:`plot_run` draws the figures in the manner of Figs 4.9-4.12 and
+   5.9-5.36 (time histories of x, y, z, slider position/velocity, coil
+   current and voltage, Hall voltages, tracking error, latency).
+
+Missing topics only remove the metrics that need them (reported as null).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import namedtuple
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import bagio
+from . import metrics as M
+
+__all__ = ["Run", "analyze", "extra_metrics", "load_run", "plot_run", "summary_metrics", "to_jsonable"]
+
+MODE_IDLE, MODE_LIFTOFF, MODE_LEVITATE, MODE_LANDING, MODE_ESTOP, MODE_FAULT = range(6)
+MODE_NAMES = ("IDLE", "LIFTOFF", "LEVITATE", "LANDING", "ESTOP", "FAULT")
+PROGRESS_RUNNING, PROGRESS_DONE, PROGRESS_CANCELLED, PROGRESS_ABORTED = range(4)
+FLAG_POLE_CONTACT = 2
+FLAG_ON_SUPPORT = 4
+
+# 11-state indices
+_X, _Y, _Z, _I, _YS, _YS_DOT, _ZS, _ZS_DOT = 0, 2, 4, 6, 7, 8, 9, 10
+
+Event = namedtuple("Event", "t action args")
+
+TOPICS = ("raw_sample", "ground_truth", "state_estimate", "actuator_command", "controller_status",
+          "move_progress", "/diagnostics")
+
+
+@dataclass
+class Run:
+    """One recorded run as arrays (see :func:`load_run`). Absent topics are None."""
+
+    bag: str
+    topics: dict[str, int]
+    t: np.ndarray  #: (N,) s, the time axis of ``truth`` (or of the raw samples without truth)
+    seq: np.ndarray  #: (N,) sample seq of each row
+    source: str  #: "ground_truth" or "state_estimate": where the positions come from
+    position: np.ndarray  #: (N, 11) true state, or the estimate mapped to the 11-state layout
+    truth: np.ndarray | None = None  #: (N, 11)
+    force: np.ndarray | None = None  #: (N, 3) N
+    pole_contact: np.ndarray | None = None
+    on_support: np.ndarray | None = None
+    estimate: np.ndarray | None = None  #: (N, 9) matched by seq (nan where missing)
+    mode: np.ndarray | None = None  #: (N,) forward-filled by seq
+    raw: dict[str, np.ndarray] | None = None
+    command: dict[str, np.ndarray] | None = None
+    status: dict[str, np.ndarray] | None = None
+    progress: dict[str, np.ndarray] | None = None
+    recorder: dict[str, Any] | None = None
+    events: list = field(default_factory=list)
+    moves: list = field(default_factory=list)
+    requests: list = field(default_factory=list)
+    period: float = 1.0e-3
+
+
+# ----------------------------------------------------------------------------
+# loading
+
+
+def _find(topics, base: str, namespace: str | None) -> str | None:
+    if base.startswith("/"):
+        return base if base in topics else None
+    if namespace is not None:
+        name = "/" + "/".join(p for p in (namespace.strip("/"), base) if p)
+        return name if name in topics else None
+    matches = sorted(t for t in topics if t == "/" + base or t.endswith("/" + base))
+    return matches[0] if matches else None
+
+
+def _stamp(msg) -> float:
+    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+
+
+def _collect(bag, topic, fields_fn, store):
+    rows = []
+    recv = []
+    for _t, stamp, msg in bagio.read_messages(bag, [topic], store=store):
+        rows.append(fields_fn(msg))
+        recv.append(stamp * 1e-9)
+    return rows, np.asarray(recv)
+
+
+def load_run(path: os.PathLike | str, namespace: str | None = None,
+             move_distance: float | None = None) -> Run:
+    """Read a bag into a :class:`Run` (see the module docstring).
+
+    ``namespace`` picks a rig when the bag holds several; ``move_distance``
+    (m, along y) overrides the distance of the moves when the bag's
+    ``controller_status`` cannot tell it.
+    """
+    bag = str(path)
+    store = bagio.typestore()
+    counts = bagio.topic_counts(bag)
+    names = {b: _find(counts, b, namespace) for b in TOPICS}
+    data: dict[str, Any] = {}
+
+    if names["raw_sample"]:
+        rows, recv = _collect(bag, names["raw_sample"], lambda m: (
+            m.seq, _stamp(m), m.period, m.current, *m.hall, *m.slider_position, *m.slider_velocity,
+            m.coil_voltage, *m.slider_command, m.enabled, m.flags), store)
+        a = np.asarray(rows, dtype=float).reshape(-1, 17)
+        data["raw"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv, "period": a[:, 2],
+                       "current": a[:, 3], "hall": a[:, 4:8], "slider_position": a[:, 8:10],
+                       "slider_velocity": a[:, 10:12], "coil_voltage": a[:, 12],
+                       "slider_command": a[:, 13:15], "enabled": a[:, 15] > 0.5,
+                       "flags": a[:, 16].astype(np.int64)}
+    if names["ground_truth"]:
+        rows, recv = _collect(bag, names["ground_truth"], lambda m: (
+            m.seq, _stamp(m), *m.state, *m.disturbance_force, m.pole_contact, m.on_support), store)
+        data["truth"] = np.asarray(rows, dtype=float).reshape(-1, 18)
+    if names["state_estimate"]:
+        rows, recv = _collect(bag, names["state_estimate"], lambda m: (
+            m.seq, _stamp(m), *m.state, m.nis, m.valid), store)
+        data["est"] = np.asarray(rows, dtype=float).reshape(-1, 13)
+    if names["actuator_command"]:
+        rows, recv = _collect(bag, names["actuator_command"], lambda m: (
+            m.seq, _stamp(m), m.coil_voltage, *m.slider_velocity, m.enable), store)
+        a = np.asarray(rows, dtype=float).reshape(-1, 6)
+        data["cmd"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv,
+                       "coil_voltage": a[:, 2], "slider_velocity": a[:, 3:5], "enable": a[:, 5] > 0.5}
+    if names["controller_status"]:
+        rows, recv = _collect(bag, names["controller_status"], lambda m: (
+            m.seq, _stamp(m), m.mode, m.move_active, m.move_id, *m.tracking_error, *m.slider_reference,
+            m.gap_reference, m.late_estimates), store)
+        a = np.asarray(rows, dtype=float).reshape(-1, 11)
+        data["status"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv,
+                          "mode": a[:, 2].astype(np.int64), "move_active": a[:, 3] > 0.5,
+                          "move_id": a[:, 4].astype(np.int64), "tracking_error": a[:, 5:7],
+                          "slider_reference": a[:, 7:9], "gap_reference": a[:, 9],
+                          "late_estimates": a[:, 10]}
+    if names["move_progress"]:
+        rows, recv = _collect(bag, names["move_progress"], lambda m: (
+            _stamp(m), m.move_id, m.state, m.fraction, *m.position_error, *m.residual_swing,
+            m.time_left), store)
+        a = np.asarray(rows, dtype=float).reshape(-1, 9)
+        data["progress"] = {"stamp": a[:, 0], "recv": recv, "move_id": a[:, 1].astype(np.int64),
+                            "state": a[:, 2].astype(np.int64), "fraction": a[:, 3],
+                            "position_error": a[:, 4:6], "residual_swing": a[:, 6:8], "time_left": a[:, 8]}
+    recorder = None
+    if names["/diagnostics"]:
+        for _t, _s, msg in bagio.read_messages(bag, [names["/diagnostics"]], store=store):
+            for st in msg.status:
+                if st.name.endswith("recorder"):
+                    recorder = {kv.key: kv.value for kv in st.values if not kv.key.startswith("topic ")}
+                    recorder["level"] = int(st.level)
+                    recorder["message"] = st.message
+    return _assemble(bag, counts, data, recorder, move_distance)
+
+
+def _sim_time(stamps: np.ndarray) -> bool:
+    """Stamps that are sim time (start near 0), not wall-clock epoch times."""
+    return stamps.size > 0 and float(np.nanmin(stamps)) < 1.0e8
+
+
+def _assemble(bag, counts, data, recorder, move_distance) -> Run:
+    raw = data.get("raw")
+    period = float(np.median(raw["period"])) if raw is not None and raw["period"].size else 1.0e-3
+    if "truth" in data and data["truth"].shape[0]:
+        gt = data["truth"]
+        order = np.argsort(gt[:, 0], kind="stable")
+        gt = gt[order]
+        seq = gt[:, 0].astype(np.int64)
+        t = gt[:, 1] if _sim_time(gt[:, 1]) else seq * period
+        truth = gt[:, 2:13]
+        force = gt[:, 13:16]
+        pole = gt[:, 16] > 0.5
+        support = gt[:, 17] > 0.5
+        source = "ground_truth"
+    elif raw is not None and raw["seq"].size:
+        order = np.argsort(raw["seq"], kind="stable")
+        seq = raw["seq"][order]
+        t = raw["stamp"][order] if _sim_time(raw["stamp"]) else seq * period
+        truth = force = None
+        pole = (raw["flags"][order] & FLAG_POLE_CONTACT) > 0
+        support = (raw["flags"][order] & FLAG_ON_SUPPORT) > 0
+        source = "state_estimate"
+    elif "est" in data and data["est"].shape[0]:
+        est_rows = data["est"][np.argsort(data["est"][:, 0], kind="stable")]
+        seq = est_rows[:, 0].astype(np.int64)
+        t = est_rows[:, 1] if _sim_time(est_rows[:, 1]) else seq * period
+        truth = force = pole = support = None
+        source = "state_estimate"
+    else:
+        raise ValueError(f"{bag}: no ground_truth, raw_sample or state_estimate messages to analyse")
+
+    estimate = None
+    if "est" in data and data["est"].shape[0]:
+        e = data["est"][np.argsort(data["est"][:, 0], kind="stable")]
+        eseq = e[:, 0].astype(np.int64)
+        idx = np.searchsorted(eseq, seq)
+        ok = (idx < eseq.size) & (eseq[np.minimum(idx, eseq.size - 1)] == seq)
+        estimate = np.full((seq.size, 9), np.nan)
+        estimate[ok] = e[idx[ok], 2:11]
+
+    if truth is not None:
+        position = truth
+    else:
+        position = np.full((seq.size, 11), np.nan)
+        if estimate is not None:
+            position[:, [_X, 1, _Y, 3, _Z, 5]] = estimate[:, :6]
+        if raw is not None:
+            ridx = np.searchsorted(raw["seq"][np.argsort(raw["seq"])], seq)
+            rs = {k: v[np.argsort(raw["seq"])] for k, v in raw.items()}
+            ridx = np.minimum(ridx, rs["seq"].size - 1)
+            position[:, _I] = rs["current"][ridx]
+            position[:, _YS], position[:, _ZS] = rs["slider_position"][ridx].T
+            position[:, _YS_DOT], position[:, _ZS_DOT] = rs["slider_velocity"][ridx].T
+
+    mode = None
+    status = data.get("status")
+    if status is not None and status["seq"].size:
+        order = np.argsort(status["seq"], kind="stable")
+        sseq = status["seq"][order]
+        smode = status["mode"][order]
+        idx = np.searchsorted(sseq, seq, side="right") - 1
+        mode = np.where(idx >= 0, smode[np.maximum(idx, 0)], 0).astype(np.int8)
+
+    run = Run(bag=bag, topics=dict(counts), t=np.asarray(t, float), seq=seq, source=source,
+              position=position, truth=truth, force=force, pole_contact=pole, on_support=support,
+              estimate=estimate, mode=mode, raw=raw, command=data.get("cmd"), status=status,
+              progress=data.get("progress"), recorder=recorder, period=period)
+    _reconstruct_events(run, move_distance)
+    return run
+
+
+def _time_of_seq(run: Run, q: int) -> float:
+    k = int(np.searchsorted(run.seq, q))
+    k = min(max(k, 0), run.seq.size - 1)
+    return float(run.t[k])
+
+
+def _reconstruct_events(run: Run, move_distance: float | None) -> None:
+    events: list[Event] = []
+    requests: list = []
+    # mode requests from the transitions of the controller's mode
+    if run.mode is not None and run.mode.size:
+        prev = int(run.mode[0])
+        for k in range(1, run.mode.size):
+            m = int(run.mode[k])
+            if m == prev:
+                continue
+            name = {MODE_LIFTOFF: "levitate", MODE_LANDING: "land", MODE_ESTOP: "estop"}.get(m)
+            if name == "levitate" and prev not in (MODE_IDLE,):
+                name = None
+            if name is not None:
+                requests.append((float(run.t[k]), name, True, ""))
+                events.append(Event(float(run.t[k]), name, {}))
+            prev = m
+    # disturbances from the ground truth's external force
+    if run.force is not None and run.force.size:
+        active = np.any(run.force != 0.0, axis=1)
+        k = 0
+        n = active.size
+        while k < n:
+            if not active[k]:
+                k += 1
+                continue
+            start = k
+            while k < n and active[k] and np.array_equal(run.force[k], run.force[start]):
+                k += 1
+            t0 = float(run.t[start])
+            ended = k < n
+            duration = (float(run.t[k]) - t0) if ended else 0.0
+            kind = "impulse" if ended and duration < 1.0 else "step"
+            events.append(Event(t0, "force", {"kind": kind, "force": run.force[start].tolist(),
+                                              "duration": duration}))
+    # moves from move_progress (+ controller_status for the distance)
+    moves = []
+    pr = run.progress
+    if pr is not None and pr["stamp"].size:
+        ptime = pr["stamp"] if _sim_time(pr["stamp"]) else None
+        for mid in np.unique(pr["move_id"]):
+            sel = np.nonzero(pr["move_id"] == mid)[0]
+            if ptime is None:  # wall-clock stamps: map receive times onto the sample axis
+                continue
+            t_first = float(ptime[sel[0]])
+            running = [k for k in sel if pr["state"][k] == PROGRESS_RUNNING]
+            k0 = running[0] if running else sel[0]
+            planned_end = float(ptime[k0] + pr["time_left"][k0])
+            final_state = int(pr["state"][sel[-1]])
+            mv = {"t": t_first, "accepted": True, "reason": "", "move_id": int(mid),
+                  "planned_end": planned_end, "duration": planned_end - t_first,
+                  "final_state": final_state}
+            dist = _move_distance(run, t_first, planned_end, move_distance)
+            if dist is not None:
+                mv["distance"] = dist
+            k_start = int(np.searchsorted(run.t, t_first - 1e-9))
+            k_start = min(k_start, run.t.size - 1)
+            mv["start_slider"] = [float(run.position[k_start, _YS]), float(run.position[k_start, _ZS])]
+            moves.append(mv)
+            events.append(Event(t_first, "move", {"move_id": int(mid)}))
+    events.sort(key=lambda e: e.t)
+    run.events = events
+    run.moves = moves
+    run.requests = requests
+
+
+def _move_distance(run: Run, t_start: float, t_end: float, override: float | None):
+    if override is not None:
+        return [float(override), 0.0]
+    st = run.status
+    if st is None or not st["seq"].size:
+        return None
+    order = np.argsort(st["seq"], kind="stable")
+    ts = np.array([_time_of_seq(run, int(q)) for q in st["seq"][order]])
+    ref = st["slider_reference"][order]
+    before = np.nonzero(ts < t_start - 1e-9)[0]
+    after = np.nonzero(ts >= t_end - 1e-9)[0]
+    if not before.size or not after.size:
+        return None
+    d = ref[after[0]] - ref[before[-1]]  # the reference stops at the planned end
+    if not np.all(np.isfinite(d)):
+        return None
+    return [float(d[0]), float(d[1])]
+
+
+# ----------------------------------------------------------------------------
+# metrics
+
+
+def _axis(value, names):
+    v = np.atleast_1d(np.asarray(value, dtype=float))
+    return {n: float(v[k]) for k, n in enumerate(names)}
+
+
+def summary_metrics(run: Run, settling_tolerance: float = 5.0e-5, ring_fraction: float = 0.1,
+                    ring_window: float = 3.5, swing_window: tuple = (0.5, 2.5),
+                    impulse_swing_window: tuple = (2.0, 3.0), final_window: float = 0.5) -> dict:
+    """The run's summary with the definitions of ``maglev_bringup.offline.compute_metrics``.
+
+    ``max_abs_x_m``, ``touched_pole_face``, ``settling_time_s``,
+    ``ring_down_time_s`` {y, z} (and per impulse ``ring_down``),
+    ``residual_swing_m`` {y, z} (0.5..2.5 s after the planned end of the last
+    move, else 2..3 s after the last impulse), ``rms_estimation_error_m``
+    {x, y, z}, ``final_position_error_m`` (after a move: ``|slider travel -
+    distance|`` over the last 0.5 s before the landing; else ``|x|``).
+    Positions from the ground truth, or the estimate on the real rig.
+    """
+    t = run.t
+    pos = run.position
+    x, y, z = pos[:, _X], pos[:, _Y], pos[:, _Z]
+    end = float(t[-1]) if t.size else 0.0
+    mode = run.mode if run.mode is not None else np.full(t.size, MODE_LEVITATE, dtype=np.int8)
+    lev = np.nonzero(mode == MODE_LEVITATE)[0]
+    land_t = [r[0] for r in run.requests if r[1] in ("land", "estop") and r[2]]
+    if lev.size:
+        lev_start = float(t[lev[0]])
+        lev_end = min([end] + [lt for lt in land_t if lt >= lev_start])
+    else:
+        lev_start = lev_end = math.nan
+    out: dict[str, Any] = {"levitating_from_s": lev_start, "levitating_until_s": lev_end,
+                           "source": run.source}
+    has_lev = lev.size > 0
+    out["max_abs_x_m"] = M.max_abs(x, t, lev_start, lev_end) if has_lev else math.nan
+    pole = bool(np.any(run.pole_contact)) if run.pole_contact is not None else None
+    out["touched_pole_face"] = pole
+    out["max_abs_y_m"] = M.max_abs(y, t, lev_start, lev_end) if has_lev else math.nan
+    out["max_abs_z_m"] = M.max_abs(z, t, lev_start, lev_end) if has_lev else math.nan
+
+    impulses = [e for e in run.events if e.action == "force" and e.args.get("kind") == "impulse"]
+    boundaries = sorted({e.t for e in run.events} | set(land_t))
+
+    def next_boundary(after: float) -> float:
+        later = [b for b in boundaries if b > after + 1e-9]
+        return min(later) if later else end
+
+    lev_req = [r[0] for r in run.requests if r[1] == "levitate" and r[2]]
+    settle_from = lev_req[0] if lev_req else (impulses[0].t if impulses else math.nan)
+    if math.isfinite(settle_from) and has_lev:
+        until = min(next_boundary(settle_from), lev_end)
+        out["settling_time_s"] = M.settling_time(x, t, settling_tolerance, t_start=settle_from, t_end=until)
+    else:
+        out["settling_time_s"] = math.nan
+    out["settling_tolerance_m"] = settling_tolerance
+
+    rings = []
+    for e in impulses:
+        f = np.asarray(e.args.get("force", (0, 0, 0)), dtype=float)
+        stop = min(next_boundary(e.t), e.t + ring_window, lev_end if has_lev else end)
+        entry: dict[str, Any] = {"t": e.t, "window_end": stop}
+        for name, sig, comp in (("y", y, f[1]), ("z", z, f[2])):
+            if comp == 0.0:
+                entry[name] = None
+                continue
+            _, before = M.window(t, sig, e.t - 0.2, e.t - 1e-9)
+            base = float(np.mean(before)) if before.size else 0.0
+            entry[name] = M.ring_down_time(sig, t, ring_fraction, t_start=e.t, t_end=stop, baseline=base)
+            entry[f"peak_{name}_m"] = M.max_abs(sig, t, e.t, stop, baseline=base)
+        rings.append(entry)
+    out["ring_down"] = rings
+
+    def worst(name):
+        vals = [r[name] for r in rings if r.get(name) is not None]
+        if not vals:
+            return None
+        if any(not math.isfinite(v) for v in vals):
+            return math.nan
+        return max(vals)
+
+    out["ring_down_time_s"] = {"y": worst("y"), "z": worst("z")}
+    out["ring_down_fraction"] = ring_fraction
+
+    moves = [m for m in run.moves if m.get("accepted") and "planned_end" in m]
+    yz = pos[:, [_Y, _Z]]
+    if moves:
+        ref_end, window = moves[-1]["planned_end"], swing_window
+        out["residual_swing_after"] = "move"
+    elif impulses:
+        ref_end, window = impulses[-1].t, impulse_swing_window
+        out["residual_swing_after"] = "impulse"
+    else:
+        ref_end, window = None, swing_window
+        out["residual_swing_after"] = None
+    if ref_end is not None:
+        out["residual_swing_m"] = _axis(M.residual_swing(t, yz, ref_end, window), "yz")
+    else:
+        out["residual_swing_m"] = {"y": math.nan, "z": math.nan}
+
+    if has_lev and run.estimate is not None and run.truth is not None:
+        sel = (t >= lev_start) & (t <= lev_end)
+        errs = {}
+        for name, ti, ei in (("x", _X, 0), ("y", _Y, 2), ("z", _Z, 4)):
+            est = np.nan_to_num(run.estimate[sel, ei])
+            errs[name] = M.rms_error(est, run.truth[sel, ti])
+        out["rms_estimation_error_m"] = errs
+    else:
+        out["rms_estimation_error_m"] = {"x": math.nan, "y": math.nan, "z": math.nan}
+
+    tf = lev_end if has_lev else end
+    sel = t <= tf + 1e-12
+    if moves and sel.any() and "distance" in moves[-1]:
+        m = moves[-1]
+        i0 = int(np.searchsorted(t, m["t"] - 1e-9))
+        i0 = min(i0, t.size - 1)
+        travel = pos[:, [_YS, _ZS]] - pos[i0, [_YS, _ZS]]
+        fe = M.final_error(travel[sel], np.asarray(m["distance"]), t[sel], final_window)
+        out["final_position_error_axes_m"] = _axis(np.abs(fe), "yz")
+        out["final_position_error_m"] = float(np.hypot(*fe))
+    elif moves:
+        out["final_position_error_m"] = math.nan  # distance unknown (no controller_status)
+    elif has_lev and sel.any():
+        fe = M.final_error(x[sel], 0.0, t[sel], final_window)
+        out["final_position_error_axes_m"] = {"x": abs(fe)}
+        out["final_position_error_m"] = abs(fe)
+    else:
+        out["final_position_error_m"] = math.nan
+    return out
+
+
+def extra_metrics(run: Run) -> dict:
+    """What only a bag has: deviations, tracking and estimation errors, deadlines, recorder."""
+    out: dict[str, Any] = {"topics": run.topics, "samples": int(run.t.size),
+                           "duration_s": float(run.t[-1] - run.t[0]) if run.t.size > 1 else 0.0,
+                           "period_s": run.period}
+    t = run.t
+    pos = run.position
+    lev = run.mode == MODE_LEVITATE if run.mode is not None else np.ones(t.size, bool)
+    dev = {}
+    for name, k in (("x", _X), ("y", _Y), ("z", _Z)):
+        v = pos[lev, k]
+        dev[name] = {"max_abs_m": M.max_abs(v) if v.size else math.nan,
+                     "rms_m": M.rms_error(v) if v.size else math.nan}
+    out["deviation_while_levitating"] = dev
+    if run.truth is not None and run.estimate is not None:
+        err = {}
+        ok = lev & np.all(np.isfinite(run.estimate), axis=1)
+        for name, ti, ei in (("x", _X, 0), ("y", _Y, 2), ("z", _Z, 4), ("x_dot", 1, 1),
+                             ("y_dot", 3, 3), ("z_dot", 5, 5)):
+            e = run.estimate[ok, ei] - run.truth[ok, ti]
+            err[name] = {"rms": M.rms_error(e) if e.size else math.nan,
+                         "max_abs": M.max_abs(e) if e.size else math.nan}
+        out["estimation_error"] = err
+    st = run.status
+    if st is not None and st["seq"].size:
+        active = st["move_active"]
+        te = st["tracking_error"]
+        out["tracking_error_m"] = {
+            "max_abs_during_moves": _axis(M.max_abs(te[active]), "yz") if active.any() else None,
+            "rms_during_moves": _axis(M.rms_error(te[active]), "yz") if active.any() else None,
+            "final": _axis(te[-1], "yz"),
+        }
+        out["late_estimates"] = int(st["late_estimates"][-1])
+    out["moves"] = run.moves
+    out["events"] = [{"t": e.t, "action": e.action, **e.args} for e in run.events]
+    out["deadlines"] = deadline_report(run)
+    if run.raw is not None:
+        out["flags"] = {"saturated_adc": int(np.count_nonzero(run.raw["flags"] & 1)),
+                        "pole_contact": int(np.count_nonzero(run.raw["flags"] & 2)),
+                        "link_loss": int(np.count_nonzero(run.raw["flags"] & 8)),
+                        "late_command": int(np.count_nonzero(run.raw["flags"] & 16))}
+    out["recorder"] = run.recorder
+    return out
+
+
+def deadline_report(run: Run) -> dict:
+    """Seq gaps of every stream and the sample -> command latency.
+
+    ``latency_receive_s``: receive time of command k minus receive time of
+    sample k, both taken by the recorder (one clock; valid in lockstep and
+    real time). ``latency_stamp_s``: receive time of command k minus the
+    header stamp of sample k (only when the stamps are on the recorder's
+    clock, i.e. real time). The deadline is one period.
+    """
+    out: dict[str, Any] = {}
+    raw, cmd = run.raw, run.command
+    if raw is not None:
+        out["raw_sample"] = M.sequence_gaps(raw["seq"])
+    if run.truth is not None:
+        out["ground_truth"] = M.sequence_gaps(run.seq)
+    if run.estimate is not None:
+        out["state_estimate_missing"] = int(np.count_nonzero(~np.isfinite(run.estimate[:, 0])))
+    if cmd is not None:
+        out["actuator_command"] = M.sequence_gaps(cmd["seq"])
+    if raw is not None and cmd is not None and raw["seq"].size and cmd["seq"].size:
+        recv_of = dict(zip(raw["seq"].tolist(), raw["recv"].tolist()))
+        stamp_of = dict(zip(raw["seq"].tolist(), raw["stamp"].tolist()))
+        lat_r = [r - recv_of[q] for q, r in zip(cmd["seq"].tolist(), cmd["recv"].tolist()) if q in recv_of]
+        out["latency_receive_s"] = M.latency_stats(lat_r, deadline=run.period)
+        if not _sim_time(raw["stamp"]):
+            lat_s = [r - stamp_of[q] for q, r in zip(cmd["seq"].tolist(), cmd["recv"].tolist()) if q in stamp_of]
+            out["latency_stamp_s"] = M.latency_stats(lat_s, deadline=run.period)
+        else:
+            out["latency_stamp_s"] = None  # sim-time stamps vs receive clock: not comparable
+        answered = set(cmd["seq"].tolist())
+        out["unanswered_samples"] = int(sum(1 for q in raw["seq"].tolist() if q not in answered))
+    return out
+
+
+def to_jsonable(value: Any) -> Any:
+    """JSON-ready copy: numpy to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [to_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return to_jsonable(value.tolist())
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return v if math.isfinite(v) else None
+    return value
+
+
+# ----------------------------------------------------------------------------
+# figures
+
+
+def plot_run(run: Run, directory: os.PathLike | str, fmt: str = "png") -> list[str]:
+    """Time histories in the manner of Figs 4.9-4.12 / 5.9-5.36; returns the files written."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    outdir = Path(directory)
+    outdir.mkdir(parents=True, exist_ok=True)
+    files: list[str] = []
+    t = run.t - (run.t[0] if run.t.size else 0.0)
+    pos = run.position
+    label = "true" if run.source == "ground_truth" else "estimated"
+
+    def save(fig, name):
+        path = outdir / f"{name}.{fmt}"
+        fig.tight_layout()
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(str(path))
+
+    def mark_events(ax):
+        for e in run.events:
+            ax.axvline(e.t - (run.t[0] if run.t.size else 0.0), color="0.7", lw=0.6, ls=":")
+
+    # Figs 4.9/4.10: displacement x, y, z
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    for ax, (name, k, ek) in zip(axes, (("x", _X, 0), ("y", _Y, 2), ("z", _Z, 4))):
+        ax.plot(t, pos[:, k] * 1e3, lw=0.8, label=label)
+        if run.estimate is not None and run.truth is not None:
+            ax.plot(t, run.estimate[:, ek] * 1e3, lw=0.6, alpha=0.7, label="estimate")
+        ax.set_ylabel(f"{name} [mm]")
+        ax.grid(True, lw=0.3)
+        mark_events(ax)
+    axes[0].legend(loc="upper right", fontsize=8)
+    axes[0].set_title("Ball displacement (x down, y/z relative to the magnet)")
+    axes[-1].set_xlabel("time [s]")
+    save(fig, "displacement_xyz")
+
+    # Figs 5.9-5.11: slider position / velocity and ball swing during conveyance
+    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    axes[0].plot(t, pos[:, _YS] * 1e3, lw=0.8, label="ys")
+    axes[0].plot(t, pos[:, _ZS] * 1e3, lw=0.8, label="zs")
+    if run.status is not None and run.status["seq"].size:
+        ts = np.array([_time_of_seq(run, int(q)) for q in run.status["seq"]]) - (run.t[0] if run.t.size else 0)
+        axes[0].plot(ts, run.status["slider_reference"][:, 0] * 1e3, lw=0.6, ls="--", label="ys ref")
+    axes[0].set_ylabel("slider position [mm]")
+    axes[0].legend(loc="best", fontsize=8)
+    axes[1].plot(t, pos[:, _YS_DOT] * 1e3, lw=0.8, label="ys'")
+    axes[1].plot(t, pos[:, _ZS_DOT] * 1e3, lw=0.8, label="zs'")
+    axes[1].set_ylabel("slider velocity [mm/s]")
+    axes[1].legend(loc="best", fontsize=8)
+    axes[2].plot(t, pos[:, _Y] * 1e3, lw=0.8, label="y")
+    axes[2].plot(t, pos[:, _Z] * 1e3, lw=0.8, label="z")
+    axes[2].set_ylabel("ball swing [mm]")
+    axes[2].legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time [s]")
+    for ax in axes:
+        ax.grid(True, lw=0.3)
+        mark_events(ax)
+    axes[0].set_title("Conveyance: slider and ball swing")
+    save(fig, "conveyance")
+
+    # coil current and voltage (Figs 4.11/4.12)
+    if run.raw is not None or run.truth is not None:
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True)
+        if run.truth is not None:
+            axes[0].plot(t, run.truth[:, _I], lw=0.8, label="true")
+        if run.raw is not None:
+            tr = _raw_time(run)
+            axes[0].plot(tr, run.raw["current"], lw=0.5, alpha=0.7, label="measured")
+            axes[1].plot(tr, run.raw["coil_voltage"], lw=0.8)
+        axes[0].set_ylabel("coil current [A]")
+        axes[0].legend(loc="best", fontsize=8)
+        axes[1].set_ylabel("coil voltage [V]")
+        axes[1].set_xlabel("time [s]")
+        for ax in axes:
+            ax.grid(True, lw=0.3)
+            mark_events(ax)
+        save(fig, "coil")
+    if run.raw is not None:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        tr = _raw_time(run)
+        for n in range(4):
+            ax.plot(tr, run.raw["hall"][:, n], lw=0.5, label=f"h{n + 1}")
+        ax.set_ylabel("Hall voltage [V]")
+        ax.set_xlabel("time [s]")
+        ax.legend(loc="best", fontsize=8, ncol=4)
+        ax.grid(True, lw=0.3)
+        save(fig, "hall")
+    if run.status is not None and run.status["seq"].size:
+        fig, ax = plt.subplots(figsize=(8, 3.5))
+        ts = np.array([_time_of_seq(run, int(q)) for q in run.status["seq"]]) - (run.t[0] if run.t.size else 0)
+        ax.plot(ts, run.status["tracking_error"][:, 0] * 1e3, lw=0.8, label="y")
+        ax.plot(ts, run.status["tracking_error"][:, 1] * 1e3, lw=0.8, label="z")
+        ax.set_ylabel("tracking error [mm]")
+        ax.set_xlabel("time [s]")
+        ax.legend(loc="best", fontsize=8)
+        ax.grid(True, lw=0.3)
+        save(fig, "tracking_error")
+    if run.raw is not None and run.command is not None:
+        recv_of = dict(zip(run.raw["seq"].tolist(), run.raw["recv"].tolist()))
+        lat = [r - recv_of[q] for q, r in zip(run.command["seq"].tolist(), run.command["recv"].tolist())
+               if q in recv_of]
+        if lat:
+            fig, ax = plt.subplots(figsize=(6, 3.5))
+            ax.hist(np.asarray(lat) * 1e3, bins=60)
+            ax.axvline(run.period * 1e3, color="r", lw=0.8, label="deadline (one period)")
+            ax.set_xlabel("sample -> command latency [ms] (recorder receive times)")
+            ax.set_ylabel("count")
+            ax.legend(fontsize=8)
+            save(fig, "latency")
+    return files
+
+
+def _raw_time(run: Run) -> np.ndarray:
+    raw = run.raw
+    t0 = run.t[0] if run.t.size else 0.0
+    if _sim_time(raw["stamp"]):
+        return raw["stamp"] - t0
+    return raw["seq"] * run.period - t0
+
+
+# ----------------------------------------------------------------------------
+
+
+def analyze(path: os.PathLike | str, plots: os.PathLike | str | None = None,
+            namespace: str | None = None, move_distance: float | None = None) -> dict:
+    """Load a bag, compute the summary and the bag-only metrics, optionally draw the figures."""
+    run = load_run(path, namespace=namespace, move_distance=move_distance)
+    report = {"bag": str(path), "summary": summary_metrics(run), "details": extra_metrics(run)}
+    if plots is not None:
+        report["plots"] = plot_run(run, plots)
+    return to_jsonable(report)

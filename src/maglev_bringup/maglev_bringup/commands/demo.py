@@ -1,0 +1,508 @@
+"""``./maglev demo``: the simulated rig end to end through the ROS graph.
+
+Starts the graph of ``sim_rig`` (:mod:`maglev_bringup.graph`: ``sim``,
+``estimator``, ``controller`` as separate processes, ``recorder`` too unless
+``--no-record``), then a client node (:class:`maglev_bringup.graph.RigClient`)
+drives it through the services:
+
+1. ``controller/set_mode`` LEVITATE: lift-off from the support, levitate;
+2. the thesis impulses (SPEC section 7; the ``thesis_impulses`` scenario's
+   forces when it exists, else 0.10/0.15/0.20 N for 10 ms) 1.0 s and 4.5 s
+   after the ball settled, via ``sim/inject_disturbance``;
+3. ``controller/move``: 250 mm at 225 mm/s (SPEC section 8), when the
+   controller offers the service; wait for the settle window;
+4. ``controller/set_mode`` LAND.
+
+The summary (max |x|, lift-off settling time, horizontal ring-down time,
+residual swing, final error, estimation error) is computed from the
+``ground_truth`` the client recorded, with the same functions as
+``./maglev simulate`` (:func:`maglev_bringup.offline.compute_metrics`). The
+exit status is 0 only when the run met the targets: |x| <= 1 mm, pole face
+never touched, swing down to 10 % within 2 s after each impulse, residual
+swing <= 0.1 mm, final error <= 0.1 mm (1 when not, 2 on bad arguments, 3
+when the graph could not be brought up or a step failed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+HELP = "simulate the rig through the ROS graph: lift off, impulses, 250 mm move, land; check targets"
+
+TARGETS = {
+    "max_abs_x_m": 1.0e-3,
+    "ring_down_time_s": 2.0,
+    "residual_swing_m": 0.1e-3,
+    "final_position_error_m": 0.1e-3,
+}
+DEFAULT_IMPULSES = ((1.0, (0.10, 0.15, 0.20), 0.01), (4.5, (0.10, 0.15, 0.20), 0.01))
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                        help="lockstep (default: deterministic, sim time) or realtime")
+    parser.add_argument("--board", choices=("sim", "emulator"), default="sim",
+                        help="sim: the sim node's topics; emulator: board emulator + driver (UDP)")
+    parser.add_argument("--bag", default=None, metavar="DIR", help="record the run into this bag directory")
+    parser.add_argument("--no-record", action="store_true", help="do not start the recorder")
+    parser.add_argument("--ns", default="", metavar="NS", help="namespace of the rig")
+    parser.add_argument("--no-move", action="store_true", help="skip the conveyance move")
+    parser.add_argument("--distance", type=float, default=0.25, metavar="M", help="move distance (m)")
+    parser.add_argument("--speed", type=float, default=0.225, metavar="V", help="move speed (m/s)")
+    parser.add_argument("--timeout", type=float, default=300.0, metavar="S",
+                        help="wall-clock limit of the whole run (s)")
+    parser.add_argument("--log-dir", default=None, metavar="DIR", help="node logs (default log/demo/...)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+
+def _thesis_impulses():
+    """(t relative to the start of the impulse phase, force, duration) of the scenario file."""
+    try:
+        from maglev_bringup import offline
+
+        sc = offline.load_scenario("thesis_impulses")
+    except Exception:  # noqa: BLE001 - no scenario file (yet): the SPEC's numbers
+        return DEFAULT_IMPULSES
+    imp = [(e.t, tuple(e.args.get("force", (0, 0, 0))), float(e.args.get("duration", 0.01)))
+           for e in sc.events if e.action == "force" and e.args.get("kind", "impulse") == "impulse"]
+    return tuple(imp) or DEFAULT_IMPULSES
+
+
+class _Terminated(Exception):
+    pass
+
+
+def _on_term(signum, _frame):
+    raise _Terminated(signal.Signals(signum).name)
+
+
+def run(args: argparse.Namespace) -> int:
+    from maglev_bringup.graph import Graph, GraphError, RigClient, find_executable, repo_root, sim_graph
+    from maglev_bringup.sim_rig import default_log_dir
+
+    root = repo_root()
+    record = not args.no_record
+    if record:
+        try:
+            find_executable("maglev_analysis", "recorder", root)
+        except GraphError:
+            record = False
+            print("demo: recorder not installed: no bag", file=sys.stderr)
+    bag = args.bag
+    if record and not bag:
+        bag = str(root / "bags" / time.strftime("demo_%Y%m%d_%H%M%S"))
+    from maglev_bringup.graph import free_udp_ports
+
+    ports = free_udp_ports(2) if args.board == "emulator" else (None, None)
+    try:
+        specs = sim_graph(args.mode, args.board, record=record, bag_dir=bag, root=root,
+                          board_port=ports[0], driver_port=ports[1])
+        if args.board == "emulator":  # hosted here (TruthTap): the driver and the nodes are processes
+            specs = [sp for sp in specs if sp.name != "board_emulator"]
+        graph = Graph(specs, namespace=args.ns, root=root,
+                      log_dir=Path(args.log_dir) if args.log_dir else default_log_dir(root, "demo", args.ns))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    old_term = signal.signal(signal.SIGTERM, _on_term)
+    client = emulator = tap = None
+    try:
+        if args.board == "emulator":
+            emulator, tap = start_emulator(args.mode, ports[0], ports[1])
+        try:
+            graph.start()
+        except GraphError as exc:
+            print(f"demo: error: {exc}", file=sys.stderr)
+            return 3
+        print(f"demo: graph up ({', '.join(c.name for c in graph.children)}"
+              f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
+              f"logs in {graph.log_dir}", flush=True)
+        client = RigClient(args.ns, use_sim_time=args.mode == "lockstep" and tap is None)
+        summary = drive(client, graph, args, bag if record else None, truth=tap)
+    except _Terminated as exc:
+        print(f"demo: stopped by {exc}", file=sys.stderr)
+        return 130
+    except DemoError as exc:
+        print(f"demo: error: {exc}", file=sys.stderr)
+        for child in graph.check():
+            print(graph.describe_exit(child), file=sys.stderr)
+        return 3
+    finally:
+        if client is not None:
+            client.close()
+        graph.stop()
+        if emulator is not None:
+            emulator.stop()
+        signal.signal(signal.SIGTERM, old_term)
+    if args.json:
+        print(json.dumps(summary, allow_nan=False))
+    else:
+        print_summary(summary)
+    return 0 if summary["passed"] else 1
+
+
+class DemoError(RuntimeError):
+    pass
+
+
+def _check_graph(graph) -> None:
+    dead = graph.check()
+    if dead:
+        raise DemoError("; ".join(graph.describe_exit(c, tail=10) for c in dead))
+
+
+class TruthTap:
+    """Rig backend of an in-process board emulator that keeps the ground truth.
+
+    With ``--board emulator`` the UDP board has no way to report the true
+    state or to take a disturbance, so the demo hosts the emulator
+    (:class:`maglev_sim.board_emulator.BoardEmulator`, a thread) over this
+    wrapper of :class:`maglev_sim.rig.Rig`: every tick's truth goes into a
+    buffer with the :class:`~maglev_bringup.graph.RigClient` row layout, and
+    :meth:`inject` schedules forces between ticks. It offers the client's
+    truth API (``truth``, ``sim_time``, ``truth_count``, ``latest_seq``, ``inject``).
+    """
+
+    def __init__(self, rig):
+        import threading
+
+        from maglev_bringup.graph import RigClient, _Buffer
+
+        self.rig = rig
+        self.params = rig.params
+        self._lock = threading.Lock()
+        self._buf = _Buffer(RigClient.GT_WIDTH)
+        self._record()
+
+    def _record(self) -> None:
+        tr = self.rig.truth()
+        with self._lock:
+            r = self._buf.row()
+            r[0], r[1] = tr.t, tr.seq
+            r[2:13] = tr.state
+            r[13:16] = tr.force
+            r[16], r[17], r[18] = tr.pole_contact, tr.on_support, tr.t
+
+    # the Rig API the board core uses
+    def reset(self, *a, **k):
+        return self.rig.reset(*a, **k)
+
+    def sample(self):
+        return self.rig.sample()
+
+    def truth(self):
+        return self.rig.truth()
+
+    def step(self, command, dt):
+        with self._lock:
+            self.rig.step(command, dt)
+        self._record()
+
+    # the client's truth API
+    def truth_rows(self):
+        with self._lock:
+            return self._buf.array()
+
+    def sim_time(self) -> float:
+        with self._lock:
+            return float(self._buf.data[self._buf.n - 1, 0])
+
+    def truth_count(self) -> int:
+        return self._buf.n
+
+    def latest_seq(self) -> int:
+        with self._lock:
+            return int(self._buf.data[self._buf.n - 1, 1])
+
+    def inject(self, force, start_time, duration, kind="impulse"):
+        from types import SimpleNamespace
+
+        try:
+            with self._lock:
+                self.rig.schedule_force(kind, list(force), start_time, duration)
+        except ValueError as exc:
+            return SimpleNamespace(accepted=False, reason=str(exc))
+        return SimpleNamespace(accepted=True, reason="")
+
+
+def start_emulator(mode: str, board_port: int, driver_port: int):
+    """The board emulator over a :class:`TruthTap`, running in a thread of this process."""
+    from dataclasses import replace
+
+    from maglev_sim import board_emulator as be
+
+    cfg = replace(be.load_config(None), port=board_port, driver_port=driver_port,
+                  mode=be.LOCKSTEP if mode == "lockstep" else be.REALTIME)
+    tap = TruthTap(be.make_rig(cfg))
+    emu = be.BoardEmulator(cfg, backend=tap)
+    emu.start_thread()
+    return emu, tap
+
+
+class Session:
+    """One scripted run against a live graph through a :class:`RigClient`.
+
+    The steps of the demo (:meth:`levitate`, :meth:`impulses`, :meth:`move`,
+    :meth:`land`) wait on *sim* time (the ground truth's stamps) with a
+    wall-clock budget ``timeout`` for the whole session; :meth:`summary`
+    computes the metrics. The graph tests use it too.
+    """
+
+    def __init__(self, client, graph=None, timeout: float = 300.0, truth=None):
+        self.client = client
+        self.truth = truth  # None: the client's ground_truth subscription; else a TruthTap
+        self.graph = graph
+        self.timeout = timeout
+        self.deadline = time.monotonic() + timeout
+        self.requests: list = []
+        self.events: list = []
+        self.moves: list = []
+        self.wall0 = time.monotonic()
+        self.seq0 = 0
+
+    def sim_time(self) -> float:
+        return self.client.sim_time() if self.truth is None else self.truth.sim_time()
+
+    def truth_rows(self):
+        return self.client.truth() if self.truth is None else self.truth.truth_rows()
+
+    def left(self) -> float:
+        remaining = self.deadline - time.monotonic()
+        if remaining <= 0:
+            raise DemoError(f"the run took longer than the {self.timeout:g} s wall-clock budget "
+                            f"(sim time {self.sim_time():.3f} s)")
+        if self.graph is not None:
+            _check_graph(self.graph)
+        return remaining
+
+    def wait_sim(self, t_sim: float) -> None:
+        while self.sim_time() < t_sim - 1e-9:
+            self.client.wait_for(lambda: self.sim_time() >= t_sim - 1e-9, min(1.0, self.left()))
+
+    def connect(self, services=("set_mode", "inject_disturbance")) -> None:
+        """Wait for the services and the first sample."""
+        c = self.client
+        missing = c.wait_for_services(list(services), min(60.0, self.left()))
+        if missing:
+            raise DemoError(f"services not available: {', '.join(missing)}")
+        src = c if self.truth is None else self.truth
+        if not c.wait_for(lambda: src.truth_count() > 0, min(60.0, self.left())):
+            raise DemoError("no ground_truth received")
+        if not c.wait_for(lambda: c.mode() is not None, min(60.0, self.left())):
+            raise DemoError("no controller_status received")
+        self.wall0 = time.monotonic()
+        self.seq0 = src.latest_seq()
+
+    def levitate(self, settle: float = 1.0, limit: float = 20.0) -> float:
+        """Request LEVITATE, wait for it, then ``settle`` s; returns the sim time then."""
+        from maglev_bringup.offline import MODE_LEVITATE
+
+        c = self.client
+        t_req = self.sim_time()
+        r = c.set_mode("levitate")
+        if r is None or not r.success:
+            raise DemoError(f"levitate refused: {getattr(r, 'reason', 'no answer')}")
+        self.requests.append((t_req, "levitate", True, ""))
+        while not c.wait_for_mode(MODE_LEVITATE, min(1.0, self.left())):
+            if self.sim_time() > t_req + limit:
+                raise DemoError(f"no LEVITATE {limit:g} s after the request (mode {c.mode()})")
+        t_lev = max(self.sim_time(), t_req)
+        self.wait_sim(t_lev + settle)
+        return t_lev + settle
+
+    def impulses(self, t0: float, impulses=None, after: float = 3.5) -> float:
+        """Schedule the impulses at ``t0 + rel`` (sim time) and wait ``after`` s past the last."""
+        impulses = _thesis_impulses() if impulses is None else impulses
+        for rel, force, dur in impulses:
+            resp = (self.client if self.truth is None else self.truth).inject(force, t0 + rel, dur)
+            if resp is None or not resp.accepted:
+                raise DemoError(f"inject_disturbance refused: {getattr(resp, 'reason', 'no answer')}")
+            self.events.append(("force", t0 + rel, {"kind": "impulse", "force": list(force),
+                                                    "duration": dur}))
+        end = t0 + max([rel for rel, _, _ in impulses] + [0.0]) + after
+        self.wait_sim(end)
+        return end
+
+    def move(self, distance: float, speed: float, settle: float = 3.0) -> dict | None:
+        """``controller/move`` along y; waits until ``settle`` s after the planned end.
+        None when the controller offers no move service."""
+        c = self.client
+        if c.wait_for_services(["move"], min(2.0, self.left())):
+            return None
+        truth = self.truth_rows()
+        start = [float(truth[-1, 2 + 7]), float(truth[-1, 2 + 9])] if truth.size else [0.0, 0.0]
+        t_move = self.sim_time()
+        resp = c.move(distance, 0.0, speed)
+        if resp is None or not resp.accepted:
+            raise DemoError(f"move refused: {getattr(resp, 'reason', 'no answer')}")
+        mv = {"t": t_move, "accepted": True, "reason": "", "distance": [distance, 0.0],
+              "max_speed": speed, "start_slider": start, "move_id": int(resp.move_id),
+              "duration": float(resp.duration), "planned_end": t_move + float(resp.duration)}
+        self.moves.append(mv)
+        self.events.append(("move", t_move, {"distance_y": distance, "max_speed": speed}))
+        self.wait_sim(mv["planned_end"] + settle)
+        p = c.last_progress
+        if p is not None:
+            mv["end_progress"] = {"state": int(p.state), "message": p.message,
+                                  "residual_swing": list(p.residual_swing)}
+        return mv
+
+    def land(self, limit: float = 10.0) -> bool:
+        from maglev_bringup.offline import MODE_IDLE
+
+        c = self.client
+        t_land = self.sim_time()
+        r = c.set_mode("land")
+        ok = bool(r is not None and r.success)
+        self.requests.append((t_land, "land", ok, getattr(r, "reason", "no answer")))
+        landed = False
+        while ok:
+            if c.wait_for_mode(MODE_IDLE, min(1.0, self.left())):
+                landed = True
+                break
+            if self.sim_time() > t_land + limit:
+                break
+        self.wait_sim(self.sim_time() + 0.2)
+        return landed
+
+    def summary(self) -> dict:
+        wall = time.monotonic() - self.wall0
+        src = self.client if self.truth is None else self.truth
+        steps = src.latest_seq() - self.seq0
+        return summarise(self.truth_rows(), self.client, self.requests, self.events, self.moves,
+                         steps, wall)
+
+
+def drive(client, graph, args, bag: str | None, truth=None) -> dict:
+    """The demo sequence; returns the summary dict (see :func:`summarise`)."""
+    ses = Session(client, graph, args.timeout, truth)
+    ses.connect(["set_mode"] + (["inject_disturbance"] if truth is None else []))
+    t0 = ses.levitate()
+    print(f"demo: levitating, settled at t = {t0:.3f} s", flush=True)
+    ses.impulses(t0)
+    print(f"demo: impulses done at t = {ses.sim_time():.3f} s", flush=True)
+    if not args.no_move:
+        mv = ses.move(args.distance, args.speed)
+        if mv is None:
+            print("demo: controller/move not offered: no move", flush=True)
+        else:
+            print(f"demo: move {mv['move_id']} done ({mv['duration']:.3f} s planned)", flush=True)
+    landed = ses.land()
+    print(f"demo: {'landed' if landed else 'landing not confirmed'} at t = {ses.sim_time():.3f} s",
+          flush=True)
+    summary = ses.summary()
+    summary["landed"] = landed
+    summary["mode"] = args.mode
+    summary["bag"] = bag
+    return summary
+
+
+def summarise(gt, client, requests, events, moves, steps: int, wall: float) -> dict:
+    """Metrics from the recorded ground truth ``gt`` (RigClient rows; offline's
+    definitions) and the target check."""
+    import numpy as np
+
+    from maglev_bringup.offline import Event, OfflineResult, compute_metrics
+
+    source = "ground_truth"
+    if gt.shape[0] == 0:
+        raise DemoError("no ground truth recorded (board emulator without ground_truth?)")
+    t, seq = gt[:, 0], gt[:, 1].astype(np.int64)
+    truth = gt[:, 2:13]
+    est_rows = client.estimates()
+    est = np.full((t.size, 9), np.nan)
+    if est_rows.shape[0]:
+        order = np.argsort(est_rows[:, 1])
+        eseq = est_rows[order, 1].astype(np.int64)
+        idx = np.searchsorted(eseq, seq)
+        ok = (idx < eseq.size) & (eseq[np.minimum(idx, eseq.size - 1)] == seq)
+        est[ok] = est_rows[order][idx[ok], 2:11]
+    status = client.status_history()
+    mode = np.zeros(t.size, dtype=np.int8)
+    if status.shape[0]:
+        order = np.argsort(status[:, 1], kind="stable")
+        sseq = status[order, 1]
+        smode = status[order, 2]
+        idx = np.searchsorted(sseq, seq, side="right") - 1
+        mode = np.where(idx >= 0, smode[np.maximum(idx, 0)], 0).astype(np.int8)
+    flags = (gt[:, 16] > 0.5).astype(np.uint32) * 2 + (gt[:, 17] > 0.5).astype(np.uint32) * 4
+    evs = [Event(tt, a, d) for a, tt, d in events if a in ("force", "move")]
+    evs += [Event(r[0], r[1], {}) for r in requests]
+    evs.sort(key=lambda e: e.t)
+    res = OfflineResult(
+        scenario="demo", dt=float(np.median(np.diff(t))) if t.size > 1 else 0.0, t=t, truth=truth,
+        estimate=np.nan_to_num(est), command=np.zeros((t.size, 3)), enable=np.ones(t.size, bool),
+        mode=mode, current=truth[:, 6], flags=flags, force=gt[:, 13:16], events=evs, moves=moves,
+        requests=list(requests),
+        steps=int(steps), wall_time=float(wall))
+    m = compute_metrics(res)
+    checks = check_targets(m, with_move=bool(moves))
+    return {"metrics": m, "checks": checks, "passed": all(c["ok"] for c in checks),
+            "source": source, "samples": int(t.size), "steps": int(steps), "wall_time_s": wall,
+            "steps_per_second": steps / wall if wall > 0 else None, "moves": moves}
+
+
+def check_targets(m: dict, with_move: bool) -> list[dict]:
+    def val(v):
+        return math.nan if v is None else float(v)
+
+    out = [
+        {"name": "max |x| <= 1 mm", "value": m.get("max_abs_x_m"),
+         "ok": val(m.get("max_abs_x_m")) <= TARGETS["max_abs_x_m"]},
+        {"name": "pole face never touched", "value": m.get("touched_pole_face"),
+         "ok": m.get("touched_pole_face") is False},
+    ]
+    rd = m.get("ring_down_time_s") or {}
+    for axis in ("y", "z"):
+        v = rd.get(axis)
+        out.append({"name": f"{axis} swing to 10 % within 2 s", "value": v,
+                    "ok": v is not None and val(v) <= TARGETS["ring_down_time_s"]})
+    rs = m.get("residual_swing_m") or {}
+    for axis in ("y", "z"):
+        v = rs.get(axis)
+        out.append({"name": f"residual {axis} swing <= 0.1 mm"
+                    + (" (after the move)" if with_move else " (after the impulses)"),
+                    "value": v, "ok": val(v) <= TARGETS["residual_swing_m"]})
+    fe = m.get("final_position_error_m")
+    out.append({"name": "final error <= 0.1 mm" + (" (slider travel)" if with_move else " (x)"),
+                "value": fe, "ok": val(fe) <= TARGETS["final_position_error_m"]})
+    return out
+
+
+def _mm(v) -> str:
+    return "n/a" if v is None or not math.isfinite(v) else f"{v * 1e3:.3f} mm"
+
+
+def _s(v) -> str:
+    return "still ringing" if v is None or not math.isfinite(v) else f"{v:.3f} s"
+
+
+def print_summary(s: dict) -> None:
+    m = s["metrics"]
+    rd = m.get("ring_down_time_s") or {}
+    rs = m.get("residual_swing_m") or {}
+    est = m.get("rms_estimation_error_m") or {}
+    sps = s.get("steps_per_second")
+    print(f"demo summary ({s.get('mode')}, {s['samples']} ground-truth samples, "
+          f"{s['steps']} steps in {s['wall_time_s']:.1f} s = {sps or 0:.0f} steps/s):")
+    print(f"  max |x| while levitating   {_mm(m.get('max_abs_x_m'))}")
+    print(f"  pole face touched          {'yes' if m.get('touched_pole_face') else 'no'}")
+    print(f"  lift-off settling time     {_s(m.get('settling_time_s'))}"
+          f" (|x - final| <= {_mm(m.get('settling_tolerance_m'))})")
+    print(f"  ring-down to 10 %          y {_s(rd.get('y'))}, z {_s(rd.get('z'))}")
+    print(f"  residual swing             y {_mm(rs.get('y'))}, z {_mm(rs.get('z'))}"
+          f" (after the {m.get('residual_swing_after')})")
+    print(f"  final error                {_mm(m.get('final_position_error_m'))}")
+    print(f"  rms estimation error       x {_mm(est.get('x'))}, y {_mm(est.get('y'))}, z {_mm(est.get('z'))}")
+    if s.get("bag"):
+        print(f"  bag                        {s['bag']}")
+    for c in s["checks"]:
+        print(f"  [{'ok' if c['ok'] else 'FAIL'}] {c['name']}")
+    print("demo: targets met" if s["passed"] else "demo: targets NOT met")

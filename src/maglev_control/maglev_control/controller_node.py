@@ -1,0 +1,220 @@
+"""ROS node ``controller``: ``state_estimate`` -> ``actuator_command`` (same seq), mode and move services.
+
+A thin shell around :class:`maglev_control.levitation.LevitationController`
+(pure core: LQG/LQI with the one-sample delay, mode machine, conveyor).
+Every StateEstimate is answered by one ActuatorCommand carrying its seq and
+stamp; ``controller_status`` every ``status_decimation`` estimates and on
+every change of mode, ``move_progress`` while a move runs and when it ends.
+A timer on the node clock (sim time in lockstep) checks the age of the last
+estimate (watchdog). SIGINT/SIGTERM end the spin loop, the node is torn down
+(maglev_ros.run).
+"""
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+from maglev_ros.params import declare_parameters
+from maglev_ros.run import print_help, spin_node, wants_help
+
+from .node_config import SPECS
+
+SUMMARY = """controller: levitation (LQG or LQI constant-current, discrete with the one-sample
+command delay) and horizontal vibration control through the slider (SPEC section 7),
+lift-off/landing mode machine, conveyance moves (Conveyor, 2-DOF servo).
+Answers each state_estimate with an actuator_command of the same seq.
+`ros2 service call controller/set_mode maglev_msgs/srv/SetMode "{request: 1}"` lifts off."""
+
+TOPICS = ("sub state_estimate (maglev_msgs/StateEstimate)",
+          "pub actuator_command (maglev_msgs/ActuatorCommand)",
+          "pub controller_status (maglev_msgs/ControllerStatus)",
+          "pub move_progress (maglev_msgs/MoveProgress)",
+          "srv controller/set_mode (maglev_msgs/SetMode)",
+          "srv controller/move (maglev_msgs/Move)",
+          "srv controller/cancel_move (std_srvs/Trigger)")
+
+#: maglev_msgs/SetMode REQUEST_* -> core request names
+REQUEST_NAMES = {1: "levitate", 2: "land", 3: "estop", 4: "reset"}
+
+
+class _Estimate:
+    """StateEstimate seen as the core's estimate."""
+
+    __slots__ = ("seq", "t", "state", "valid", "fault", "fault_detail", "slider_position", "current")
+
+    def __init__(self, msg: Any) -> None:
+        self.seq = msg.seq
+        self.t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.state = msg.state
+        self.valid = msg.valid
+        self.fault = msg.fault
+        self.fault_detail = msg.fault_detail
+        self.slider_position = msg.slider_position
+        self.current = msg.current
+
+
+def _make_node_class():
+    from maglev_model.params import default_params_path, load_params
+    from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, StateEstimate
+    from maglev_msgs.srv import Move, SetMode
+    from maglev_ros.qos import CONTROL, STATUS
+    from rclpy.node import Node
+    from std_srvs.srv import Trigger
+
+    from .levitation import LevitationConfig, LevitationController
+
+    class ControllerNode(Node):
+        def __init__(self, **kwargs: Any) -> None:
+            super().__init__("controller", **kwargs)
+            self.values = declare_parameters(self, SPECS, self._on_parameter)
+            self._build_core()  # ParameterError/ValueError -> the node does not start
+            self._last_mode = -1
+            self._last_move_state: tuple | None = None
+            self._count = 0
+            self._last_rx = None  # node-clock time of the last estimate
+            self.cmd_pub = self.create_publisher(ActuatorCommand, "actuator_command", CONTROL)
+            self.status_pub = self.create_publisher(ControllerStatus, "controller_status", STATUS)
+            self.progress_pub = self.create_publisher(MoveProgress, "move_progress", STATUS)
+            self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL)
+            self.create_service(SetMode, "controller/set_mode", self._on_set_mode)
+            self.create_service(Move, "controller/move", self._on_move)
+            self.create_service(Trigger, "controller/cancel_move", self._on_cancel_move)
+            self.create_timer(max(self.dt, 0.5 * self.core.config.watchdog_periods * self.dt), self._on_watchdog)
+            self.get_logger().info(
+                f"controller: law {self.core.law}, vibration control {self.core.vibration_control}, "
+                f"period {self.dt * 1e3:g} ms, plant {self.plant_path}")
+
+        # -- set-up (once) ------------------------------------------------------------
+        def _build_core(self) -> None:
+            v = self.values
+            self.plant_path = str(v["plant_file"] or default_params_path())
+            self.params = load_params(self.plant_path)
+            self.dt = float(v["loop_period"])
+            self.core = LevitationController(self.params, LevitationConfig.from_mapping(v), self.dt)
+
+        def _on_parameter(self, name: str, value: Any) -> None:
+            if name == "levitation_law":
+                self.core.set_law(str(value))
+            elif name == "vibration_control":
+                self.core.set_vibration_control(bool(value))
+
+        def _now(self) -> float:
+            return self.get_clock().now().nanoseconds * 1e-9
+
+        # -- callbacks -------------------------------------------------------------------
+        def _on_estimate(self, msg: StateEstimate) -> None:
+            self._last_rx = self._now()
+            cmd = self.core.update(self.dt, _Estimate(msg), msg.current)
+            out = ActuatorCommand()
+            out.header = msg.header
+            out.seq = msg.seq
+            out.coil_voltage = float(cmd.coil_voltage)
+            out.slider_velocity = [float(cmd.slider_velocity[0]), float(cmd.slider_velocity[1])]
+            out.enable = bool(cmd.enable)
+            self.cmd_pub.publish(out)
+            self._count += 1
+            self._publish_status(msg.header, force=self._count % int(self.values["status_decimation"]) == 0)
+            self._publish_progress(msg.header)
+
+        def _on_watchdog(self) -> None:
+            if self._last_rx is None:
+                return
+            cmd = self.core.watchdog(self._now() - self._last_rx)
+            if cmd is not None:
+                out = ActuatorCommand()
+                out.header.stamp = self.get_clock().now().to_msg()
+                out.seq = self.core.seq + 1
+                out.coil_voltage = 0.0
+                out.slider_velocity = [0.0, 0.0]
+                out.enable = False
+                self.cmd_pub.publish(out)
+            self._publish_status(None, force=False)
+
+        def _on_set_mode(self, req: SetMode.Request, res: SetMode.Response) -> SetMode.Response:
+            name = REQUEST_NAMES.get(int(req.request))
+            if name is None:
+                res.success, res.reason = False, f"request = {req.request}: expected 1..4 (SetMode.REQUEST_*)"
+            else:
+                res.success, res.reason = self.core.request(name, str(req.levitation_law))
+            res.mode = self.core.mode
+            self.get_logger().info(f"set_mode {name}: {'ok' if res.success else 'refused'} {res.reason}")
+            self._publish_status(None, force=True)
+            return res
+
+        def _on_move(self, req: Move.Request, res: Move.Response) -> Move.Response:
+            pos = self.core.last_slider_position
+            r = self.core.move(req.distance_y, req.distance_z, req.max_speed, req.period, pos)
+            res.accepted, res.reason = bool(r.accepted), str(r.reason)
+            res.move_id, res.duration, res.max_speed = int(r.move_id), float(r.duration), float(r.max_speed)
+            res.cruise_time, res.accel_time = float(r.cruise_time), float(r.accel_time)
+            return res
+
+        def _on_cancel_move(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+            r = self.core.cancel_move()
+            res.success, res.message = bool(r.success), str(r.message)
+            return res
+
+        # -- outputs ----------------------------------------------------------------------
+        def _publish_status(self, header, force: bool) -> None:
+            st = self.core.status()
+            if not force and st.mode == self._last_mode:
+                return
+            self._last_mode = st.mode
+            msg = ControllerStatus()
+            if header is not None:
+                msg.header = header
+            else:
+                msg.header.stamp = self.get_clock().now().to_msg()
+            msg.seq = st.seq
+            msg.mode = st.mode
+            msg.mode_name = st.mode_name
+            msg.levitation_law = st.levitation_law
+            msg.servo_law = st.servo_law
+            msg.move_active = st.move_active
+            msg.move_id = st.move_id
+            msg.tracking_error = [float(v) for v in st.tracking_error]
+            msg.slider_reference = [float(v) for v in st.slider_reference]
+            msg.gap_reference = float(st.gap_reference)
+            msg.voltage_saturated = st.voltage_saturated
+            msg.current_limited = st.current_limited
+            msg.integrator_clamped = st.integrator_clamped
+            msg.faults = [str(f) for f in st.faults]
+            msg.late_estimates = int(st.late_estimates)
+            self.status_pub.publish(msg)
+
+        def _publish_progress(self, header) -> None:
+            p = self.core.move_progress
+            key = (int(p.move_id), int(p.state), bool(getattr(p, "active", False)))
+            if not key[2] and key == self._last_move_state:
+                return
+            self._last_move_state = key
+            if p.move_id == 0:
+                return
+            msg = MoveProgress()
+            msg.header = header
+            msg.move_id = int(p.move_id)
+            msg.state = int(p.state)
+            msg.fraction = float(p.fraction)
+            msg.position_error = [float(v) for v in p.position_error]
+            msg.residual_swing = [float(v) for v in p.residual_swing]
+            msg.time_left = float(p.time_left)
+            msg.message = str(p.message)
+            self.progress_pub.publish(msg)
+
+        def close(self) -> None:
+            """Explicit shutdown (maglev_ros.run calls it before destroy_node)."""
+            self.get_logger().info(f"controller: stopping in mode {self.core.mode_name}")
+
+    return ControllerNode
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv if argv is None else argv)
+    if wants_help(argv):
+        print_help("controller", SUMMARY, SPECS, TOPICS)
+        return 0
+    return spin_node(_make_node_class(), argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,171 @@
+"""Levitation controller core (maglev_control.levitation / lqi): gains, limits, modes, safety."""
+
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from maglev_control.design import design_discrete_lqr, load_controller_weights
+from maglev_control.levitation import (LevitationConfig, LevitationController, design_gains,
+                                       equilibrium_feedforward)
+from maglev_control.lqi import design_discrete_lqi
+from maglev_control.modes import Mode, Reference
+from maglev_model.params import load_params, load_ros_parameters
+from maglev_model.validation import ParameterError
+
+REPO = Path(__file__).resolve().parent.parent
+DT = 1e-3
+
+
+@pytest.fixture(scope="module")
+def params():
+    return load_params(REPO / "config" / "plant.yaml")
+
+
+@pytest.fixture(scope="module")
+def flat():
+    return load_ros_parameters(REPO / "config" / "controller.yaml", "controller_file")
+
+
+def est(k, state=None, valid=True, fault=0, detail=""):
+    return SimpleNamespace(seq=k, t=k * DT, state=np.zeros(9) if state is None else np.asarray(state, float),
+                           valid=valid, fault=fault, fault_detail=detail, slider_position=np.zeros(2))
+
+
+def levitating(params, **over):
+    flat = {**over}
+    ctl = LevitationController(params, LevitationConfig.from_mapping(flat), DT)
+    ctl.start_levitating()
+    return ctl
+
+
+def test_gains_come_from_the_design_modules(params, flat):
+    cfg = LevitationConfig.from_mapping(flat)
+    g = design_gains(params, cfg, DT)
+    d = design_discrete_lqr(params, load_controller_weights(REPO / "config" / "controller.yaml"), DT)
+    np.testing.assert_allclose(g.lqg_Kx, d.Kx)
+    np.testing.assert_allclose(g.lqg_Ku, d.Ku)
+    q = design_discrete_lqi(params, cfg.weights, 50.0, DT)
+    np.testing.assert_allclose(g.lqi_Kw, q.Kw)
+    # LQI: the LQR poles plus a slow integral pole (keep the integral weight low)
+    assert -1.5 < q.integral_pole.real < -0.3
+    assert np.all(np.abs(q.poles) < 1)
+
+
+def test_equilibrium_at_nominal_and_feedforward(params):
+    ctl = levitating(params)
+    cmd = ctl.update(DT, est(0), params.plant.I_eq)
+    assert cmd.enable and cmd.coil_voltage == pytest.approx(params.plant.E1, rel=1e-9)
+    assert cmd.slider_velocity == (0.0, 0.0)
+    i_r, e_r = equilibrium_feedforward(params, Reference(1.5e-3))
+    p = params.plant
+    assert p.k * (i_r / (p.X + 1.5e-3)) ** 2 == pytest.approx(p.m * p.g, rel=1e-12)
+    assert e_r == pytest.approx(p.R * i_r)
+
+
+def test_horizontal_rows_drive_the_slider_only_with_vibration_control(params):
+    x = np.zeros(9)
+    x[2] = 1e-3  # y displaced
+    on = levitating(params).update(DT, est(0, x), params.plant.I_eq)
+    off = levitating(params, vibration_control=False).update(DT, est(0, x), params.plant.I_eq)
+    assert abs(on.slider_velocity[0]) > 1e-3 and on.slider_velocity[1] == pytest.approx(0.0, abs=1e-12)
+    assert off.slider_velocity == (0.0, 0.0)
+
+
+def test_voltage_clamp_and_lqi_anti_windup(params):
+    ctl = levitating(params, levitation_law="lqi")
+    x = np.zeros(9)
+    x[0] = 5e-3  # far below: full voltage
+    for k in range(50):
+        cmd = ctl.update(DT, est(k, x), params.plant.I_eq + 0.2)
+    assert cmd.coil_voltage == pytest.approx(15.0)
+    st = ctl.status()
+    assert st.voltage_saturated
+    # the integral would push the voltage further up (-Kw w grows with a current excess,
+    # Kw > 0: in closed loop more voltage lifts the ball and *lowers* the current): held
+    assert ctl.w == pytest.approx(0.0, abs=1e-12)
+    # unsaturated with a current error: integrates, and is clamped at the limit
+    for k in range(50, 3000):
+        ctl.update(DT, est(k), params.plant.I_eq - 1.0)
+    assert ctl.w == pytest.approx(ctl.config.integral_limit)
+    assert ctl.status().integrator_clamped
+
+
+def test_current_limit(params):
+    ctl = levitating(params)
+    x = np.zeros(9)
+    x[0] = 3e-3
+    cmd = ctl.update(DT, est(0, x), 2.5)
+    assert ctl.status().current_limited
+    assert cmd.coil_voltage <= params.plant.R * 2.0 + 1e-9
+
+
+def test_bumpless_switch_to_lqi(params):
+    ctl = levitating(params)
+    x = np.zeros(9)
+    x[0], x[6] = 0.2e-3, 0.01
+    for k in range(20):
+        c0 = ctl.update(DT, est(k, x), params.plant.I_eq + 0.01)
+    assert ctl.request("levitate", "lqi")[0]
+    c1 = ctl.update(DT, est(20, x), params.plant.I_eq + 0.01)
+    assert ctl.law == "lqi"
+    assert c1.coil_voltage == pytest.approx(c0.coil_voltage, abs=0.05)
+    ok, reason = ctl.request("levitate", "pid")
+    assert not ok and "levitation_law" in reason
+
+
+def test_invalid_estimates_and_non_finite_ones(params):
+    ctl = levitating(params)
+    for k in range(4):
+        ctl.update(DT, est(k, valid=False, fault=4, detail="h1 open"), params.plant.I_eq)
+    assert ctl.mode == Mode.LEVITATE
+    ctl.update(DT, est(4, valid=False, fault=4, detail="h1 open"), params.plant.I_eq)
+    assert ctl.mode == Mode.LANDING and any("h1 open" in f for f in ctl.status().faults)
+    # an innovation-only fault (hard disturbance) is tolerated for innovation_time
+    ctl = levitating(params)
+    for k in range(500):
+        ctl.update(DT, est(k, valid=False, fault=1), params.plant.I_eq)
+    assert ctl.mode == Mode.LEVITATE
+    for k in range(500, 1001):
+        ctl.update(DT, est(k, valid=False, fault=1), params.plant.I_eq)
+    assert ctl.mode == Mode.LANDING
+    ctl = levitating(params)
+    cmd = ctl.update(DT, est(0, [np.nan] * 9), params.plant.I_eq)
+    assert ctl.mode == Mode.FAULT and not cmd.enable and cmd.coil_voltage == 0.0
+
+
+def test_watchdog_lands_then_cuts(params):
+    ctl = levitating(params)
+    ctl.update(DT, est(0), params.plant.I_eq)
+    assert ctl.watchdog(0.010) is None and ctl.mode == Mode.LEVITATE
+    assert ctl.watchdog(0.025) is None and ctl.mode == Mode.LANDING
+    cmd = ctl.watchdog(0.25)
+    assert cmd is not None and not cmd.enable and ctl.mode == Mode.FAULT
+
+
+def test_move_refused_unless_levitating(params):
+    ctl = LevitationController(params, None, DT)
+    r = ctl.move(0.1, 0.0, 0.2, 0.0, [0.0, 0.0])
+    assert not r.accepted and "levitate" in r.reason
+    ctl.start_levitating()
+    ctl.update(DT, est(0), params.plant.I_eq)
+    r = ctl.move(float("nan"), 0.0, 0.2, 0.0, [0.0, 0.0])
+    assert not r.accepted and r.reason
+    r = ctl.move(0.1, 0.0, 0.2, 0.0, [0.0, 0.0])
+    assert r.accepted and r.move_id == 1
+    r2 = ctl.move(0.1, 0.0, 0.2, 0.0, [0.0, 0.0])
+    assert not r2.accepted and "no queueing" in r2.reason
+    assert ctl.cancel_move().success
+
+
+def test_config_from_mapping_rejects_bad_values(params, flat):
+    cfg = LevitationConfig.from_mapping({**flat, "servo_law": "optimal", "unknown.key": 3})
+    assert cfg.conveyor.servo_mode == "optimal"
+    for key, value, match in (("levitation_law", "pid", "levitation_law"),
+                              ("limits.coil_voltage", [1.0, 15.0], "limits.coil_voltage"),
+                              ("lqi.integral_limit", 0.0, "lqi.integral_limit"),
+                              ("support_x", -1.0, "support_x"),
+                              ("servo_law", "fast", "servo_law")):
+        with pytest.raises(ParameterError, match=match):
+            LevitationConfig.from_mapping({**flat, key: value})

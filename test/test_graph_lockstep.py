@@ -1,0 +1,112 @@
+"""The real graph in lockstep: sim + estimator + controller as separate processes.
+
+Levitate through ``controller/set_mode``, the thesis impulses through
+``sim/inject_disturbance``, bounds from ``ground_truth`` (the same metric
+functions as ``./maglev simulate``); then SIGTERM to the ``sim_rig`` entry
+script leaves no child alive.
+"""
+
+import os
+import re
+import signal
+import subprocess
+import time
+
+import pytest
+
+from maglev_analysis import metrics as M
+from maglev_bringup import graph as G
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+NODES = (("maglev_sim", "sim"), ("maglev_estimator", "estimator"), ("maglev_control", "controller"))
+
+
+def _require_nodes(repo_root):
+    missing = []
+    for pkg, exe in NODES:
+        try:
+            G.find_executable(pkg, exe, repo_root)
+        except G.GraphError:
+            missing.append(f"{pkg}/{exe}")
+    if missing:
+        pytest.skip("node executables not installed yet: " + ", ".join(missing))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def test_lockstep_graph_levitates_and_damps_the_impulses(repo_root, ros_env, tmp_path):
+    _require_nodes(repo_root)
+    from maglev_bringup.commands.demo import Session
+
+    ns = f"lockstep_{os.getpid()}"
+    graph = G.Graph(G.sim_graph("lockstep", "sim", root=repo_root), namespace=ns, env=ros_env,
+                    root=repo_root, log_dir=tmp_path / "logs")
+    client = None
+    try:
+        graph.start()
+        client = G.RigClient(ns, use_sim_time=True)
+        ses = Session(client, graph, timeout=240.0)
+        ses.connect()
+        t0 = ses.levitate()
+        ses.impulses(t0)
+        summary = ses.summary()
+    finally:
+        if client is not None:
+            client.close()
+        codes = graph.stop()
+    pids = [c.pid for c in graph.children]
+    assert not [p for p in pids if _alive(p)]
+    m = summary["metrics"]
+    print("graph lockstep:", summary["steps"], "steps,", f"{summary['steps_per_second']:.0f} steps/s",
+          "max|x|", m["max_abs_x_m"], "ring-down", m["ring_down_time_s"], "codes", codes)
+    assert summary["samples"] > 5000
+    # |x| from the settled levitation on (the lift-off transient is the controller's own test)
+    gt = client.truth()
+    max_x = M.max_abs(gt[:, 2], gt[:, 0], t_start=t0)
+    assert max_x <= 1.0e-3, max_x
+    assert m["touched_pole_face"] is False
+    for axis in ("y", "z"):
+        rd = m["ring_down_time_s"][axis]
+        assert rd is not None and rd <= 2.0, m["ring_down"]
+        for r in m["ring_down"]:
+            assert r[f"peak_{axis}_m"] > 0.3e-3, r  # the impulses reached the ball
+    # lockstep: every sample answered, none lost on the way to the client
+    seq = gt[:, 1]
+    assert (seq[1:] - seq[:-1] == 1).mean() > 0.999
+
+
+def test_sigterm_to_sim_rig_stops_every_node(repo_root, ros_env, tmp_path):
+    _require_nodes(repo_root)
+    exe = G.find_executable("maglev_bringup", "sim_rig", repo_root)
+    out = tmp_path / "sim_rig.out"
+    with open(out, "wb") as log:
+        proc = subprocess.Popen([str(exe), "--ns", f"term_{os.getpid()}", "--log-dir",
+                                 str(tmp_path / "logs")], env=ros_env, stdout=log,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and "sim_rig: running" not in out.read_text():
+            assert proc.poll() is None, out.read_text()
+            time.sleep(0.1)
+        text = out.read_text()
+        pids = [int(p) for p in re.findall(r"\w+ \((\d+)\)", text.split("sim_rig: started", 1)[1]
+                                           .splitlines()[0])]
+        assert len(pids) == 3, text
+        time.sleep(3.0)  # let the nodes come up and talk (DDS participants, shm segments)
+        assert all(_alive(p) for p in pids), text
+        os.kill(proc.pid, signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0, out.read_text()
+        assert not [p for p in pids if _alive(p)], out.read_text()
+        # nothing left in any child's process group either
+        assert not [p for pid in pids for p in G._group_members(pid)]
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()

@@ -1,0 +1,286 @@
+"""The sim node as a real process (needs ./maglev test): lockstep determinism through the
+graph, equality with the offline engine, missing commands, services, parameters, real time,
+shutdown."""
+
+import math
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+
+def exe(repo_root):
+    path = repo_root / "install" / "maglev_sim" / "lib" / "maglev_sim" / "sim"
+    assert path.exists(), f"{path} not installed"
+    return path
+
+
+def answer(seq, current, hall0):
+    """The peer's deterministic answer to a sample (a function of the sample's values)."""
+    e = min(max(6.0 - 4.0 * current + 0.5 * math.sin(seq / 7.0) + 0.0 * hall0, 0.0), 10.0)
+    return e, (0.02 * math.sin(seq / 40.0), -0.01), True
+
+
+class Peer:
+    """In-process rclpy node in the test's namespace: answers raw_sample, records everything."""
+
+    def __init__(self, namespace, respond=True):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from maglev_msgs.msg import ActuatorCommand, GroundTruth, RawSample
+        from rclpy.executors import SingleThreadedExecutor
+        from rosgraph_msgs.msg import Clock
+
+        from maglev_ros.qos import CLOCK, CONTROL, STATUS
+        self.rclpy = rclpy
+        self.context = rclpy.context.Context()
+        rclpy.init(context=self.context)
+        self.node = rclpy.create_node("sim_test_peer", namespace=namespace, context=self.context)
+        self.ActuatorCommand = ActuatorCommand
+        self.pub = self.node.create_publisher(ActuatorCommand, "actuator_command", CONTROL)
+        self.node.create_subscription(RawSample, "raw_sample", self._on_sample, CONTROL)
+        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, STATUS)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS)
+        self.node.create_subscription(Clock, f"/{namespace}/clock", self._on_clock, CLOCK)
+        self.respond = respond
+        self.samples, self.truth, self.diagnostics, self.clock = [], [], [], []
+        self.lock = threading.Lock()
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.running and self.context.ok():
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def _on_sample(self, msg):
+        with self.lock:
+            self.samples.append((time.monotonic(), msg))
+        if self.respond:
+            e, sv, en = answer(msg.seq, msg.current, msg.hall[0])
+            cmd = self.ActuatorCommand()
+            cmd.header = msg.header
+            cmd.seq = msg.seq
+            cmd.coil_voltage = e
+            cmd.slider_velocity = list(sv)
+            cmd.enable = en
+            self.pub.publish(cmd)
+
+    def _on_truth(self, msg):
+        with self.lock:
+            self.truth.append(msg)
+
+    def _on_clock(self, msg):
+        with self.lock:
+            self.clock.append(msg.clock.sec + 1e-9 * msg.clock.nanosec)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if "simulator" in st.name:
+                with self.lock:
+                    self.diagnostics.append({kv.key: kv.value for kv in st.values} | {"_level": st.level})
+
+    def count(self):
+        with self.lock:
+            return len(self.samples)
+
+    def wait(self, predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            time.sleep(0.02)
+        return False
+
+    def call(self, srv_type, name, request, timeout=10.0):
+        client = self.node.create_client(srv_type, name)
+        assert client.wait_for_service(timeout_sec=timeout), name
+        fut = client.call_async(request)
+        assert self.wait(fut.done, timeout), name
+        return fut.result()
+
+    def set_parameter(self, name, value):
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        req = SetParameters.Request()
+        req.parameters = [Parameter(name, value=value).to_parameter_msg()]
+        return self.call(SetParameters, "sim/set_parameters", req).results[0]
+
+    def records(self, n=None):
+        with self.lock:
+            msgs = [m for _, m in self.samples][:n]
+        return np.array([[m.seq, m.current, *m.hall, *m.slider_position, *m.slider_velocity,
+                          m.coil_voltage, *m.slider_command, m.flags] for m in msgs])
+
+    def close(self):
+        self.running = False
+        self.thread.join(timeout=2)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.shutdown(context=self.context)
+
+
+@pytest.fixture
+def namespace():
+    return f"simtest_{os.getpid()}_{time.monotonic_ns() % 1000000}"
+
+
+def start_sim(ros_process, repo_root, config_dir, namespace, *params):
+    args = [exe(repo_root), "--ros-args", "--params-file", config_dir / "sim.yaml",
+            "-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]
+    for p in params:
+        args += ["-p", p]
+    proc = ros_process(args)
+    assert proc.wait_for_output("sim: ", timeout=60), proc.output()
+    return proc
+
+
+N = 400
+
+
+def lockstep_run(ros_process, repo_root, config_dir, namespace):
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "seed:=7", "command_timeout:=5.0",
+                    "startup_timeout:=30.0", "pwm_frequency_jitter:=30.0")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: peer.count() >= N, 60), sim.output()
+        rec = peer.records(N)
+        truth = list(peer.truth)
+        clock = list(peer.clock)
+    finally:
+        peer.close()
+        assert sim.stop() == 0, sim.output()
+    return rec, truth, clock, sim.output()
+
+
+def test_lockstep_is_deterministic_and_equals_the_offline_engine(ros_process, repo_root, config_dir,
+                                                                namespace):
+    rec1, truth1, clock1, out1 = lockstep_run(ros_process, repo_root, config_dir, namespace + "a")
+    rec2, _, _, _ = lockstep_run(ros_process, repo_root, config_dir, namespace + "b")
+    np.testing.assert_array_equal(rec1[:, 0], np.arange(N))            # no sample lost
+    np.testing.assert_array_equal(rec1, rec2)                           # same seed, same samples
+    assert not np.any(rec1[:, -1].astype(int) & 16), out1               # no late command
+    # the ball lifted off and moved: the run exercised the dynamics
+    assert rec1[:, 1].max() > 0.5
+    # the node only moves messages: the offline Rig with the same answers gives the same samples
+    from maglev_model.params import default_params
+    from maglev_sim.options import option_fields, options_from_dict
+    from maglev_sim.reference import Command
+    from maglev_sim.rig import Rig
+    import yaml
+    values = yaml.safe_load((config_dir / "sim.yaml").read_text())["/**"]["ros__parameters"]
+    opts = options_from_dict({k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()
+                              if k in option_fields()}).replace(pwm_frequency_jitter=30.0)
+    rig = Rig(default_params(), opts, seed=7)
+    offline = []
+    for k in range(N):
+        s = rig.sample()
+        offline.append([s.seq, s.current, *s.hall, *s.slider_position, *s.slider_velocity,
+                        s.coil_voltage, *s.slider_command, s.flags])
+        e, sv, en = answer(s.seq, s.current, s.hall[0])
+        rig.step(Command(e, sv, en), 1e-3)
+    np.testing.assert_array_equal(rec1, np.array(offline))
+    # /clock runs with the samples, ground truth has the same seq
+    clock1 = np.array(clock1)   # best-effort QoS: a tick may be dropped, never reordered
+    assert clock1[0] == 0.0 and np.all(np.diff(clock1) > 0) and clock1.max() >= (N - 1) * 1e-3
+    np.testing.assert_allclose(clock1 * 1e3, np.round(clock1 * 1e3), atol=1e-6)
+    assert truth1[5].seq == 5 and len(truth1[5].state) == 11
+
+
+def test_missing_commands_are_held_counted_and_diagnosed(ros_process, repo_root, config_dir, namespace):
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "command_timeout:=0.02",
+                    "startup_timeout:=30.0", "diagnostics_period:=0.05")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: peer.count() >= 200, 60), sim.output()
+        peer.respond = False
+        n0 = peer.count()
+        assert peer.wait(lambda: peer.count() >= n0 + 30, 30), sim.output()   # a dead peer does not freeze it
+        rec = peer.records()
+        assert np.all(rec[n0 + 2:, -1].astype(int) & 16)                       # FLAG_LATE_COMMAND
+        # the last command is held
+        np.testing.assert_array_equal(rec[n0 + 2:, 10:13], np.tile(rec[n0 + 1, 10:13], (len(rec) - n0 - 2, 1)))
+        assert peer.wait(lambda: peer.diagnostics and int(peer.diagnostics[-1]["missing_commands"]) >= 20, 10)
+        assert peer.diagnostics[-1]["mode"] == "lockstep"
+    finally:
+        peer.close()
+    assert sim.stop() == 0, sim.output()
+
+
+def test_services_and_parameters(ros_process, repo_root, config_dir, namespace):
+    from maglev_msgs.srv import InjectDisturbance
+    from std_srvs.srv import Trigger
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "startup_timeout:=30.0",
+                    "command_timeout:=2.0", "initial:=support")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: peer.count() >= 50, 60), sim.output()
+        req = InjectDisturbance.Request(kind=InjectDisturbance.Request.KIND_STEP, force=[0.0, 0.05, 0.0],
+                                        start_time=-1.0, duration=0.0)
+        assert peer.call(InjectDisturbance, "sim/inject_disturbance", req).accepted
+        assert peer.wait(lambda: any(abs(t.disturbance_force[1] - 0.05) < 1e-12 for t in list(peer.truth)), 10)
+        bad = InjectDisturbance.Request(kind=InjectDisturbance.Request.KIND_IMPULSE, force=[0.1, 0.0, 0.0],
+                                        start_time=-1.0, duration=0.0)
+        res = peer.call(InjectDisturbance, "sim/inject_disturbance", bad)
+        assert not res.accepted and "duration" in res.reason
+        # parameters: rejected with a reason; sensor fault accepted and effective
+        r = peer.set_parameter("internal_step", 0.0)
+        assert not r.successful and "internal_step" in r.reason
+        r = peer.set_parameter("coil_voltage_limits", [5.0, 1.0])
+        assert not r.successful and "coil_voltage_limits" in r.reason
+        r = peer.set_parameter("period", 0.002)
+        assert not r.successful and "read-only" in r.reason
+        r = peer.set_parameter("fault_h1", "open")
+        assert r.successful
+        n0 = peer.count()
+        assert peer.wait(lambda: peer.count() >= n0 + 20, 10)
+        assert np.all(np.abs(peer.records()[n0 + 2:, 2]) < 0.02)
+        # reset: seq restarts at 0, time keeps running
+        res = peer.call(Trigger, "sim/reset", Trigger.Request())
+        assert res.success, res.message
+        assert peer.wait(lambda: any(m.seq == 0 for _, m in list(peer.samples)[n0:]), 10)
+        clock = list(peer.clock)
+        assert np.all(np.diff(clock) > 0)
+    finally:
+        peer.close()
+    assert sim.stop() == 0, sim.output()
+
+
+def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, namespace):
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
+                    "diagnostics_period:=0.2")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: peer.count() >= 1500, 60), sim.output()
+        with peer.lock:
+            times = np.array([t for t, _ in peer.samples])
+            seqs = np.array([m.seq for _, m in peer.samples])
+        i0 = len(times) // 3
+        rate = (seqs[-1] - seqs[i0]) / (times[-1] - times[i0])
+        assert rate == pytest.approx(1000.0, rel=0.05)
+        assert peer.wait(lambda: peer.diagnostics and peer.diagnostics[-1]["mode"] == "realtime", 10)
+        d = peer.diagnostics[-1]
+        assert "missing_commands" in d and "late_commands" in d and "overruns" in d
+    finally:
+        peer.close()
+    t0 = time.monotonic()
+    os.killpg(sim.pgid, signal.SIGTERM)
+    assert sim.popen.wait(timeout=10) == 0, sim.output()
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_help_and_bad_start_parameters(ros_process, repo_root, config_dir, namespace):
+    import subprocess
+    out = subprocess.run([str(exe(repo_root)), "--help"], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and "support_x" in out.stdout and "fault_h1" in out.stdout
+    sim = ros_process([exe(repo_root), "--ros-args", "--params-file", config_dir / "sim.yaml",
+                       "-r", f"__ns:=/{namespace}", "-p", "support_x:=-0.5"])
+    assert sim.popen.wait(timeout=60) == 1
+    assert "support_x" in sim.output()
