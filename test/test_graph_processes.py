@@ -267,7 +267,7 @@ def test_stale_shm_cleaning_only_removes_unlocked_unused_sets(tmp_path):
     try:
         # the "used" check reads /dev/shm paths only; make this tmp dir count as one
         real = G._open_shm_paths
-        G._open_shm_paths = lambda: {str(shm / "fastrtps_dddddddddddddddd")}
+        G._open_shm_paths = lambda *a: {str(shm / "fastrtps_dddddddddddddddd")}
         try:
             removed = {Path(p).name for p in G.clean_stale_shm(shm)}
         finally:
@@ -279,3 +279,22 @@ def test_stale_shm_cleaning_only_removes_unlocked_unused_sets(tmp_path):
     left = {p.name for p in shm.iterdir()}
     for group in ("locked", "young", "nolock", "mapped"):
         assert set(names[group]) <= left
+
+
+def test_shm_dry_run_never_touches_files_of_live_participants():
+    """On the real /dev/shm: whatever would be removed is neither mapped/open by a
+    visible process nor lock-held (the two proofs agree), and a dry run removes nothing."""
+    import fcntl
+    before = set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    would = G.clean_stale_shm(dry_run=True)
+    assert set(os.listdir("/dev/shm")) >= before - {Path(p).name for p in would} if before else True
+    used = G._open_shm_paths() or set()
+    assert not [p for p in would if p in used]
+    for p in would:
+        if p.endswith("_el") and os.path.exists(p):
+            fd = os.open(p, os.O_RDWR)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # free: nobody holds it
+                fcntl.flock(fd, fcntl.LOCK_UN)
+            finally:
+                os.close(fd)

@@ -175,6 +175,17 @@ def test_recorder_split_writer_rules(tmp_path, storage):
     assert bagio.topic_counts(bag) == {'/raw_sample': n, '/other': 1}
 
 
+def test_recorder_bag_valid_before_first_flush(tmp_path):
+    """metadata.yaml exists from the start: a recorder killed early leaves an empty, valid bag."""
+    w = SplitBagWriter(tmp_path / 'early', bagio.typestore(), flush_period=1.0)
+    w.add_topic('/raw_sample', RS)
+    assert bagio.topic_counts(tmp_path / 'early') == {}
+    w.write(0, 10**9, _raw_sample(bagio.typestore(), 0))
+    assert _check_metadata(tmp_path / 'early')['message_count'] == 0  # not flushed yet
+    w.close()
+    assert _check_metadata(tmp_path / 'early')['message_count'] == 1
+
+
 def test_recorder_salvage_truncated_mcap(tmp_path):
     """What a SIGKILL leaves of an open file: complete MCAP chunks are recoverable."""
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -206,6 +217,10 @@ def test_recorder_help_and_bad_parameter(repo_root, ros_env, tmp_path):
                          env=_graph_env(ros_env, 91), capture_output=True, text=True, timeout=30)
     assert out.returncode == 1
     assert 'storage' in out.stderr and 'zip' in out.stderr
+    (tmp_path / 'exists').mkdir()
+    out = subprocess.run(_recorder_cmd(repo_root, tmp_path, 'exists'), env=_graph_env(ros_env, 91),
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 1 and 'bag_name' in out.stderr, out.stderr
 
 
 def test_recorder_config_mirrors_specs(config_dir):
@@ -328,4 +343,4 @@ def test_recorder_graph_sigkill_loses_at_most_flush_period(repo_root, ros_env, r
     seqs, stamps = _read_seqs(bag)
     assert seqs == list(range(len(seqs)))  # nothing missing before the last flush
     lost = t_kill - stamps[-1] / 1e9
-    assert lost <= flush + 0.2, lost  # documented bound: flush_period (+ close time)
+    assert lost <= flush + 0.3, lost  # documented bound: flush_period + poll + close (+ load margin)

@@ -28,16 +28,103 @@ with the message definition and RIHS01 hash of the type store, and
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import time
 from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2.metadata import dump_qos_v9
+
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+
+
+class _FastYAML:
+    """Stand-in for ruamel's YAML in ``rosbags.rosbag2.writer`` (libyaml, ~10x faster)."""
+
+    def __init__(self, typ: str | None = None, **_kw: Any) -> None:
+        self.default_flow_style = False
+
+    def dump(self, data: Any, stream: Any) -> None:
+        stream.write(yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False))
+
+
+def _scalar(v: Any) -> str:
+    if v is None:
+        return "null"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v)
+    return json.dumps(str(v))  # a JSON string is a valid YAML double-quoted scalar
+
+
+def yaml_text(obj: Any) -> str:
+    """Block-style YAML of plain dicts/lists/scalars (fast: the bag metadata is
+    rewritten after every file, and lists every file)."""
+    lines: list[str] = []
+
+    def emit(value: Any, indent: int) -> None:
+        pad = " " * indent
+        if isinstance(value, dict):
+            for k, v in value.items():
+                if isinstance(v, dict) and v:
+                    lines.append(f"{pad}{k}:")
+                    emit(v, indent + 2)
+                elif isinstance(v, list) and v and any(isinstance(x, (dict, list)) for x in v):
+                    lines.append(f"{pad}{k}:")
+                    emit(v, indent + 2)
+                elif isinstance(v, (list, tuple)):
+                    lines.append(f"{pad}{k}: [" + ", ".join(_scalar(x) for x in v) + "]")
+                elif isinstance(v, dict):
+                    lines.append(f"{pad}{k}: {{}}")
+                else:
+                    lines.append(f"{pad}{k}: {_scalar(v)}")
+        elif isinstance(value, list):
+            for item in value:
+                if isinstance(item, dict) and item:
+                    sub: list[str] = []
+                    saved = len(lines)
+                    emit(item, indent + 2)
+                    sub = lines[saved:]
+                    del lines[saved:]
+                    first = sub[0][indent + 2:]
+                    lines.append(f"{pad}- {first}")
+                    lines.extend(sub[1:])
+                else:
+                    lines.append(f"{pad}- {_scalar(item)}")
+
+    emit(obj, 0)
+    return "\n".join(lines) + "\n"
+
+
+@contextmanager
+def _fast_yaml():
+    """Let rosbags' Writer dump its metadata with libyaml while closing a file.
+
+    rosbags 0.11 formats metadata.yaml with pure-Python ruamel (tens of ms
+    per file); the writer thread is the only user of rosbags in the
+    recorder, so swapping the module global for the close is safe.
+    """
+    import rosbags.rosbag2.writer as rw
+
+    old = getattr(rw, "YAML", None)
+    if old is None:
+        yield
+        return
+    rw.YAML = _FastYAML
+    try:
+        yield
+    finally:
+        rw.YAML = old
 
 __all__ = ["SplitBagWriter", "SplitStats", "STORAGES"]
 
@@ -128,6 +215,7 @@ class SplitBagWriter:
         self._split_opened = self.clock()
         self.path.mkdir(parents=True)
         (self.path / STAGING).mkdir()
+        self._write_metadata()  # an empty but valid bag from the start
         # the first file is opened by the first write (in the thread that
         # writes: the sqlite3 storage may only be used from one thread)
 
@@ -182,21 +270,28 @@ class SplitBagWriter:
             writer.abort()
             shutil.rmtree(staging, ignore_errors=True)
             return
-        writer.close()
-        info = yaml.safe_load((staging / "metadata.yaml").read_text(encoding="utf-8"))
-        info = info["rosbag2_bagfile_information"]
-        source = staging / info["relative_file_paths"][0]
+        with _fast_yaml():
+            writer.close()
+        source = staging / f"{name}{self.suffix}"
         target = self.path / source.name
         if self.fsync:
             _fsync_path(source)
         os.replace(source, target)
         shutil.rmtree(staging, ignore_errors=True)
-        for entry in info.get("topics_with_message_count", []):
-            meta = entry["topic_metadata"]
-            self._topic_meta.setdefault(meta["name"], meta)
-            self._topic_counts[meta["name"]] = self._topic_counts.get(meta["name"], 0) + entry["message_count"]
-        for entry in info.get("files", []):
-            self._files.append(dict(entry, path=target.name))
+        for handle, conn in self._conns.items():
+            topic, msgtype, qos = self._topics[handle]
+            self._topic_meta.setdefault(topic, {
+                "name": topic, "type": msgtype, "serialization_format": "cdr",
+                "offered_qos_profiles": dump_qos_v9(list(qos)),
+                "type_description_hash": conn.digest})
+            count = writer.counts.get(conn.id, 0)
+            self._topic_counts[topic] = self._topic_counts.get(topic, 0) + count
+        first = self._split_first_ns if self._split_first_ns is not None else 0
+        self._files.append({
+            "path": target.name,
+            "starting_time": {"nanoseconds_since_epoch": int(first)},
+            "duration": {"nanoseconds": int(max(0, self._split_last_ns - first))},
+            "message_count": int(self._split_messages)})
         self.stats.files_closed += 1
         self.stats.messages_closed += self._split_messages
         self.stats.last_close_wall = time.time()
@@ -230,8 +325,7 @@ class SplitBagWriter:
             "custom_data": dict(self.custom_data) or None,
             "ros_distro": "rosbags",
         }
-        text = yaml.safe_dump({"rosbag2_bagfile_information": info}, default_flow_style=False,
-                              sort_keys=False)
+        text = yaml_text({"rosbag2_bagfile_information": info})
         tmp = self.path / "metadata.yaml.tmp"
         with open(tmp, "w", encoding="utf-8") as fh:
             fh.write(text)

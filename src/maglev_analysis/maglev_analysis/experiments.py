@@ -175,8 +175,12 @@ def hall_sweeps(params: ModelParams, seed: int = 0, samples: int = 60, currents:
 
     Current sweep 0.1-1.0 A in 0.05 A steps at x = y = z = 0; x sweep
     -2..3 mm, y and z sweeps -3..3 mm (0.5 mm steps) at ``I1`` (default the
-    model's equilibrium current). Each point is sampled ``samples`` times
-    (independent noise); ``i`` is the measured current.
+    model's equilibrium current). The current is held by a current-controlled
+    supply (as the source holds it by constant-current control): ``i`` is its
+    set point, ``i_meas`` the rig's measured current sample. Each point is
+    sampled ``samples`` times (independent noise). (With the measured current
+    as the regressor its noise, shared by the four sensors, doubles the
+    scatter of b.)
     """
     currents = np.round(np.arange(0.1, 1.001, 0.05), 4) if currents is None else np.asarray(currents, float)
     xs = np.round(np.arange(-2.0e-3, 3.001e-3, 0.5e-3), 7) if xs is None else np.asarray(xs, float)
@@ -188,7 +192,7 @@ def hall_sweeps(params: ModelParams, seed: int = 0, samples: int = 60, currents:
     points += [(0.0, 0.0, z, I1) for z in lateral if z != 0.0]
     options.setdefault("support_x", 10.0e-3)  # out of the way of the plates
     rig = make_rig(params, seed, **options)
-    cols: dict[str, list] = {k: [] for k in ("x", "y", "z", "i", "h1", "h2", "h3", "h4")}
+    cols: dict[str, list] = {k: [] for k in ("x", "y", "z", "i", "i_meas", "h1", "h2", "h3", "h4")}
     n = 0
     for x, y, z, i in points:
         state = np.zeros(11)
@@ -200,12 +204,11 @@ def hall_sweeps(params: ModelParams, seed: int = 0, samples: int = 60, currents:
             cols["x"].append(x)
             cols["y"].append(y)
             cols["z"].append(z)
-            cols["i"].append(s.current)
+            cols["i"].append(i)
+            cols["i_meas"].append(s.current)
             for j in range(4):
                 cols[f"h{j + 1}"].append(float(s.hall[j]))
-    out = {k: np.asarray(v) for k, v in cols.items()}
-    out["i_set"] = np.repeat([pt[3] for pt in points], samples)
-    return out
+    return {k: np.asarray(v) for k, v in cols.items()}
 
 
 # ----------------------------------------------------------------------------

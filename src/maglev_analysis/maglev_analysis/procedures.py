@@ -18,7 +18,7 @@ procedure          columns                               identifies
 =================  ====================================  ==========================
 force              x, i                                  plant.k, plant.X0
 inductance         x, t, e, i   (or x, L)                plant.Q, plant.L0
-hall               x, y, z, i, h1, h2, h3, h4            hall.a, b, p, s, q, r
+hall               x, y, z, i, h1, h2, h3, h4            hall.a, b, p, s, q, r  (i: set current)
 hall-per-sensor    x, y, z, i, h1, h2, h3, h4            hall.per_sensor.k, H_table_6_2
 horizontal         t, y         (or t, z)                plant.k_y, c_y (= k_z, c_z)
 slider             f, t, u, ys  (or f, gain, phase_deg)  plant.T
@@ -190,9 +190,7 @@ def _sim(name):
 def _sim_hall(params, seed=0, **kw):
     from . import experiments
 
-    d = experiments.hall_sweeps(params, seed=seed, **kw)
-    d.pop("i_set", None)
-    return d
+    return experiments.hall_sweeps(params, seed=seed, **kw)
 
 
 PROCEDURES: dict[str, Procedure] = {p.name: p for p in (

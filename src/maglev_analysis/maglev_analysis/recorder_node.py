@@ -32,6 +32,7 @@ from __future__ import annotations
 import importlib
 import os
 import queue
+import struct
 import sys
 import threading
 import time
@@ -123,6 +124,36 @@ The bag is <output_dir>/<bag_name>/ with files <bag_name>_<n>.mcap.
 """
 
 
+#: Types whose ``uint64 seq`` (one per sample) follows the header: gaps in it
+#: are messages lost before the recorder (counted without deserializing).
+SEQ_AFTER_HEADER = {
+    "maglev_msgs/msg/RawSample", "maglev_msgs/msg/GroundTruth", "maglev_msgs/msg/StateEstimate",
+    "maglev_msgs/msg/ActuatorCommand",
+}
+
+_U32 = struct.Struct("<I")
+_U64_LE = struct.Struct("<Q")
+_U64_BE = struct.Struct(">Q")
+
+
+def header_seq(data: bytes) -> int | None:
+    """The ``seq`` field right after ``std_msgs/Header`` in a CDR message (None if short).
+
+    CDR: 4-byte encapsulation header, then ``stamp`` (int32 sec, uint32
+    nanosec), ``frame_id`` (uint32 length incl. NUL + bytes), then the
+    uint64 aligned to 8 bytes from the start of the payload.
+    """
+    if len(data) < 24:
+        return None
+    little = data[1] & 1
+    (n,) = _U32.unpack_from(data, 12) if little else struct.unpack_from(">I", data, 12)
+    off = 12 + n  # payload offset (after the 4-byte encapsulation header)
+    off = (off + 7) & ~7
+    if 4 + off + 8 > len(data):
+        return None
+    return (_U64_LE if little else _U64_BE).unpack_from(data, 4 + off)[0]
+
+
 def _message_class(msgtype: str):
     pkg, kind, name = msgtype.split("/")
     return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
@@ -156,10 +187,15 @@ class Recorder(Node):
         self.store = bagio.typestore()
         name = v["bag_name"] or datetime.now().strftime("maglev_%Y%m%d_%H%M%S")
         self.bag_path = Path(v["output_dir"]).expanduser() / name
-        self.writer = SplitBagWriter(
-            self.bag_path, self.store, storage=v["storage"],
-            split_size=int(v["split_size"] * 1024 * 1024), split_duration=v["split_duration"],
-            flush_period=v["flush_period"], fsync=bool(v["fsync"]))
+        try:
+            self.writer = SplitBagWriter(
+                self.bag_path, self.store, storage=v["storage"],
+                split_size=int(v["split_size"] * 1024 * 1024), split_duration=v["split_duration"],
+                flush_period=v["flush_period"], fsync=bool(v["fsync"]))
+        except FileExistsError as exc:
+            raise ValueError(f"bag_name = {name!r}: expected a new bag directory ({exc})") from exc
+        except OSError as exc:
+            raise ValueError(f"output_dir = {v['output_dir']!r}: expected a writable directory ({exc})") from exc
         self.writer.custom_data["maglev.recorder.node"] = self.get_fully_qualified_name()
         self.queue: queue.Queue = queue.Queue(maxsize=int(v["queue_size"]))
         self.topics: dict[str, _TopicState] = {}
@@ -264,10 +300,19 @@ class Recorder(Node):
                 except queue.Full:
                     state.dropped += 1
         else:
+            peek = msgtype in SEQ_AFTER_HEADER
+
             def callback(data: bytes, state: _TopicState = state) -> None:
                 if not self.accepting:
                     return
                 state.received += 1
+                if peek:
+                    q = header_seq(data)
+                    last = state.last_pub_seq
+                    if q is not None:
+                        if last is not None and q > last + 1:
+                            state.gaps += q - last - 1
+                        state.last_pub_seq = q
                 try:
                     put((state.handle, clock.now().nanoseconds if use_sim else now_ns(), data))
                 except queue.Full:
@@ -303,7 +348,7 @@ class Recorder(Node):
                     if item is not None:
                         self.writer.write(*item)
                         # drain what is there without waking up per message
-                        for _ in range(1000):
+                        for _ in range(200):
                             try:
                                 item = self.queue.get_nowait()
                             except queue.Empty:
@@ -343,7 +388,7 @@ class Recorder(Node):
             status.message = f"writer failed: {self.writer_error}"
         elif c["dropped"] or c["middleware_gaps"]:
             status.level = DiagnosticStatus.WARN
-            status.message = f"{c['dropped']} dropped, {c['middleware_gaps']} lost before the recorder"
+            status.message = f"{c['dropped']} dropped, {c['middleware_gaps']} lost upstream (seq gaps)"
         else:
             status.level = DiagnosticStatus.OK
             status.message = "recording"
@@ -377,16 +422,19 @@ class Recorder(Node):
         c = self.counters()
         w = self.writer
         for t in self.topics.values():
-            print(f"recorder: {t.name}: {t.received} received, {t.dropped} dropped, {t.gaps} gaps",
+            print(f"recorder: {t.name}: {t.received} received, {t.dropped} dropped, {t.gaps} lost upstream",
                   file=sys.stderr)
         status = "closed" if w.closed else f"NOT closed ({self.writer_error})"
         print(f"recorder: {c['received']} received, {w.stats.messages} written, {c['dropped']} dropped, "
-              f"{c['middleware_gaps']} middleware gaps; bag {status}: {self.bag_path}",
+              f"{c['middleware_gaps']} lost upstream (seq gaps); bag {status}: {self.bag_path}",
               file=sys.stderr, flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv if argv is None else argv)
+    # hand the GIL from the writer thread to the executor within 0.2 ms (default 5 ms):
+    # the graph's publishers keep only 10 samples (10 ms at 1 kHz) for a late reader
+    sys.setswitchinterval(2.0e-4)
     if wants_help(argv):
         print_help("recorder", SUMMARY, SPECS,
                    topics=["subscribes: every configured topic (raw)", "publishes: /diagnostics"])

@@ -30,9 +30,10 @@ set only when it can prove nobody uses it: the lock file's ``flock`` is free
 (a live owner always holds it: this is the test of ``fastdds shm clean``),
 *and* no process visible in ``/proc`` has any file of the set open or mapped,
 *and* the files belong to this user and are older than ``min_age`` (closes
-the window between creating a segment and locking it). If some process'
-``/proc/<pid>/fd`` or ``maps`` cannot be read, nothing is removed (no proof).
-The lock is held while the files are removed.
+the window between creating a segment and locking it). A process whose
+``/proc/<pid>/fd`` and ``maps`` cannot be read (another user's, a protected
+init) is covered by the lock test alone (``strict=True``: then nothing is
+removed). The lock is held while the files are removed.
 
 Lockstep and real time
 ----------------------
@@ -196,6 +197,15 @@ def _params_file(root: Path, config_dir: Path | None, name: str) -> Path | None:
     return path if path.is_file() else None
 
 
+#: Board emulator in lockstep: its clock is not on the graph, so the nodes run on the
+#: wall clock while the board waits for each answer. The wall-clock supervision of
+#: the driver (link loss, stale samples) and the controller (estimate watchdog) would
+#: then fire whenever the machine is slow; it is relaxed (the board's own command
+#: watchdog runs on board time and stays).
+EMULATOR_LOCKSTEP_DRIVER = {"link_timeout": 10.0, "stale_age": 10.0, "late_tolerance": 1.0}
+EMULATOR_LOCKSTEP_CONTROLLER = {"watchdog.periods": 100000, "watchdog.cut_periods": 1000000}
+
+
 def _sim_clock_parameter() -> str:
     """Name of the sim node's lockstep/realtime parameter (maglev_sim.node_config)."""
     try:
@@ -249,12 +259,16 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
             dparams["board_port"] = board_port
         if driver_port is not None:
             dparams["bind_port"] = driver_port
+        if mode == "lockstep":
+            dparams.update(EMULATOR_LOCKSTEP_DRIVER)
         specs.append(NodeSpec("driver", "maglev_driver", "driver",
                               _params_file(root, config_dir, "driver"), parameters=dparams))
     specs.append(NodeSpec("estimator", "maglev_estimator", "estimator",
                           _params_file(root, config_dir, "estimator"), use_sim_time=lockstep))
+    cparams = dict(EMULATOR_LOCKSTEP_CONTROLLER) if (board == "emulator" and mode == "lockstep") else {}
     specs.append(NodeSpec("controller", "maglev_control", "controller",
-                          _params_file(root, config_dir, "controller"), use_sim_time=lockstep))
+                          _params_file(root, config_dir, "controller"), parameters=cparams,
+                          use_sim_time=lockstep))
     if record:
         rparams: dict[str, Any] = {}
         if bag_dir:
@@ -510,9 +524,13 @@ _PORT_RE = re.compile(r"^fastrtps_port\d{1,5}$")
 _FASTDDS_RE = re.compile(r"^(fastrtps|fastdds)_")
 
 
-def _open_shm_paths() -> set[str] | None:
-    """Every /dev/shm path open or mapped by a visible process, or None when some
-    process could not be inspected (then nothing can be proven unused)."""
+def _open_shm_paths(strict: bool = False) -> set[str] | None:
+    """Every /dev/shm path open or mapped by a visible process.
+
+    A process whose ``maps``/``fd`` cannot be read (another user's, or a
+    protected init) is skipped, its segments then rest on the lock test alone;
+    with ``strict`` the answer is None instead (nothing can be proven unused).
+    """
     used: set[str] = set()
     me = os.getpid()
     for name in os.listdir("/proc"):
@@ -536,24 +554,18 @@ def _open_shm_paths() -> set[str] | None:
         except FileNotFoundError:
             continue  # exited meanwhile
         except PermissionError:
-            if pid != me:
-                try:  # a zombie or kernel thread has nothing mapped
-                    with open(f"{base}/stat") as f:
-                        state = f.read().rpartition(")")[2].split()[0]
-                    if state == "Z":
-                        continue
-                except OSError:
-                    continue
+            if strict and pid != me:
                 return None
         except OSError:
             continue
     return used
 
 
-def clean_stale_shm(shm_dir: Path = _SHM_DIR, min_age: float = 10.0) -> list[str]:
+def clean_stale_shm(shm_dir: Path = _SHM_DIR, min_age: float = 10.0, strict: bool = False,
+                    dry_run: bool = False) -> list[str]:
     """Remove the Fast DDS shared-memory file sets nobody uses (see the module docstring).
 
-    Returns the removed paths. Never raises.
+    Returns the removed paths (``dry_run``: the paths it would remove). Never raises.
     """
     removed: list[str] = []
     try:
@@ -563,7 +575,7 @@ def clean_stale_shm(shm_dir: Path = _SHM_DIR, min_age: float = 10.0) -> list[str
     candidates = [n for n in names if _SEGMENT_RE.match(n) or _PORT_RE.match(n)]
     if not candidates:
         return removed
-    used = _open_shm_paths()
+    used = _open_shm_paths(strict)
     if used is None:
         return removed
     uid = os.geteuid()
@@ -600,7 +612,8 @@ def clean_stale_shm(shm_dir: Path = _SHM_DIR, min_age: float = 10.0) -> list[str
         try:
             for p in paths:
                 try:
-                    p.unlink()
+                    if not dry_run:
+                        p.unlink()
                     removed.append(str(p))
                 except OSError:
                     pass
@@ -690,7 +703,7 @@ class RigClient:
             parameter_overrides=[Parameter("use_sim_time", Parameter.Type.BOOL, bool(use_sim_time))])
         self.use_sim_time = use_sim_time
         self.period = float(period) if period else _sim_period()
-        from maglev_ros.qos import CONTROL, STATUS  # the nodes' profiles
+        from maglev_ros.qos import STATUS  # the nodes' profile
 
         self._gt_lock = threading.Lock()
         self._gt = _Buffer(self.GT_WIDTH)
@@ -699,9 +712,14 @@ class RigClient:
         self._progress: list[tuple[float, Any]] = []
         self.last_status = None
         self.last_progress = None
-        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, STATUS)
+        # deep reader queue: the client is not in the lockstep loop and may lag behind
+        from rclpy.qos import QoSProfile
+
+        deep = QoSProfile(history=STATUS.history, depth=5000, reliability=STATUS.reliability,
+                          durability=STATUS.durability)
+        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, deep)
         self.node.create_subscription(ControllerStatus, "controller_status", self._on_status, STATUS)
-        self.node.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL)
+        self.node.create_subscription(StateEstimate, "state_estimate", self._on_estimate, deep)
         self.node.create_subscription(MoveProgress, "move_progress", self._on_progress, STATUS)
         self.types = {"SetMode": SetMode, "Move": Move, "InjectDisturbance": InjectDisturbance,
                       "Trigger": Trigger, "ControllerStatus": ControllerStatus}

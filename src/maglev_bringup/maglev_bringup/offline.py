@@ -5,48 +5,62 @@ It wires exactly what the nodes wire (docs/architecture.md)::
     sample_k = rig.sample()                          # sim: raw_sample k
     est_k    = observer.update(dt, sample_k)         # estimator: state_estimate k
     cmd_k    = controller.update(dt, est_k, sample_k.current)   # controller: actuator_command k
-               (+ the conveyor's slider commands while a move runs, + the mode machine)
     rig.step(cmd_k, dt)                              # sim: integrate [t_k, t_k+1) with cmd_{k-1},
                                                      #      latch cmd_k for [t_k+1, t_k+2)
 
 so the one-sample delay of the timing convention is the rig's own latch: the
 command answering sample k acts over ``[t_{k+1}, t_{k+2})``, as in lockstep.
-Scenario events (``maglev_sim.scenarios``, ``config/scenarios/*.yaml``) are
-applied at the sample tick they name: forces are scheduled on the rig, mode
-requests go to the controller as the ``controller/set_mode`` service would
-pass them, moves to the conveyor as ``controller/move``.
+The controller core (:class:`maglev_control.levitation.LevitationController`)
+owns the mode machine and the :class:`~maglev_control.conveyor.Conveyor`
+(its servo replaces the slider commands while a move runs), as in the
+``controller`` node. Scenario events (``maglev_sim.scenarios``,
+``config/scenarios/*.yaml``) are applied at the sample tick they name, before
+that sample is answered: disturbances are scheduled on the rig (as
+``sim/inject_disturbance``), mode requests go to ``controller.request`` (as
+``controller/set_mode``), moves to ``controller.move`` with the sample's slider
+position (as ``controller/move``), sensor faults to ``rig.set_sensor_fault``.
+The pieces are built from the nodes' parameter files (``config/sim.yaml``,
+``config/estimator.yaml``, ``config/controller.yaml``) plus the scenario's
+overrides.
 
 :func:`run` returns an :class:`OfflineResult` with the time histories
 (numpy arrays, one row per recorded sample: ``t``, ``truth`` (11),
 ``estimate`` (9), ``command`` ``[e, uy, uz]``, ``enable``, ``mode``, ...) and
-:func:`compute_metrics`, computed with :mod:`maglev_analysis.metrics`:
+the metrics of :func:`compute_metrics`, computed with
+:mod:`maglev_analysis.metrics` (``./maglev demo`` computes the same from the
+ground truth it records):
 
 ``max_abs_x_m``
-    largest ``|x|`` (true) while levitating (from the first LEVITATE sample
-    to the landing request);
+    largest true ``|x|`` while levitating (from the first LEVITATE sample to
+    the landing request or the end);
 ``touched_pole_face``
     the ball touched the pole face at some sample (or the engine counted a contact);
 ``settling_time_s``
-    vertical settling after lift-off (from the levitate request until
-    ``|x| <= settling_tolerance_m`` holds up to the next disturbance), or
-    after the first impulse when the run starts levitating;
+    vertical settling after the levitate request (lift-off) or, when the run
+    starts levitating, after the first impulse: time until
+    ``|x - final| <= settling_tolerance_m`` (0.05 mm) holds up to the next
+    event (``final``: the mean of the window's last 10 %);
 ``ring_down_time_s``
-    ``{y, z}``: the largest, over the impulses, time from the impulse until the
-    swing ``|y - baseline|`` stays below 10 % of its peak (``null``: still
-    ringing at the end of the window up to the next event); per impulse in
-    ``ring_down``;
+    ``{y, z}``: the largest over the impulses of the time from the impulse
+    until the swing ``|y - baseline|`` stays below 10 % of its peak (window: up
+    to the next event, at most 3.5 s; ``null`` = still ringing at its end);
+    per impulse (with the peaks) in ``ring_down``;
 ``residual_swing_m``
-    ``{y, z}``: largest ``|y - mean|`` in 0.5..2.5 s after the planned end of the
-    last move, or, without a move, 2..3 s after the last impulse;
+    ``{y, z}``: largest ``|y - mean|`` over 0.5..2.5 s after the planned end of
+    the last move or, without a move, over 2..3 s after the last impulse;
 ``rms_estimation_error_m``
     ``{x, y, z}``: rms of estimate minus truth while levitating;
 ``final_position_error_m``
-    after a move: ``|slider travel - requested distance|`` (both axes, mean over
-    the last 0.5 s before landing / the end); without one: ``|x|`` likewise.
+    after a move: ``|slider travel - requested distance|`` (norm over y, z;
+    per axis in ``final_position_error_axes_m``), mean over the last 0.5 s of
+    the move's settle window (up to 2.5 s after its planned end, before the
+    levitation controller takes the slider back); without a move: ``|x|``,
+    mean over the last 0.5 s while levitating.
 
-Speed: one step is the rig's compiled integration plus two small mat-vec
-updates; the histories are preallocated (``record_every`` decimates them for
-long runs) and nothing is allocated per step here.
+Speed: one step is the rig's compiled integration plus the observer's and
+the controller's small mat-vec updates; the histories are preallocated
+(``record_every`` decimates them for long runs) and the loop allocates
+nothing of its own.
 """
 
 from __future__ import annotations

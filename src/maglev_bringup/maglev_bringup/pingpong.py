@@ -9,6 +9,8 @@ back), the same QoS, the same executors, in separate processes. Roles::
                                         #   (est), state_estimate -> actuator_command (ctl)
     pingpong chain [--direct] [options] # both halves, two nodes in one process, one executor
     pingpong ping  [options] --count N  # sends N samples, prints one JSON line of statistics
+    pingpong flood [options] --count N --rate HZ  # raw_sample, ground_truth, state_estimate,
+                                        #   actuator_command at HZ each (recorder benchmark)
 
 ``ping`` publishes ``raw_sample`` (header stamp = its ``CLOCK_MONOTONIC``
 send time, ``seq`` = k) either back to back (``--rate 0``: the next one as
@@ -288,6 +290,49 @@ def make_ping_node(qos, count: int, rate: float, warmup: int, timeout: float):
     return Ping()
 
 
+def flood(qos, count: int, rate: float, timeout: float, stop: threading.Event) -> dict:
+    """Publish ``count`` messages on each of the four control topics at ``rate`` Hz
+    (0: as fast as possible); waits for a subscriber on each first."""
+    from maglev_msgs.msg import ActuatorCommand, GroundTruth, RawSample, StateEstimate
+    from rclpy.node import Node
+
+    node = Node("flood")
+    kinds = [("raw_sample", RawSample), ("ground_truth", GroundTruth),
+             ("state_estimate", StateEstimate), ("actuator_command", ActuatorCommand)]
+    pubs = [(node.create_publisher(T, name, qos), T()) for name, T in kinds]
+    deadline = time.monotonic() + timeout
+    while any(p.get_subscription_count() < 1 for p, _ in pubs):
+        if time.monotonic() > deadline or stop.is_set():
+            node.destroy_node()
+            return {"ok": False, "error": "no subscriber"}
+        time.sleep(0.01)
+    time.sleep(0.3)
+    period = 1.0 / rate if rate > 0 else 0.0
+    t0 = time.monotonic()
+    sent = 0
+    for k in range(count):
+        if stop.is_set():
+            break
+        if period:
+            target = t0 + k * period
+            while True:
+                left = target - time.monotonic()
+                if left <= 0:
+                    break
+                time.sleep(min(left, 0.0005))
+        ns = _mono_ns()
+        for pub, msg in pubs:
+            msg.seq = k
+            _stamp(msg.header, ns)
+            pub.publish(msg)
+        sent += 1
+    wall = time.monotonic() - t0
+    time.sleep(0.5)
+    node.destroy_node()
+    return {"ok": True, "sent_per_topic": sent, "topics": len(pubs), "wall_s": wall,
+            "achieved_rate_hz": sent / wall if wall > 0 else None, "requested_rate_hz": rate}
+
+
 def _pace(node, period_ns: int, stop: threading.Event) -> None:
     """Send at t0 + k*period: sleep to 200 us before the tick, then spin on the clock."""
     t0 = _mono_ns() + 10_000_000
@@ -331,7 +376,7 @@ def cpu_seconds(pid: int | str = "self") -> float:
 
 def parse_args(argv: Sequence[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="pingpong", description=__doc__.split("\n\n")[0])
-    p.add_argument("role", choices=("ping", "pong", "est", "ctl", "chain"))
+    p.add_argument("role", choices=("ping", "pong", "est", "ctl", "chain", "flood"))
     p.add_argument("--executor", choices=EXECUTORS, default="single")
     p.add_argument("--spin", choices=SPINS, default="spin")
     p.add_argument("--reliability", choices=RELIABILITIES, default="reliable")
@@ -367,7 +412,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     code = 0
     nodes = []
     try:
-        if args.role != "ping":
+        if args.role in ("pong", "est", "ctl", "chain"):
             if args.role == "pong":
                 nodes = [make_pong_node(qos)]
             else:
@@ -380,6 +425,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 executor.add_node(n)
             print("pingpong: ready", flush=True)
             spin_until(executor, stop, args.spin)
+            return 0
+        if args.role == "flood":
+            print(json.dumps(flood(qos, args.count, args.rate, args.timeout, stop)), flush=True)
             return 0
         ping = make_ping_node(qos, args.count, args.rate, args.warmup, args.timeout)
         nodes = [ping]

@@ -1,16 +1,17 @@
 """``sim_rig``: the simulated rig as separate processes (console script, no launch files).
 
-Starts ``sim``, ``estimator``, ``controller`` (``--record``: also
-``recorder``; ``--board emulator``: the board emulator and ``driver``
-instead of ``sim``'s direct topics), each from
+Starts ``sim``, ``estimator``, ``controller`` (``--record``/``--bag DIR``:
+also ``recorder``; ``--board emulator``: the board emulator and ``driver``
+on free loopback UDP ports instead of ``sim``'s direct topics), each from
 ``install/<pkg>/lib/<pkg>/<exe>`` with ``--ros-args --params-file
-config/<node>.yaml -r __ns:=/<ns>``, in lockstep (default, with
-``use_sim_time``; the emulator's clock is not on the graph, so with
-``--board emulator`` the nodes keep the system clock) or real time, and keeps them running until Ctrl-C, SIGTERM
-or SIGHUP (or ``--duration`` wall seconds, or a node dies). Then it stops
-every one of them (:meth:`maglev_bringup.graph.Graph.stop`: SIGINT to each
-child's process group, wait, SIGTERM, SIGKILL, reap) and exits 0 (1 when a
-node died or could not start, 2 on bad arguments).
+config/<node>.yaml -r __ns:=/<ns>``, in lockstep (default; ``use_sim_time``
+on the sim's ``/clock``; with the emulator, whose clock is not on the graph,
+the nodes keep the system clock and their wall-clock supervision is relaxed)
+or real time. It keeps them running until Ctrl-C, SIGTERM or SIGHUP (or
+``--duration`` wall seconds, or a node dies), then stops every one of them
+(:meth:`maglev_bringup.graph.Graph.stop`: SIGINT to each child's process
+group, wait, SIGTERM, SIGKILL, reap) and exits 0 (1 when a node died or
+could not start, 2 on bad arguments).
 
 Logs: one file per node in ``--log-dir`` (default
 ``log/sim_rig/<ns or "default">-<pid>``); ``--screen`` sends the nodes'

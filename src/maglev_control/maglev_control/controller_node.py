@@ -156,9 +156,9 @@ def _make_node_class():
 
         # -- outputs ----------------------------------------------------------------------
         def _publish_status(self, header, force: bool) -> None:
-            st = self.core.status()
-            if not force and st.mode == self._last_mode:
+            if not force and self.core.mode == self._last_mode:
                 return
+            st = self.core.status()
             self._last_mode = st.mode
             msg = ControllerStatus()
             if header is not None:

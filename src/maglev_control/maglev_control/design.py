@@ -244,7 +244,7 @@ def design_report(
     sigma = dkf.sigma_post
     sigma_prior = dkf.sigma_prior
 
-    return {
+    report = {
         "derived": {
             "X": p.X,
             "L1": p.L1,
@@ -300,6 +300,10 @@ def design_report(
             "predicted_sigma_prior": {n: float(v) for n, v in zip(STATE_NAMES, sigma_prior)},
         },
     }
+    from . import margins  # loop margins at the plant input, side by side (maglev_control.margins)
+
+    report["margins"] = margins.margin_table(params, controller, estimator, dt)
+    return report
 
 
 def _poles_text(pairs: list[list[float]]) -> str:

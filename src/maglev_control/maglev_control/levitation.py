@@ -39,15 +39,14 @@ consecutive invalid estimates, or no estimate for ``watchdog.periods``
 periods (:meth:`LevitationController.watchdog`, called by the node's timer),
 start a controlled landing that ends in FAULT (an innovation fault alone, which a
 hard disturbance also causes for a few 100 ms, only after ``fault.innovation_time``);
-no estimate for
-``watchdog.cut_periods`` cuts the coil.
+no estimate for ``watchdog.cut_periods`` cuts the coil.
 """
 
 from __future__ import annotations
 
 import math
 from collections import namedtuple
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numpy as np
@@ -392,7 +391,7 @@ class LevitationController:
         xr, ur = self._xr, self._ur
         xr[:] = 0.0
         ur[:] = 0.0
-        if self.config.feedforward:
+        if self.config.feedforward and modes.mode != Mode.LEVITATE:  # at the nominal point x_r = u_r = 0
             i_now, _ = equilibrium_feedforward(self.params, ref)
             xr[State.X], xr[State.X_DOT], xr[State.I] = ref.x, ref.v, i_now - self.I_eq
             ahead = modes_reference_at(modes, t + 1.5 * dt, ref)

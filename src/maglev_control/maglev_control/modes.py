@@ -27,7 +27,6 @@ applies them (coil on/off, gains).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Mapping
@@ -274,7 +273,3 @@ class ModeMachine:
         self._fault_landing = False
         self._t0 = None
         self._ref = Reference(self.config.support_x)
-
-
-def _finite(value: float) -> bool:
-    return math.isfinite(value)

@@ -3,9 +3,21 @@
 rclpy processes have been seen to ignore SIGTERM and keep spinning; every
 node here handles SIGINT and SIGTERM itself: the handler only sets a flag,
 the spin loop checks it and the process tears the node down and exits.
+
+Executor: the node's own choice (``executor=``), unless the environment
+variable ``MAGLEV_EXECUTOR`` is ``single``, ``multi`` or ``events`` (rclpy's
+experimental C++ ``EventsExecutor``); used by ``./maglev bench`` to measure
+the choice (docs/performance.md). The spin loop is a ``spin_once(timeout)``
+loop in the main thread for every executor: it is the only way the
+``EventsExecutor`` stops on a signal (spun in a worker thread it can be
+neither woken nor shut down; ``spin()`` in the main thread never returns to
+Python, so SIGTERM is never seen), and for the rclpy executors it costs the
+same as ``spin()`` (which is the same loop; repeated ``spin_once`` calls with
+the same timeout reuse one wait generator).
 """
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import threading
@@ -39,6 +51,22 @@ def wants_help(argv: Sequence[str]) -> bool:
     return "-h" in args or "--help" in args
 
 
+EXECUTORS = ("single", "multi", "events")
+
+
+def make_executor(kind: str):
+    """An executor by name: ``single``, ``multi`` (2 threads) or ``events``."""
+    if kind == "single":
+        return SingleThreadedExecutor()
+    if kind == "multi":
+        from rclpy.executors import MultiThreadedExecutor
+        return MultiThreadedExecutor(num_threads=2)
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    raise ValueError(f"MAGLEV_EXECUTOR = {kind!r}: expected one of {list(EXECUTORS)}")
+
+
 def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | None = None,
               executor=None) -> int:
     """Create the node, spin until SIGINT/SIGTERM, then shut down cleanly.
@@ -63,6 +91,13 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
         except (ValueError, TypeError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 1
+        kind = os.environ.get("MAGLEV_EXECUTOR", "").strip()
+        if kind:
+            try:
+                executor = make_executor(kind)
+            except ValueError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
         executor = executor or SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():

@@ -47,7 +47,7 @@ class Probe:
 
     def __init__(self, namespace: str = "", use_sim_time: bool = False, commands: bool = True,
                  truth: bool = False, estimates: bool = False, status: bool = True,
-                 diagnostics: bool = True):
+                 diagnostics: bool = True, rt_priority: int = 0):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -61,6 +61,7 @@ class Probe:
         global _COUNT
         _COUNT += 1
         self._rclpy = rclpy
+        self.rt_priority = int(rt_priority)
         self.namespace = namespace.strip("/")
         self.context = Context()
         rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
@@ -77,6 +78,7 @@ class Probe:
         self.modes: list[tuple[float, int]] = []
         self.diagnostics: dict[str, dict[str, str]] = {}
         self.diag_messages: dict[str, tuple[int, str]] = {}
+        self.diag_history: dict[str, list[tuple[float, dict[str, str]]]] = {}
         self.record = True
         if commands:
             self.node.create_subscription(ActuatorCommand, "actuator_command", self._on_cmd, CONTROL)
@@ -107,6 +109,12 @@ class Probe:
     # -- spinning --------------------------------------------------------------------
     def _spin(self) -> None:
         # executor.spin() in this thread; close() shuts the executor down (wakes the wait set)
+        if self.rt_priority > 0:
+            # measure at the graph's priority, or the probe's own wake-up delay is measured
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except OSError:
+                pass
         try:
             self.executor.spin()
         except Exception:  # noqa: BLE001 - at shutdown
@@ -162,8 +170,13 @@ class Probe:
     def _on_diag(self, msg) -> None:
         for st in msg.status:
             level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
-            self.diagnostics[st.name] = {kv.key: kv.value for kv in st.values}
+            values = {kv.key: kv.value for kv in st.values}
+            self.diagnostics[st.name] = values
             self.diag_messages[st.name] = (int(level), st.message)
+            hist = self.diag_history.setdefault(st.name, [])
+            hist.append((time.monotonic(), values))
+            if len(hist) > 4096:
+                del hist[:2048]
 
     # -- queries ------------------------------------------------------------------------
     def mode(self) -> int | None:
@@ -238,6 +251,12 @@ class Probe:
             if name_part in name:
                 return values
         return {}
+
+    def diag_series(self, name_part: str) -> list[tuple[float, dict[str, str]]]:
+        for name, hist in self.diag_history.items():
+            if name_part in name:
+                return list(hist)
+        return []
 
     def last_gt_seq(self) -> int:
         with self.lock:

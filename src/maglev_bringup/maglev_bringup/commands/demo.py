@@ -42,6 +42,9 @@ TARGETS = {
     "residual_swing_m": 0.1e-3,
     "final_position_error_m": 0.1e-3,
 }
+#: s (wall), lockstep: the hosted board's longest wait for an answer (board.yaml's 0.5 s
+#: trips the board's command watchdog when the machine is slow)
+LOCKSTEP_WAIT = 5.0
 DEFAULT_IMPULSES = ((1.0, (0.10, 0.15, 0.20), 0.01), (4.5, (0.10, 0.15, 0.20), 0.01))
 
 
@@ -56,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-move", action="store_true", help="skip the conveyance move")
     parser.add_argument("--distance", type=float, default=0.25, metavar="M", help="move distance (m)")
     parser.add_argument("--speed", type=float, default=0.225, metavar="V", help="move speed (m/s)")
-    parser.add_argument("--timeout", type=float, default=300.0, metavar="S",
+    parser.add_argument("--timeout", type=float, default=900.0, metavar="S",
                         help="wall-clock limit of the whole run (s)")
     parser.add_argument("--log-dir", default=None, metavar="DIR", help="node logs (default log/demo/...)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
@@ -75,6 +78,14 @@ def _thesis_impulses():
     return tuple(imp) or DEFAULT_IMPULSES
 
 
+_PROGRESS = sys.stdout
+
+
+def say(text: str) -> None:
+    """A progress line (on stderr with --json, so that stdout is the JSON alone)."""
+    print(text, file=_PROGRESS, flush=True)
+
+
 class _Terminated(Exception):
     pass
 
@@ -87,6 +98,8 @@ def run(args: argparse.Namespace) -> int:
     from maglev_bringup.graph import Graph, GraphError, RigClient, find_executable, repo_root, sim_graph
     from maglev_bringup.sim_rig import default_log_dir
 
+    global _PROGRESS
+    _PROGRESS = sys.stderr if args.json else sys.stdout
     root = repo_root()
     record = not args.no_record
     if record:
@@ -121,9 +134,9 @@ def run(args: argparse.Namespace) -> int:
         except GraphError as exc:
             print(f"demo: error: {exc}", file=sys.stderr)
             return 3
-        print(f"demo: graph up ({', '.join(c.name for c in graph.children)}"
-              f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
-              f"logs in {graph.log_dir}", flush=True)
+        say(f"demo: graph up ({', '.join(f'{c.name} ({c.pid})' for c in graph.children)}"
+            f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
+            f"logs in {graph.log_dir}")
         client = RigClient(args.ns, use_sim_time=args.mode == "lockstep" and tap is None)
         summary = drive(client, graph, args, bag if record else None, truth=tap)
     except _Terminated as exc:
@@ -142,7 +155,9 @@ def run(args: argparse.Namespace) -> int:
             emulator.stop()
         signal.signal(signal.SIGTERM, old_term)
     if args.json:
-        print(json.dumps(summary, allow_nan=False))
+        from maglev_bringup.offline import to_jsonable
+
+        print(json.dumps(to_jsonable(summary), allow_nan=False))
     else:
         print_summary(summary)
     return 0 if summary["passed"] else 1
@@ -239,7 +254,8 @@ def start_emulator(mode: str, board_port: int, driver_port: int):
     from maglev_sim import board_emulator as be
 
     cfg = replace(be.load_config(None), port=board_port, driver_port=driver_port,
-                  mode=be.LOCKSTEP if mode == "lockstep" else be.REALTIME)
+                  mode=be.LOCKSTEP if mode == "lockstep" else be.REALTIME,
+                  lockstep_wait=LOCKSTEP_WAIT)
     tap = TruthTap(be.make_rig(cfg))
     emu = be.BoardEmulator(cfg, backend=tap)
     emu.start_thread()
@@ -385,18 +401,17 @@ def drive(client, graph, args, bag: str | None, truth=None) -> dict:
     ses = Session(client, graph, args.timeout, truth)
     ses.connect(["set_mode"] + (["inject_disturbance"] if truth is None else []))
     t0 = ses.levitate()
-    print(f"demo: levitating, settled at t = {t0:.3f} s", flush=True)
+    say(f"demo: levitating, settled at t = {t0:.3f} s")
     ses.impulses(t0)
-    print(f"demo: impulses done at t = {ses.sim_time():.3f} s", flush=True)
+    say(f"demo: impulses done at t = {ses.sim_time():.3f} s")
     if not args.no_move:
         mv = ses.move(args.distance, args.speed)
         if mv is None:
-            print("demo: controller/move not offered: no move", flush=True)
+            say("demo: controller/move not offered: no move")
         else:
-            print(f"demo: move {mv['move_id']} done ({mv['duration']:.3f} s planned)", flush=True)
+            say(f"demo: move {mv['move_id']} done ({mv['duration']:.3f} s planned)")
     landed = ses.land()
-    print(f"demo: {'landed' if landed else 'landing not confirmed'} at t = {ses.sim_time():.3f} s",
-          flush=True)
+    say(f"demo: {'landed' if landed else 'landing not confirmed'} at t = {ses.sim_time():.3f} s")
     summary = ses.summary()
     summary["landed"] = landed
     summary["mode"] = args.mode

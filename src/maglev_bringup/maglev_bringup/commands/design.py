@@ -32,6 +32,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="discrete design period in s (default: loop_period of controller.yaml)",
     )
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument(
+        "--plots", metavar="DIR", default="",
+        help="write Nyquist and Bode PNGs of the loops broken at each plant input (Figs 4.5-4.8, 6.11)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -48,8 +52,18 @@ def run(args: argparse.Namespace) -> int:
     except ParameterError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    if getattr(args, "plots", ""):
+        from maglev_control import margins
+
+        loops = margins.design_loops(params, controller, estimator, args.period)
+        for path in margins.plot_loops(loops, args.plots):
+            print(f"wrote {path}", file=sys.stderr)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
+        from maglev_control.margins import format_margin_table
+
         print(format_report(report))
+        print("Loop margins at the plant input (discrete, delay included; ISO 14839-3 zone A: |S| < 3)")
+        print(format_margin_table(report["margins"]))
     return 0

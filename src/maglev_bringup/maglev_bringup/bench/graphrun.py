@@ -1,0 +1,211 @@
+"""Start the real graph (``maglev_bringup.graph``) in one of the measured configurations.
+
+A :class:`GraphConfig` names the choices measured in docs/performance.md:
+timing ``mode``, ``compose`` (``none``: the three node processes of
+``sim_graph``; ``composed``: estimator + controller in one ``composed``
+process; ``direct``: the same with the estimate handed to the controller by a
+direct call), ``rt_priority`` (SCHED_FIFO for every thread of the graph, set by
+:meth:`GraphRun.promote` once it runs: 0 = normal scheduling), ``nice`` (the nice value of
+every process, inherited too), the Fast DDS ``transport``
+and ``publication_mode``, the nodes' ``executor`` (``MAGLEV_EXECUTOR``, read
+by :mod:`maglev_ros.run`) and extra ``sim`` parameters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .common import CpuMeter, dds_env, rss_bytes
+
+COMPOSE = ("none", "composed", "direct")
+
+
+@dataclass
+class GraphConfig:
+    mode: str = "realtime"
+    compose: str = "none"
+    rt_priority: int = 0
+    nice: int = 0                      # nice value of every process of the graph (< 0: favoured)
+    transport: str = "default"
+    publication_mode: str = "default"
+    executor: str = ""                 # "" = each node's own choice
+    record: bool = False
+    bag_dir: str | None = None
+    sim_parameters: dict[str, Any] = field(default_factory=dict)
+
+    def label(self) -> str:
+        parts = [self.mode, self.compose]
+        if self.rt_priority:
+            parts.append(f"fifo{self.rt_priority}")
+        if self.nice:
+            parts.append(f"nice{self.nice}")
+        if self.transport != "default":
+            parts.append(self.transport)
+        if self.publication_mode != "default":
+            parts.append(self.publication_mode.lower())
+        if self.executor:
+            parts.append(self.executor)
+        return "/".join(parts)
+
+
+@contextlib.contextmanager
+def inherited_nice(nice: int):
+    """Run the body with this thread at ``nice`` (children started in it inherit it)."""
+    if nice == 0:
+        yield True
+        return
+    old = os.getpriority(os.PRIO_PROCESS, 0)
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, int(nice))
+        ok = True
+    except OSError:
+        ok = False
+    try:
+        yield ok
+    finally:
+        if ok:
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, old)
+            except OSError:
+                pass
+
+
+@contextlib.contextmanager
+def inherited_priority(priority: int):
+    """Run the body with this thread at SCHED_FIFO ``priority`` (children started in it inherit it)."""
+    if priority <= 0:
+        yield False
+        return
+    old_policy = os.sched_getscheduler(0)
+    old_param = os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+        ok = True
+    except OSError:
+        ok = False
+    try:
+        yield ok
+    finally:
+        if ok:
+            os.sched_setscheduler(0, old_policy, old_param)
+
+
+def specs_for(cfg: GraphConfig, namespace: str, root: Path):
+    """The NodeSpecs of the configuration (composition replaces estimator + controller)."""
+    from maglev_bringup import graph as G
+
+    specs = G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
+                        sim_parameters=cfg.sim_parameters)
+    if cfg.compose == "none":
+        return specs
+    lockstep = cfg.mode == "lockstep"
+    est = next(s for s in specs if s.name == "estimator")
+    ctl = next(s for s in specs if s.name == "controller")
+    args = ["estimator", "controller"]
+    for s in (est, ctl):
+        if s.params_file is not None:
+            args += ["--params", f"{s.name}={s.params_file}"]
+    if cfg.compose == "direct":
+        args.append("--direct")
+    if cfg.executor:
+        args += ["--executor", cfg.executor]
+    # ros=False: the spec must not rename every node of the process (-r __node:=);
+    # the global ROS arguments are given here
+    args.append("--ros-args")
+    if namespace:
+        args += ["-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]
+    if lockstep:
+        args += ["-p", "use_sim_time:=true"]
+    composed = G.NodeSpec("estimator_controller", "maglev_bringup", "composed", args=args, ros=False)
+    out = []
+    for s in specs:
+        if s.name == "estimator":
+            out.append(composed)
+        elif s.name == "controller":
+            continue
+        else:
+            out.append(s)
+    return out
+
+
+class GraphRun:
+    """One started graph plus helpers; use as a context manager (always stopped)."""
+
+    def __init__(self, cfg: GraphConfig, namespace: str, log_dir: Path | None = None,
+                 env: dict[str, str] | None = None):
+        from maglev_bringup import graph as G
+
+        self.cfg = cfg
+        self.namespace = namespace
+        self.root = G.repo_root()
+        env = dds_env(env, cfg.transport, cfg.publication_mode)
+        if cfg.executor:
+            env["MAGLEV_EXECUTOR"] = cfg.executor
+        self.graph = G.Graph(specs_for(cfg, namespace, self.root), namespace=namespace, env=env,
+                             log_dir=log_dir, root=self.root)
+
+    def start(self) -> "GraphRun":
+        with inherited_nice(self.cfg.nice):
+            self.graph.start()
+        return self
+
+    def promote(self) -> int:
+        """SCHED_FIFO ``rt_priority`` for every thread of every process of the graph, once it
+        runs (not at start: numba compilation and the designs at start-up would hold both
+        cores at real-time priority). Threads started later inherit it. Returns the threads."""
+        from .common import set_realtime
+
+        if self.cfg.rt_priority <= 0:
+            return 0
+        return sum(set_realtime(pid, self.cfg.rt_priority)
+                   for c in self.graph.children for pid in c.members())
+
+    def stop(self) -> dict[str, int]:
+        return self.graph.stop()
+
+    def __enter__(self) -> "GraphRun":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    def pids(self) -> dict[str, int]:
+        return {c.name: c.pid for c in self.graph.children}
+
+    def cpu_meter(self) -> CpuMeter:
+        return CpuMeter(self.pids())
+
+    def rss(self) -> dict[str, int | None]:
+        return {n: rss_bytes(p) for n, p in self.pids().items()}
+
+    def dead(self) -> list[str]:
+        return [c.name for c in self.graph.check()]
+
+    def log_tail(self, name: str, lines: int = 30) -> str:
+        try:
+            return self.graph.child(name).output(lines)
+        except KeyError:
+            return ""
+
+
+def levitate(probe, timeout: float = 60.0, settle_wall: float = 1.0) -> str | None:
+    """Wait for the controller, request LEVITATE, wait for it; returns an error text or None."""
+    from maglev_msgs.msg import ControllerStatus
+
+    missing = probe.wait_for_services(["set_mode"], min(60.0, timeout))
+    if missing:
+        return "controller/set_mode not available"
+    if not probe.wait_for(lambda: probe.mode() is not None, timeout):
+        return "no controller_status"
+    r = probe.set_mode("levitate", timeout=20.0)
+    if r is None or not r.success:
+        return f"levitate refused: {getattr(r, 'reason', 'no answer')}"
+    if not probe.wait_for(lambda: probe.mode() == ControllerStatus.MODE_LEVITATE, timeout):
+        return f"no LEVITATE (mode {probe.mode()})"
+    time.sleep(settle_wall)
+    return None

@@ -1,0 +1,184 @@
+"""(b) The real-time graph at 1 kHz.
+
+The graph (``sim`` in ``mode: realtime``, estimator, controller) is started,
+the ball lifted off (``controller/set_mode``), and for ``duration`` wall
+seconds of levitation:
+
+- ``on_time_fraction``: 1 - (commands missing at their tick) / (ticks), from
+  the sim's own ``/diagnostics`` (``missing_commands``, ``seq``): a command
+  is on time when it is in the sim before the next sample tick;
+- ``latency_p50/p99/max_ms``: sample tick (the RawSample stamp, wall clock)
+  to the arrival of the command answering it, measured by a probe node
+  subscribed to ``actuator_command`` (a parallel subscriber of the sim);
+- ``lost_samples``: samples that got no command at all (seqs missing at the
+  probe within the measured window), plus the estimator's ``seq_gaps``;
+- ``late_commands``: answers that arrived after their tick (sim);
+- ``overruns``: periods whose own work ended after the next deadline (sim);
+- ``cpu``: CPU of each process (``/proc/<pid>/stat``, 1.0 = one core).
+
+Several configurations (``configs``) are measured in turn, ``rounds`` times
+interleaved; every figure is the median over the rounds.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .common import finite, load_average, median, unique_ns
+from .graphrun import GraphConfig, GraphRun, levitate
+from .probe import Probe, latency_stats
+
+PERIOD = 1.0e-3
+
+#: name -> configuration (the first is the shipped default, the last the recommended one)
+CONFIGS = {
+    "naive": GraphConfig(mode="realtime"),
+    "fifo": GraphConfig(mode="realtime", rt_priority=50),
+    "direct": GraphConfig(mode="realtime", compose="direct"),
+    "direct_fifo": GraphConfig(mode="realtime", compose="direct", rt_priority=50),
+    "direct_events": GraphConfig(mode="realtime", compose="direct", executor="events"),
+    "direct_events_fifo": GraphConfig(mode="realtime", compose="direct", executor="events", rt_priority=50),
+    "events_fifo": GraphConfig(mode="realtime", executor="events", rt_priority=50),
+    "direct_events_nice": GraphConfig(mode="realtime", compose="direct", executor="events", nice=-10),
+}
+DEFAULT = ["naive", "direct_fifo"]
+
+
+def _sim_counters(probe) -> dict | None:
+    series = probe.diag_series("simulator")
+    if not series:
+        return None
+    _, v = series[-1]
+    try:
+        return {k: int(v[k]) for k in ("seq", "missing_commands", "late_commands", "overruns")}
+    except (KeyError, ValueError):
+        return None
+
+
+def _est_counters(probe) -> dict:
+    v = probe.diag("state estimate")
+    try:
+        return {"seq_gaps": int(v.get("seq_gaps", 0)), "samples": int(v.get("samples", 0))}
+    except ValueError:
+        return {}
+
+
+def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = None,
+            namespace: str | None = None) -> dict:
+    """One measurement of one configuration (see the module docstring)."""
+    ns = namespace or unique_ns("rt")
+    out: dict = {"config": cfg.label(), "duration_s": duration}
+    run = GraphRun(cfg, ns, log_dir=log_dir)
+    probe = None
+    try:
+        run.start()
+        probe = Probe(ns, use_sim_time=False, commands=True, status=True, diagnostics=True,
+                      rt_priority=cfg.rt_priority)
+        err = levitate(probe, timeout=30.0)
+        out["levitated"] = err is None
+        out["fifo_threads"] = run.promote()
+        if err:
+            # the latency of the loop is measured all the same (the controller answers
+            # every estimate in every mode); the reason is reported
+            out["levitate_error"] = err
+            st = probe.last_status
+            if st is not None:
+                out["controller_faults"] = list(st.faults)
+            if probe.mode() is None:
+                out["error"] = err
+                return out
+        # wait for a fresh sim diagnostics message, then count from there
+        probe.wait_for(lambda: _sim_counters(probe) is not None, 5.0)
+        n0 = len(probe.diag_series("simulator"))
+        probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, 3.0)
+        c0, e0 = _sim_counters(probe), _est_counters(probe)
+        probe.clear()
+        meter = run.cpu_meter().start()
+        load0 = load_average()
+        time.sleep(duration)
+        n1 = len(probe.diag_series("simulator"))
+        probe.wait_for(lambda: len(probe.diag_series("simulator")) > n1, 3.0)
+        cpu = meter.stop()
+        c1, e1 = _sim_counters(probe), _est_counters(probe)
+        cmds = probe.commands()
+        out["load_average"] = [load0, load_average()]
+        out["cpu"] = cpu
+        out["cpu_total"] = round(sum(v for v in cpu.values() if v), 3)
+        out["dead"] = run.dead()
+        out.update(latency_stats(cmds, PERIOD))
+        if cmds.size:
+            seqs = np.unique(cmds[:, 0].astype(np.int64))
+            expected = int(seqs[-1] - seqs[0] + 1)
+            out["probe_missing_commands"] = expected - len(seqs)
+        if c0 and c1:
+            ticks = c1["seq"] - c0["seq"]
+            missing = c1["missing_commands"] - c0["missing_commands"]
+            late = c1["late_commands"] - c0["late_commands"]
+            out["samples"] = ticks
+            out["missing_commands"] = missing
+            out["late_commands"] = late
+            out["overruns"] = c1["overruns"] - c0["overruns"]
+            out["on_time_fraction"] = 1.0 - missing / ticks if ticks > 0 else None
+            # a missing command that never arrived late either: its sample was lost
+            out["lost_samples"] = max(0, missing - late)
+        if e0 and e1:
+            out["estimator_seq_gaps"] = e1.get("seq_gaps", 0) - e0.get("seq_gaps", 0)
+        mode = probe.mode()
+        out["mode_at_end"] = mode
+        out["ok"] = "on_time_fraction" in out
+        return out
+    except Exception as exc:  # noqa: BLE001 - report, do not abort the whole bench
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        return out
+    finally:
+        if probe is not None:
+            probe.close()
+        out["exit_codes"] = run.stop()
+
+
+KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p90_ms", "latency_p99_ms", "latency_max_ms",
+        "lost_samples", "late_commands", "missing_commands", "overruns", "samples",
+        "estimator_seq_gaps", "probe_missing_commands", "cpu_total", "arrived_within_period")
+
+
+def summarize(runs: list[dict]) -> dict:
+    ok = [r for r in runs if r.get("ok")]
+    if not ok:
+        return {"ok": False, "error": "; ".join(str(r.get("error")) for r in runs)}
+    out: dict = {"ok": True, "rounds": len(ok), "config": ok[0]["config"]}
+    for key in KEYS:
+        vals = [r[key] for r in ok if isinstance(r.get(key), (int, float))]
+        if vals:
+            out[key] = median(vals)
+    names = set()
+    for r in ok:
+        names.update(r.get("cpu", {}))
+    out["cpu"] = {n: median([r["cpu"][n] for r in ok if r.get("cpu", {}).get(n) is not None])
+                  for n in sorted(names)}
+    out["load_average"] = [r.get("load_average") for r in ok]
+    out["runs"] = [{k: r.get(k) for k in ("on_time_fraction", "latency_p99_ms", "lost_samples")}
+                   for r in ok]
+    return out
+
+
+def run(options: dict | None = None) -> dict:
+    """``options``: ``configs`` (names of :data:`CONFIGS`), ``rounds`` (1), ``duration`` (20 s)."""
+    options = dict(options or {})
+    names = options.get("configs") or DEFAULT
+    rounds = int(options.get("rounds", 1))
+    duration = float(options.get("duration", 20.0))
+    progress = options.get("progress") or (lambda _m: None)
+    runs: dict[str, list[dict]] = {n: [] for n in names}
+    for r in range(rounds):
+        for n in names:
+            progress(f"realtime: round {r + 1}/{rounds} {n}")
+            runs[n].append(measure(CONFIGS[n], duration))
+    configs = {n: summarize(runs[n]) for n in names}
+    best = configs[names[-1]]
+    result = {k: best.get(k) for k in KEYS}
+    result.update({"period_s": PERIOD, "duration_s": duration, "selected": names[-1],
+                   "cpu": best.get("cpu"), "configs": configs})
+    return finite(result)

@@ -1,0 +1,118 @@
+"""Markdown tables of ``./maglev bench`` results (``--markdown FILE``)."""
+
+from __future__ import annotations
+
+import time
+
+
+def _f(value, digits: int = 3) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, float):
+        if abs(value) >= 100:
+            return f"{value:.0f}"
+        return f"{value:.{digits}g}"
+    return str(value)
+
+
+def _pct(value) -> str:
+    return "n/a" if value is None else f"{100.0 * value:.2f} %"
+
+
+def markdown(results: dict) -> str:
+    m = results.get("machine", {})
+    lines = [f"# ./maglev bench, {time.strftime('%Y-%m-%d %H:%M')}", "",
+             f"Machine: {m.get('cpu', '?')}, {m.get('cores', '?')} cores, {m.get('memory_gb', '?')} GB, "
+             f"Linux {m.get('kernel', '?')}, Python {m.get('python', '?')}, {m.get('rmw', '?')}; "
+             f"load average at start {_f((m.get('load_average') or [None])[0])}, "
+             f"at end {_f((m.get('load_average_end') or [None])[0])} "
+             "(shared machine: other jobs ran alongside).", ""]
+    lines += ["| figure | value | target |", "|---|---|---|"]
+    fl = results.get("floor") or {}
+    rt = results.get("realtime_1khz") or {}
+    ls = results.get("lockstep") or {}
+    sim = results.get("sim") or {}
+    rec = results.get("recorder") or {}
+    mr = results.get("multirig") or {}
+    targets = {t["key"]: t for t in results.get("targets", [])}
+
+    def row(label, key, value, fmt=_f):
+        t = targets.get(key)
+        tgt = "" if t is None else f"{t['target']} ({'met' if t['met'] else 'missed'})"
+        lines.append(f"| {label} | {fmt(value)} | {tgt} |")
+
+    if fl:
+        row("floor: hop latency p50 (µs), RawSample/ActuatorCommand, 2 processes", "floor.hop_latency_us",
+            fl.get("hop_latency_us"))
+        row("floor: round trip p50 / p99 (µs)", "", f"{_f(fl.get('rtt_p50_us'))} / {_f(fl.get('rtt_p99_us'))}",
+            str)
+    if rt:
+        row(f"real time 1 kHz ({rt.get('selected')}): commands on time", "realtime_1khz.on_time_fraction",
+            rt.get("on_time_fraction"), _pct)
+        row("real time: latency p50 / p99 / max (ms)", "realtime_1khz.latency_p99_ms",
+            f"{_f(rt.get('latency_p50_ms'))} / {_f(rt.get('latency_p99_ms'))} / {_f(rt.get('latency_max_ms'))}",
+            str)
+        row("real time: lost samples", "realtime_1khz.lost_samples", rt.get("lost_samples"))
+        cpu = rt.get("cpu") or {}
+        row("real time: CPU per process (1.0 = one core)", "",
+            ", ".join(f"{k} {_f(v)}" for k, v in cpu.items()) or "n/a", str)
+    if ls:
+        row(f"lockstep ({ls.get('selected')}): control steps per wall second", "lockstep.steps_per_second",
+            ls.get("steps_per_second"))
+    if sim:
+        row("simulator real-time factor", "sim.real_time_factor", sim.get("real_time_factor"))
+        row("python-control real-time factor", "", sim.get("python_control_real_time_factor"))
+        row("simulator speed-up vs python-control", "sim.speedup_vs_python_control",
+            sim.get("speedup_vs_python_control"))
+    if rec:
+        row("recorder: max rate with zero drops (Hz per topic, 4 topics)", "", rec.get("max_rate_zero_drops_hz"))
+    if mr:
+        row(f"rigs at 1 kHz side by side with ≥ {_pct(mr.get('threshold'))} on time", "",
+            mr.get("max_rigs_on_time"))
+    for name, key in (("floor", "floor"), ("realtime", "realtime_1khz"), ("lockstep", "lockstep"),
+                      ("sim", "sim"), ("recorder", "recorder"), ("multirig", "multirig")):
+        err = (results.get(key) or {}).get("error")
+        if err:
+            lines.append(f"| {name}: error | {err} | |")
+    if fl.get("variants"):
+        lines += ["", "## Floor variants (medians over the rounds)", "",
+                  "| variant | hop p50 µs | rtt p50 µs | rtt p99 µs | rtt max µs | lost | late (paced) | CPU ping | CPU answer |",
+                  "|---|---|---|---|---|---|---|---|---|"]
+        for name, v in fl["variants"].items():
+            if not v.get("ok"):
+                lines.append(f"| {name} | error: {v.get('error')} | | | | | | | |")
+                continue
+            cpu = ", ".join(f"{k} {_f(x)}" for k, x in (v.get("cpu_answer") or {}).items())
+            lines.append(f"| {name} | {_f(v.get('hop_latency_us'))} | {_f(v.get('rtt_p50_us'))} | "
+                         f"{_f(v.get('rtt_p99_us'))} | {_f(v.get('rtt_max_us'))} | {_f(v.get('lost'))} | "
+                         f"{_f(v.get('late'))} | {_f(v.get('cpu_ping'))} | {cpu} |")
+    for title, block, cols in (
+            ("Real-time configurations (1 kHz)", rt,
+             ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
+              "overruns", "cpu_total")),
+            ("Lockstep configurations", ls, ("steps_per_second", "cpu_total", "missing_commands"))):
+        if block.get("configs"):
+            lines += ["", f"## {title}", "", "| config | " + " | ".join(cols) + " |",
+                      "|---|" + "---|" * len(cols)]
+            for name, c in block["configs"].items():
+                if not c.get("ok"):
+                    lines.append(f"| {name} | error: {c.get('error')} |" + " |" * (len(cols) - 1))
+                    continue
+                vals = [(_pct(c.get(k)) if k == "on_time_fraction" else _f(c.get(k))) for k in cols]
+                lines.append(f"| {name} ({c.get('config')}) | " + " | ".join(vals) + " |")
+    if rec.get("runs"):
+        lines += ["", "## Recorder", "", "| rate Hz/topic (requested) | achieved | written | dropped | all in bag |",
+                  "|---|---|---|---|---|"]
+        for r in rec["runs"]:
+            lines.append(f"| {_f(r.get('rate_hz')) if r.get('rate_hz') else 'flat out'} | "
+                         f"{_f(r.get('achieved_rate_hz'))} | {_f(r.get('written'))} | {_f(r.get('dropped'))} | "
+                         f"{_f(r.get('all_in_bag'))} |")
+    if mr.get("runs"):
+        lines += ["", f"## N rigs ({mr.get('config')})", "", "| N | worst on time | levitated | CPU total |",
+                  "|---|---|---|---|"]
+        for r in mr["runs"]:
+            lines.append(f"| {r.get('rigs')} | {_pct(r.get('worst_on_time_fraction'))} | "
+                         f"{_f(r.get('levitated'))} | {_f(r.get('cpu_total'))} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,77 @@
+"""``./maglev demo``: the whole sequence through the real graph (lockstep), and its arguments."""
+
+import json
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+from maglev_bringup import graph as G
+
+NODES = (("maglev_sim", "sim"), ("maglev_estimator", "estimator"), ("maglev_control", "controller"))
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _demo(args, env, timeout):
+    return subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "demo", *args], env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_demo_bad_arguments_exit_2(ros_env):
+    r = _demo(["--ns", "9bad"], ros_env, 60)
+    assert r.returncode == 2 and "namespace" in r.stderr
+    r = _demo(["--mode", "fast"], ros_env, 60)
+    assert r.returncode == 2
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path):
+    for pkg, exe in NODES:
+        try:
+            G.find_executable(pkg, exe, repo_root)
+        except G.GraphError:
+            pytest.skip(f"{pkg}/{exe} not installed yet")
+    bag = tmp_path / "demo_bag"
+    record = True
+    try:
+        G.find_executable("maglev_analysis", "recorder", repo_root)
+    except G.GraphError:
+        record = False
+    args = ["--json", "--ns", f"demo_{os.getpid()}", "--log-dir", str(tmp_path / "logs"),
+            "--timeout", "1100"] + (["--bag", str(bag)] if record else ["--no-record"])
+    r = _demo(args, ros_env, 1180)
+    assert r.returncode in (0, 1), r.stderr[-3000:]
+    summary = json.loads(r.stdout)
+    print("demo:", {k: summary[k] for k in ("steps", "wall_time_s", "steps_per_second", "passed")},
+          json.dumps(summary["metrics"])[:1500])
+    # exit status = the targets
+    assert (r.returncode == 0) == summary["passed"] == all(c["ok"] for c in summary["checks"])
+    m = summary["metrics"]
+    for key in ("max_abs_x_m", "settling_time_s", "ring_down_time_s", "residual_swing_m",
+                "final_position_error_m"):
+        assert key in m
+    # the parts the rest of the stack is tested for elsewhere hold through the graph too
+    assert m["touched_pole_face"] is False
+    assert m["max_abs_x_m"] <= 1.0e-3
+    assert len(m["ring_down"]) == 2
+    assert summary["landed"] is True
+    if summary["moves"]:
+        assert summary["moves"][0]["distance"] == [0.25, 0.0]
+        assert m["residual_swing_after"] == "move"
+    # every node stopped
+    pids = [int(p) for p in re.findall(r"\((\d+)\)", r.stderr.split("demo: graph up", 1)[1].splitlines()[0])]
+    assert len(pids) >= 3
+    assert not [p for p in pids if _alive(p)]
+    if record:
+        assert (bag / "metadata.yaml").is_file(), os.listdir(tmp_path)
