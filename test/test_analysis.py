@@ -2,6 +2,7 @@
 
 import json
 import math
+import os
 import subprocess
 import sys
 
@@ -189,7 +190,7 @@ def write_synthetic_bag(path, run, topics=("raw_sample", "ground_truth", "state_
             running = tn < end + 3.0
             m = T["maglev_msgs/msg/MoveProgress"](
                 header=hdr, move_id=1, state=0 if running else 1, fraction=min(1.0, (tn - run["t_move"]) / run["dur"]),
-                position_error=f64([0.0, 0.0]), residual_swing=f64([0.0, 0.0]),
+                position_error=f64([run["ref"][k] - tr[7], 0.0]), residual_swing=f64([0.0, 0.0]),
                 time_left=max(0.0, end - tn), message="")
             w.write(h["move_progress"], recv + 320_000, store.serialize_cdr(m, "maglev_msgs/msg/MoveProgress"))
         if k % 1500 == 0:
@@ -223,11 +224,15 @@ def synthetic_bag(tmp_path_factory):
     return path, run, stamps
 
 
-def test_analysis_report_matches_offline_definitions(synthetic_bag):
-    from maglev_analysis.report import analyze
+@pytest.mark.parametrize("use_offline", [True, False])
+def test_analysis_report_matches_offline_definitions(synthetic_bag, use_offline):
+    """analyze == the demo/offline summary; also for the local mirror of compute_metrics."""
+    from maglev_analysis.report import analyze, extra_metrics, load_run, summary_metrics, to_jsonable
 
     path, run, stamps = synthetic_bag
-    rep = analyze(path)
+    r = load_run(path)
+    rep = {"summary": to_jsonable(summary_metrics(r, use_offline=use_offline)),
+           "details": to_jsonable(extra_metrics(r))}
     s = rep["summary"]
     ref = _offline_metrics(run, stamps)
     assert s["source"] == "ground_truth"
@@ -253,6 +258,7 @@ def test_analysis_report_matches_offline_definitions(synthetic_bag):
     assert d["tracking_error_m"]["final"]["y"] == pytest.approx(-2.0e-5, rel=1e-6)
     assert d["estimation_error"]["x"]["rms"] == pytest.approx(1e-5, rel=0.1)
     json.dumps(rep, allow_nan=False)
+    json.dumps(analyze(path), allow_nan=False)
 
 
 def test_analysis_plots(synthetic_bag, tmp_path):
@@ -306,3 +312,36 @@ def test_analysis_cli_json_and_plots(synthetic_bag, tmp_path, ros_env):
     bad = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "analyze", str(tmp_path / "none")],
                          env=ros_env, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
+    """./maglev analyze on the demo's bag: the demo's residual swing and final error."""
+    env = dict(ros_env)
+    env["ROS_DOMAIN_ID"] = str(101 + (os.getpid() * 13 + 7) % 130)  # see test_recorder._graph_env
+    bag = tmp_path / "demo_bag"
+    demo = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "demo", "--json", "--bag", str(bag),
+                           "--log-dir", str(tmp_path / "logs")], env=env, capture_output=True, text=True,
+                          timeout=900)
+    if demo.returncode not in (0, 1) or not demo.stdout.strip():
+        pytest.fail(f"demo did not run (rc {demo.returncode}): {demo.stderr[-2000:]}")
+    summary = json.loads(demo.stdout.strip().splitlines()[-1])["metrics"]
+    out = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "analyze", str(bag), "--json"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    rep = json.loads(out.stdout)["summary"]
+    # Same functions, same data; the one difference is the move's timing: the demo takes its
+    # planned end from the client's sim time at the service call, the bag from the
+    # controller's move_progress (stamp + time_left), which can be one sample later. A
+    # 1 ms shift of the 0.5-2.5 s window changes the swing by ~0.3 %.
+    exact = json.loads(out.stdout)["details"]["moves"][0]["t"] == pytest.approx(
+        json.loads(demo.stdout.strip().splitlines()[-1])["moves"][0]["t"], abs=1e-9)
+    tol = 1e-9 if exact else 0.02
+    for axis in ("y", "z"):
+        assert rep["residual_swing_m"][axis] == pytest.approx(summary["residual_swing_m"][axis], rel=tol, abs=1e-9)
+    assert rep["final_position_error_m"] == pytest.approx(summary["final_position_error_m"], rel=tol, abs=1e-9)
+    assert rep["max_abs_x_m"] == pytest.approx(summary["max_abs_x_m"], rel=1e-9)
+    details = json.loads(out.stdout)["details"]
+    assert details["deadlines"]["raw_sample"]["missing"] == 0
+    assert int(details["recorder"]["dropped"]) == 0

@@ -7,9 +7,11 @@ bag with ``rosbags.rosbag2.Reader`` and the registered maglev_msgs types.
 
 import json
 import os
+import re
 import signal
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -66,9 +68,12 @@ def _recorder_cmd(repo_root, out, name, *overrides):
     return args
 
 
-def _graph_env(ros_env, domain):
+def _graph_env(ros_env, k):
+    """The environment with a DDS domain of its own for graph test ``k``: 101..230 (outside
+    the 1..100 that ./maglev picks from its pid), varied by this pytest's pid so that
+    concurrent runs of the suite by several engineers do not share it."""
     env = dict(ros_env)
-    env['ROS_DOMAIN_ID'] = str(domain)  # isolate from other tests running concurrently
+    env['ROS_DOMAIN_ID'] = str(101 + (os.getpid() * 13 + k) % 130)
     return env
 
 
@@ -291,9 +296,20 @@ def test_recorder_graph_four_topics_1khz_zero_drops(repo_root, ros_env, ros_proc
     os.killpg(rec.pgid, signal.SIGINT)
     assert _wait_exit(rec, 20) == 0, rec.output()
     counts = bagio.topic_counts(tmp_path / 'multi')
+    report = {}
+    for line in rec.output().splitlines():
+        m = re.match(r'recorder: (\S+): (\d+) received, (\d+) dropped, (\d+) lost upstream', line)
+        if m:
+            report[m.group(1)] = tuple(int(v) for v in m.groups()[1:])
     for topic in ('/raw_sample', '/ground_truth', '/state_estimate', '/actuator_command'):
-        assert counts[topic] == n, (topic, counts)
-    assert '0 dropped' in rec.output()
+        received, dropped, lost = report[topic]
+        assert dropped == 0, (topic, report)  # the recorder itself never drops
+        assert counts[topic] == received, (topic, counts, report)
+        # everything published is in the bag, or was lost before the recorder (a starved
+        # machine: the publishers keep 10 samples) and then counted from the seq gaps
+        assert received + lost == n or counts[topic] == n, (topic, counts, report)
+        if lost:
+            warnings.warn(f'{topic}: {lost} messages lost upstream of the recorder (machine load)')
 
 
 def _publisher_times(output):

@@ -344,7 +344,7 @@ def test_bad_options_are_rejected():
 
 
 def test_rk4_matches_a_tight_reference_solver(params):
-    """0.2 s open loop with a varying held input: the 0.1 ms RK4 agrees with DOP853 (rtol 1e-12)
+    """0.2 s open loop with a varying held input: the 0.1 ms RK4 agrees with DOP853 (rtol 1e-10)
     to 1e-5 of each state's range (RK4's error on the 1 ms slider lag is ~5e-7 per period)."""
     from scipy.integrate import solve_ivp
     opts = SimOptions(slider_accel_limit=1000.0, **QUIET)   # the model has no actuator limits
@@ -359,7 +359,7 @@ def test_rk4_matches_a_tight_reference_solver(params):
         c = cmds[k]
         u = (c.coil_voltage, *c.slider_velocity)
         sol = solve_ivp(lambda t, s: dynamics.derivative(t, s, u, params, options=opts.mechanics),
-                        (0.0, DT), x, method="DOP853", rtol=1e-12, atol=1e-15)
+                        (0.0, DT), x, method="DOP853", rtol=1e-10, atol=1e-14)
         x = sol.y[:, -1]
         ref.append(x)
         rig.step(cmds[k + 1], DT)

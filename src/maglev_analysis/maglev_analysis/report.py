@@ -9,13 +9,13 @@
    mode requests from the controller's mode transitions (LIFTOFF = levitate
    request, LANDING = land request), impulses and steps from the ground
    truth's disturbance force, moves from ``move_progress`` (planned end =
-   stamp + time left) and ``controller_status`` (distance = change of the
-   slider reference).
-2. :func:`summary_metrics` computes the run's summary with the definitions
-   of the offline runner and the demo (``maglev_bringup.offline.
-   compute_metrics``: the same :mod:`maglev_analysis.metrics` functions on the
-   same windows), from the ground truth, or from the state estimate on the
-   real rig. :func:`extra_metrics` adds what only a bag has: deviations and
+   stamp + time left; distance = change of the conveyor's reference, the
+   measured slider position plus the message's ``position_error``).
+2. :func:`summary_metrics` computes the run's summary with the offline
+   runner's ``maglev_bringup.offline.compute_metrics`` (which the demo uses
+   too; :func:`local_summary_metrics` mirrors it when that package is
+   absent), from the ground truth, or from the state estimate on the real
+   rig. :func:`extra_metrics` adds what only a bag has: deviations and
    tracking error, estimation error against the ground truth, deadline
    statistics from seq numbers and stamps (missing seqs, sample -> command
    latency), the recorder's drop counters.
@@ -40,7 +40,8 @@ import numpy as np
 from . import bagio
 from . import metrics as M
 
-__all__ = ["Run", "analyze", "extra_metrics", "load_run", "plot_run", "summary_metrics", "to_jsonable"]
+__all__ = ["Run", "analyze", "extra_metrics", "load_run", "local_summary_metrics", "plot_run",
+           "summary_metrics", "to_jsonable"]
 
 MODE_IDLE, MODE_LIFTOFF, MODE_LEVITATE, MODE_LANDING, MODE_ESTOP, MODE_FAULT = range(6)
 MODE_NAMES = ("IDLE", "LIFTOFF", "LEVITATE", "LANDING", "ESTOP", "FAULT")
@@ -312,7 +313,7 @@ def _reconstruct_events(run: Run, move_distance: float | None) -> None:
             mv = {"t": t_first, "accepted": True, "reason": "", "move_id": int(mid),
                   "planned_end": planned_end, "duration": planned_end - t_first,
                   "final_state": final_state}
-            dist = _move_distance(run, t_first, planned_end, move_distance)
+            dist = _move_distance(run, sel, planned_end, move_distance)
             if dist is not None:
                 mv["distance"] = dist
             k_start = int(np.searchsorted(run.t, t_first - 1e-9))
@@ -326,20 +327,34 @@ def _reconstruct_events(run: Run, move_distance: float | None) -> None:
     run.requests = requests
 
 
-def _move_distance(run: Run, t_start: float, t_end: float, override: float | None):
+def _slider_at(run: Run, stamps: np.ndarray) -> np.ndarray:
+    """Measured slider position [ys, zs] at sample stamps (encoder; the truth without raw samples)."""
+    raw = run.raw
+    if raw is not None and raw["seq"].size and _sim_time(raw["stamp"]):
+        order = np.argsort(raw["stamp"], kind="stable")
+        rt = raw["stamp"][order]
+        k = np.clip(np.searchsorted(rt, stamps - 1e-9), 0, rt.size - 1)
+        return raw["slider_position"][order][k]
+    k = np.clip(np.searchsorted(run.t, stamps - 1e-9), 0, run.t.size - 1)
+    return run.position[k][:, [_YS, _ZS]]
+
+
+def _move_distance(run: Run, sel: np.ndarray, planned_end: float, override: float | None):
+    """Distance of one move from its ``move_progress`` messages.
+
+    The conveyor's reference is ``slider position + position_error`` (the
+    error is reference minus position, of the sample the message answers);
+    the distance is that reference after the planned end minus at the first
+    message. ``override`` (m along y) replaces it.
+    """
     if override is not None:
         return [float(override), 0.0]
-    st = run.status
-    if st is None or not st["seq"].size:
-        return None
-    order = np.argsort(st["seq"], kind="stable")
-    ts = np.array([_time_of_seq(run, int(q)) for q in st["seq"][order]])
-    ref = st["slider_reference"][order]
-    before = np.nonzero(ts < t_start - 1e-9)[0]
-    after = np.nonzero(ts >= t_end - 1e-9)[0]
-    if not before.size or not after.size:
-        return None
-    d = ref[after[0]] - ref[before[-1]]  # the reference stops at the planned end
+    pr = run.progress
+    stamps = pr["stamp"][sel]
+    ref = _slider_at(run, stamps) + pr["position_error"][sel]
+    after = np.nonzero(stamps >= planned_end - 1e-9)[0]
+    end = after[0] if after.size else len(sel) - 1
+    d = ref[end] - ref[0]
     if not np.all(np.isfinite(d)):
         return None
     return [float(d[0]), float(d[1])]
@@ -354,17 +369,64 @@ def _axis(value, names):
     return {n: float(v[k]) for k, n in enumerate(names)}
 
 
-def summary_metrics(run: Run, settling_tolerance: float = 5.0e-5, ring_fraction: float = 0.1,
-                    ring_window: float = 3.5, swing_window: tuple = (0.5, 2.5),
-                    impulse_swing_window: tuple = (2.0, 3.0), final_window: float = 0.5) -> dict:
-    """The run's summary with the definitions of ``maglev_bringup.offline.compute_metrics``.
+def summary_metrics(run: Run, use_offline: bool = True) -> dict:
+    """The run's summary, computed by the offline runner's ``compute_metrics``.
+
+    ``./maglev simulate``, ``./maglev demo`` and ``./maglev analyze`` then
+    report the same numbers by construction: the run is handed to
+    ``maglev_bringup.offline.compute_metrics`` as an ``OfflineResult``. When
+    that package is not importable (or ``use_offline=False``),
+    :func:`local_summary_metrics` mirrors its definitions.
+    """
+    if use_offline:
+        try:
+            from maglev_bringup.offline import Event as OEvent
+            from maglev_bringup.offline import OfflineResult, compute_metrics
+        except ImportError:
+            pass
+        else:
+            n = run.t.size
+            flags = np.zeros(n, dtype=np.uint32)
+            if run.pole_contact is not None:
+                flags |= run.pole_contact.astype(np.uint32) * FLAG_POLE_CONTACT
+            if run.on_support is not None:
+                flags |= run.on_support.astype(np.uint32) * FLAG_ON_SUPPORT
+            est = run.estimate if run.estimate is not None else np.zeros((n, 9))
+            mode = run.mode if run.mode is not None else np.full(n, MODE_LEVITATE, dtype=np.int8)
+            res = OfflineResult(
+                scenario=f"bag {run.bag}", dt=run.period, t=run.t, truth=run.position,
+                estimate=np.nan_to_num(est), command=np.zeros((n, 3)), enable=np.ones(n, bool),
+                mode=mode, current=run.position[:, _I], flags=flags,
+                force=run.force if run.force is not None else np.zeros((n, 3)),
+                events=[OEvent(e.t, e.action, dict(e.args)) for e in run.events],
+                moves=list(run.moves), requests=list(run.requests), steps=int(n), wall_time=0.0)
+            out = dict(compute_metrics(res))
+            out.pop("steps_per_second", None)
+            out["source"] = run.source
+            out["definitions"] = "maglev_bringup.offline.compute_metrics"
+            if run.truth is None or run.estimate is None:
+                out["rms_estimation_error_m"] = {"x": None, "y": None, "z": None}
+            if run.pole_contact is None:
+                out["touched_pole_face"] = None
+            return out
+    out = local_summary_metrics(run)
+    out["definitions"] = "maglev_analysis.report.local_summary_metrics"
+    return out
+
+
+def local_summary_metrics(run: Run, settling_tolerance: float = 5.0e-5, ring_fraction: float = 0.1,
+                          ring_window: float = 3.5, swing_window: tuple = (0.5, 2.5),
+                          impulse_swing_window: tuple = (2.0, 3.0), final_window: float = 0.5) -> dict:
+    """The definitions of ``maglev_bringup.offline.compute_metrics``, mirrored (see
+    :func:`summary_metrics`; a test keeps the two equal).
 
     ``max_abs_x_m``, ``touched_pole_face``, ``settling_time_s``,
     ``ring_down_time_s`` {y, z} (and per impulse ``ring_down``),
     ``residual_swing_m`` {y, z} (0.5..2.5 s after the planned end of the last
     move, else 2..3 s after the last impulse), ``rms_estimation_error_m``
     {x, y, z}, ``final_position_error_m`` (after a move: ``|slider travel -
-    distance|`` over the last 0.5 s before the landing; else ``|x|``).
+    distance|`` over the last 0.5 s before the landing or the end of the
+    move's settle window, whichever is first; else ``|x|``).
     Positions from the ground truth, or the estimate on the real rig.
     """
     t = run.t
@@ -464,6 +526,8 @@ def summary_metrics(run: Run, settling_tolerance: float = 5.0e-5, ring_fraction:
         i0 = int(np.searchsorted(t, m["t"] - 1e-9))
         i0 = min(i0, t.size - 1)
         travel = pos[:, [_YS, _ZS]] - pos[i0, [_YS, _ZS]]
+        # at the end of the move's settle window, before the levitation loop takes the slider back
+        sel = t <= min(tf, m["planned_end"] + swing_window[1]) + 1e-12
         fe = M.final_error(travel[sel], np.asarray(m["distance"]), t[sel], final_window)
         out["final_position_error_axes_m"] = _axis(np.abs(fe), "yz")
         out["final_position_error_m"] = float(np.hypot(*fe))

@@ -69,7 +69,6 @@ import math
 import time
 from collections import namedtuple
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np

@@ -24,6 +24,7 @@ import threading
 from typing import Callable, Iterable, Sequence
 
 import rclpy
+from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 
 from .params import ParamSpec, describe
@@ -75,7 +76,11 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
     failed to start, e.g. a parameter broke its rule).
     """
     argv = list(sys.argv if argv is None else argv)
-    rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - RCLError: e.g. a --params-file that is not YAML
+        print(f"error: {exc}".split(", at /")[0], file=sys.stderr)
+        return 1
     stop = threading.Event()
 
     def _on_signal(signum, _frame):
@@ -88,7 +93,8 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
     try:
         try:
             node = make_node()
-        except (ValueError, TypeError) as exc:
+        except (ValueError, TypeError, ParameterException) as exc:
+            # ParameterException: rclpy's own descriptor range check of a declared parameter
             print(f"error: {exc}", file=sys.stderr)
             return 1
         kind = os.environ.get("MAGLEV_EXECUTOR", "").strip()

@@ -26,7 +26,7 @@ CONFIGS = {
     "direct_events_nice": GraphConfig(mode="lockstep", compose="direct", executor="events", nice=-10),
     "naive_nice": GraphConfig(mode="lockstep", nice=-10),
 }
-DEFAULT = ["naive", "direct_events"]
+DEFAULT = ["naive", "events", "direct", "direct_events"]
 
 
 def _seq(values) -> int | None:

@@ -43,8 +43,10 @@ CONFIGS = {
     "direct_events_fifo": GraphConfig(mode="realtime", compose="direct", executor="events", rt_priority=50),
     "events_fifo": GraphConfig(mode="realtime", executor="events", rt_priority=50),
     "direct_events_nice": GraphConfig(mode="realtime", compose="direct", executor="events", nice=-10),
+    "direct_events_fifo_truth10": GraphConfig(mode="realtime", compose="direct", executor="events",
+                                              rt_priority=50, sim_parameters={"truth_decimation": 10}),
 }
-DEFAULT = ["naive", "direct_fifo"]
+DEFAULT = ["naive", "fifo", "direct_events", "direct_events_fifo"]
 
 
 def _sim_counters(probe) -> dict | None:

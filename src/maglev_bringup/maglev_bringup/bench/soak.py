@@ -1,0 +1,208 @@
+"""Soak: ``minutes`` of simulated time in lockstep at 1 kHz (``./maglev soak``).
+
+The lockstep graph (configuration ``config`` of :mod:`.lockstep`) levitates
+the ball for the whole run. Reported:
+
+- ``memory``: RSS of every process after lift-off + warm-up vs at the end,
+  growth in %, and the RSS trend per window (target: growth <= 5 %);
+- ``estimate``: estimate - truth of x, y, z per window of ``window`` s sim
+  time (mean, RMS), ``drift`` = last window's mean error - first window's;
+- ``deadlines``: in lockstep a deadline miss is a command that did not come
+  within ``command_timeout`` (the sim's ``missing_commands``), plus late
+  commands, the estimator's seq gaps, the controller's late estimates, and
+  steps per wall second per window (min, median);
+- ``levitating_at_end``, ``touched_pole_face``.
+
+The errors are computed on the fly in a small node (truth kept by seq for
+the last 4096 samples), so memory of the soak itself stays flat.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .common import finite, load_average, median, rss_bytes, unique_ns
+from .graphrun import GraphRun, levitate
+from .lockstep import CONFIGS
+from .probe import Probe
+
+
+class ErrorTap:
+    """Subscribes ground_truth and state_estimate; per-window estimate error statistics."""
+
+    def __init__(self, probe: Probe, window: float):
+        from maglev_msgs.msg import GroundTruth, StateEstimate
+        from maglev_ros.qos import CONTROL, STATUS
+
+        self.window = window
+        self.lock = threading.Lock()
+        self.truth: dict[int, tuple] = {}
+        self.order: list[int] = []
+        self.windows: list[dict] = []
+        self._acc = None
+        self.touched = False
+        self.last_t = math.nan
+        self.last_seq = -1
+        probe.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, STATUS)
+        probe.node.create_subscription(StateEstimate, "state_estimate", self._on_est, CONTROL)
+
+    def _on_truth(self, msg) -> None:
+        s = msg.state
+        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        with self.lock:
+            self.truth[msg.seq] = (t, s[0], s[2], s[4])
+            self.order.append(msg.seq)
+            if len(self.order) > 4096:
+                for k in self.order[:1024]:
+                    self.truth.pop(k, None)
+                del self.order[:1024]
+            self.touched = self.touched or bool(msg.pole_contact)
+            self.last_t = t
+            self.last_seq = msg.seq
+
+    def _on_est(self, msg) -> None:
+        with self.lock:
+            tr = self.truth.get(msg.seq)
+            if tr is None:
+                return
+            t = tr[0]
+            e = np.array([msg.state[0] - tr[1], msg.state[2] - tr[2], msg.state[4] - tr[3]])
+            acc = self._acc
+            if acc is None or t >= acc["t0"] + self.window:
+                if acc is not None and acc["n"]:
+                    self.windows.append(self._close(acc))
+                acc = self._acc = {"t0": t, "n": 0, "sum": np.zeros(3), "sq": np.zeros(3),
+                                   "wall0": time.monotonic(), "seq0": msg.seq, "seq": msg.seq}
+            acc["n"] += 1
+            acc["sum"] += e
+            acc["sq"] += e * e
+            acc["seq"] = msg.seq
+
+    @staticmethod
+    def _close(acc) -> dict:
+        n = acc["n"]
+        wall = time.monotonic() - acc["wall0"]
+        return {"t0": acc["t0"], "n": n, "mean_m": (acc["sum"] / n).tolist(),
+                "rms_m": np.sqrt(acc["sq"] / n).tolist(),
+                "steps_per_second": (acc["seq"] - acc["seq0"]) / wall if wall > 0 else None}
+
+    def flush(self) -> None:
+        with self.lock:
+            if self._acc is not None and self._acc["n"]:
+                self.windows.append(self._close(self._acc))
+            self._acc = None
+
+
+def _int(values: dict, key: str) -> int:
+    try:
+        return int(values.get(key, 0))
+    except (TypeError, ValueError):
+        return 0
+
+
+def run(minutes: float = 60.0, config: str = "direct_events", window: float = 60.0,
+        warmup: float = 10.0, progress=lambda _m: None, log_dir: Path | None = None) -> dict:
+    """See the module docstring; returns the JSON-able result."""
+    return finite(_run(minutes, config, window, warmup, progress, log_dir))
+
+
+def _run(minutes, config, window, warmup, progress, log_dir) -> dict:
+    cfg = CONFIGS[config]
+    ns = unique_ns("soak")
+    out: dict = {"minutes": minutes, "config": cfg.label(), "window_s": window}
+    run_ = GraphRun(cfg, ns, log_dir=log_dir)
+    probe = None
+    t_wall0 = time.monotonic()
+    try:
+        run_.start()
+        probe = Probe(ns, use_sim_time=True, commands=False, truth=False, status=True, diagnostics=True)
+        tap = ErrorTap(probe, window)
+        err = levitate(probe, timeout=120.0, settle_wall=0.0)
+        if err:
+            out["error"] = err
+            return out
+        t_start = tap.last_t
+        probe.wait_for(lambda: tap.last_t >= t_start + warmup, 600.0)
+        t0 = tap.last_t
+        rss0 = run_.rss()
+        diag0 = {"sim": dict(probe.diag("simulator")), "est": dict(probe.diag("state estimate"))}
+        st0 = probe.last_status
+        wall0 = time.monotonic()
+        rss_trend = []
+        end = t0 + minutes * 60.0
+        next_report = t0
+        stalled = None
+        last_seen = (tap.last_t, time.monotonic())
+        while True:
+            t = tap.last_t
+            if t >= end:
+                break
+            if run_.dead():
+                out["died"] = run_.dead()
+                break
+            if t > last_seen[0]:
+                last_seen = (t, time.monotonic())
+            elif time.monotonic() - last_seen[1] > 60.0:
+                stalled = f"sim time stopped at {t:.1f} s"
+                break
+            if t >= next_report:
+                rss_trend.append({"t": round(t - t0, 1), **{k: v for k, v in run_.rss().items()}})
+                progress(f"soak: {(t - t0) / 60.0:6.2f} / {minutes:g} min sim, "
+                         f"{(time.monotonic() - wall0) / 60.0:6.1f} min wall, load {load_average()}")
+                next_report = t + window
+            time.sleep(1.0)
+        wall = time.monotonic() - wall0
+        tap.flush()
+        rss1 = run_.rss()
+        diag1 = {"sim": dict(probe.diag("simulator")), "est": dict(probe.diag("state estimate"))}
+        st1 = probe.last_status
+        growth = {}
+        for name, a in rss0.items():
+            b = rss1.get(name)
+            if a and b:
+                growth[name] = round(100.0 * (b - a) / a, 2)
+        out["memory"] = {"rss_start_bytes": rss0, "rss_end_bytes": rss1, "growth_percent": growth,
+                         "max_growth_percent": max(growth.values()) if growth else None,
+                         "target_percent": 5.0, "trend": rss_trend}
+        wins = tap.windows
+        if wins:
+            first, last = np.array(wins[0]["mean_m"]), np.array(wins[-1]["mean_m"])
+            out["estimate"] = {"first_window_mean_error_m": first.tolist(),
+                               "last_window_mean_error_m": last.tolist(),
+                               "drift_m": (last - first).tolist(),
+                               "max_rms_error_m": np.max([w["rms_m"] for w in wins], axis=0).tolist(),
+                               "windows": wins}
+        sps = [w["steps_per_second"] for w in wins if w.get("steps_per_second")]
+        out["deadlines"] = {
+            "missing_commands": _int(diag1["sim"], "missing_commands") - _int(diag0["sim"], "missing_commands"),
+            "late_commands": _int(diag1["sim"], "late_commands") - _int(diag0["sim"], "late_commands"),
+            "estimator_seq_gaps": _int(diag1["est"], "seq_gaps") - _int(diag0["est"], "seq_gaps"),
+            "controller_late_estimates": (int(st1.late_estimates) - int(st0.late_estimates)
+                                          if st0 is not None and st1 is not None else None),
+            "steps": (_int(diag1["sim"], "seq") - _int(diag0["sim"], "seq")),
+            "steps_per_second_min": min(sps) if sps else None,
+            "steps_per_second_median": median(sps) if sps else None,
+        }
+        out["sim_minutes_done"] = round((tap.last_t - t0) / 60.0, 3)
+        out["wall_minutes"] = round(wall / 60.0, 2)
+        out["levitating_at_end"] = probe.mode() == 2
+        out["touched_pole_face"] = tap.touched
+        if stalled:
+            out["stalled"] = stalled
+        out["load_average"] = load_average()
+        out["ok"] = out["sim_minutes_done"] >= minutes * 0.999
+        return out
+    except Exception as exc:  # noqa: BLE001
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        return out
+    finally:
+        if probe is not None:
+            probe.close()
+        out["exit_codes"] = run_.stop()
+        out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)

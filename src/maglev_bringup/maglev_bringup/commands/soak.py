@@ -1,0 +1,65 @@
+"""``./maglev soak``: long lockstep run at 1 kHz (:mod:`maglev_bringup.bench.soak`).
+
+``./maglev soak --minutes 60 --json``: 60 min of simulated time in lockstep
+with the ball levitating; reports memory growth (RSS of each process after
+lift-off vs at the end; target <= 5 %), estimate drift (estimate - truth per
+window), deadline statistics (missing/late commands, seq gaps, steps per wall
+second) and whether the ball is still levitating. Exit status 0 when the run
+completed, stayed levitating, never touched the pole face and no process grew
+more than 5 %; 1 otherwise; 2 on bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+HELP = "soak the lockstep graph for --minutes of sim time: memory growth, estimate drift, deadlines"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60)")
+    parser.add_argument("--window", type=float, default=60.0, metavar="S",
+                        help="statistics window in simulated seconds (default 60)")
+    parser.add_argument("--config", default="direct_events",
+                        help="lockstep configuration of maglev_bringup.bench.lockstep.CONFIGS")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+
+
+def run(args: argparse.Namespace) -> int:
+    from maglev_bringup.bench import soak
+    from maglev_bringup.bench.common import machine
+    from maglev_bringup.bench.lockstep import CONFIGS
+
+    if not args.minutes > 0:
+        print(f"error: --minutes = {args.minutes}: expected > 0", file=sys.stderr)
+        return 2
+    if not args.window > 0:
+        print(f"error: --window = {args.window}: expected > 0", file=sys.stderr)
+        return 2
+    if args.config not in CONFIGS:
+        print(f"error: --config = {args.config!r}: expected one of {', '.join(CONFIGS)}", file=sys.stderr)
+        return 2
+    progress = (lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    res = soak.run(args.minutes, args.config, min(args.window, args.minutes * 60.0), progress=progress)
+    res["machine"] = machine()
+    growth = (res.get("memory") or {}).get("max_growth_percent")
+    ok = bool(res.get("ok") and res.get("levitating_at_end") and not res.get("touched_pole_face")
+              and growth is not None and growth <= 5.0)
+    res["passed"] = ok
+    if args.json:
+        print(json.dumps(res, indent=1))
+    else:
+        mem = res.get("memory") or {}
+        est = res.get("estimate") or {}
+        dl = res.get("deadlines") or {}
+        print(f"soak {res.get('config')}: {res.get('sim_minutes_done')} of {args.minutes:g} sim min in "
+              f"{res.get('wall_minutes')} wall min; {res.get('error', '')}")
+        print(f"  memory growth %: {mem.get('growth_percent')}")
+        print(f"  estimate drift (m, x y z): {est.get('drift_m')}")
+        print(f"  deadlines: {dl}")
+        print(f"  levitating at end {res.get('levitating_at_end')}, pole touched {res.get('touched_pole_face')}")
+        print("PASS" if ok else "FAIL")
+    return 0 if ok else 1

@@ -1,0 +1,126 @@
+"""./maglev bench machinery: each sub-benchmark runs and reports its keys.
+
+Functional checks only (the machine is shared): no timing is asserted.
+"""
+
+import json
+import signal
+import sys
+import time
+
+import pytest
+
+from maglev_bringup import cli
+from maglev_bringup.bench import report
+
+
+def test_bench_lists_and_rejects_unknown_names(capsys):
+    assert cli.main(["bench", "nosuch"]) == 2
+    assert "expected one of" in capsys.readouterr().err
+    assert cli.main(["bench", "floor", "--rounds", "0"]) == 2
+
+
+def test_bench_markdown_names_the_machine():
+    results = {"machine": {"cpu": "Test CPU", "cores": 2, "load_average": [1.0, 1.0, 1.0],
+                           "load_average_end": [2.0, 2.0, 2.0]},
+               "floor": {"hop_latency_us": 123.0, "rtt_p50_us": 250.0, "rtt_p99_us": 900.0,
+                         "variants": {"baseline": {"ok": True, "hop_latency_us": 123.0}}},
+               "realtime_1khz": {"on_time_fraction": 0.5, "latency_p99_ms": 3.0, "lost_samples": 2,
+                                 "selected": "naive", "cpu": {"sim": 0.3}},
+               "lockstep": {"steps_per_second": 800.0, "selected": "direct_events"},
+               "targets": [{"key": "lockstep.steps_per_second", "target": ">= 2000.0", "value": 800.0,
+                            "met": False}]}
+    text = report.markdown(results)
+    assert "Test CPU" in text and "2 cores" in text
+    assert "| floor: hop latency" in text and "missed" in text and "| baseline |" in text
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_bench_floor_reports_hop_latency(ros_env, capsys):
+    assert cli.main(["bench", "floor", "--json", "--quick", "--variants", "baseline,events_executor",
+                     "--rounds", "1", "-q"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["machine"]["cores"] >= 1
+    fl = res["floor"]
+    assert fl["hop_latency_us"] is not None and fl["hop_latency_us"] > 0
+    for name in ("baseline", "events_executor"):
+        v = fl["variants"][name]
+        assert v["ok"], v
+        for key in ("hop_latency_us", "rtt_p50_us", "rtt_p99_us", "lost", "cpu_ping", "cpu_answer"):
+            assert key in v, key
+
+
+@pytest.mark.slow
+def test_bench_sim_prints_the_simulator_keys_at_top_level(capsys):
+    pytest.importorskip("control")
+    assert cli.main(["bench", "sim", "--json", "--quick", "-q"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    for key in ("real_time_factor", "python_control_real_time_factor", "speedup_vs_python_control"):
+        assert key in res and key in res["sim"], key
+    assert {t["key"] for t in res["targets"]} >= {"sim.real_time_factor", "sim.speedup_vs_python_control"}
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path):
+    md = tmp_path / "bench.md"
+    assert cli.main(["bench", "realtime", "lockstep", "--json", "--quick", "--duration", "3",
+                     "--configs", "direct_events", "--markdown", str(md), "-q"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    rt = res["realtime_1khz"]
+    for key in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
+                "cpu"):
+        assert key in rt, (key, rt)
+    assert rt["configs"]["direct_events"]["ok"], rt
+    assert res["lockstep"]["steps_per_second"] > 0, res["lockstep"]
+    assert "lockstep" in md.read_text()
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_bench_recorder_and_multirig_report_their_keys(ros_env):
+    from maglev_bringup.bench import multirig, recorder
+
+    rec = recorder.run({"rates": [1000.0], "duration": 1.0})
+    assert rec["runs"][0].get("written") is not None, rec
+    assert "max_rate_zero_drops_hz" in rec and "zero_drops_at_1khz" in rec
+    mr = multirig.run({"config": "direct_events", "max_rigs": 1, "duration": 2.0})
+    assert mr["runs"][0]["rigs"] == 1 and "worst_on_time_fraction" in mr["runs"][0], mr
+    assert "max_rigs_on_time" in mr
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("executor,spin", [("single", "spin"), ("multi", "spin"), ("events", "once")])
+def test_pingpong_stops_on_sigterm(ros_process, executor, spin):
+    p = ros_process([sys.executable, "-m", "maglev_bringup.pingpong", "pong", "--executor", executor,
+                     "--spin", spin, "--ns", f"term_{executor}"])
+    assert p.wait_for_output("pingpong: ready", timeout=30), p.output()
+    p.popen.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + 10
+    while p.popen.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert p.popen.poll() == 0, p.output()
+
+
+@pytest.mark.graph
+def test_composed_hosts_estimator_and_controller(ros_process, repo_root):
+    exe = repo_root / "install/maglev_bringup/lib/maglev_bringup/composed"
+    p = ros_process([exe, "estimator", "controller", "--direct", "--executor", "events",
+                     "--params", f"estimator={repo_root / 'config/estimator.yaml'}",
+                     "--params", f"controller={repo_root / 'config/controller.yaml'}",
+                     "--ros-args", "-r", "__ns:=/composed_test"])
+    assert p.wait_for_output("composed: running estimator, controller (direct)", timeout=60), p.output()
+    p.popen.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + 10
+    while p.popen.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert p.popen.poll() == 0, p.output()
+
+
+def test_composed_rejects_bad_arguments(capsys):
+    from maglev_bringup import composed
+
+    assert composed.main(["estimator", "--direct"]) == 2
+    assert composed.main(["nosuchnode"]) == 2
+    assert composed.main(["estimator", "controller", "--direct", "--executor", "multi"]) == 2
