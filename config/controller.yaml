@@ -67,3 +67,9 @@
       servo_w: 1000.0
       ff_time_constant: 0.0
       abort_swing: 0.01
+      # servo integral w = int (r - ys') dt taken from the encoder travel error (true),
+      # free of the random walk of the velocity estimate; false: the source's sum of the estimate
+      integrate_encoder_travel: true
+      # 2-DOF bracket w + F1 (x_r - x_r0) - w0 referenced to rest (x_r0 = 0) rather than to the
+      # first estimate, whose noise would stay in the bracket as a position offset
+      bracket_from_rest: true

@@ -138,8 +138,9 @@
     # scales with |speed| below; zero while the slider stands) [m/s] (range 1.0e-06 .. 10.0)
     pwm_full_speed: 0.01
     # analog 4th-order Butterworth low-pass before the A/D, f_c = 5 kHz, G5 of (6.8), on the
-    # current and Hall channels
-    anti_alias_filter: false
+    # current and Hall channels. On, as the rig was rebuilt in Sec. 6.3: without it the aliased
+    # PWM interference (10 mV) during a move trips the estimator's innovation test.
+    anti_alias_filter: true
 
     # --- sensors: A/D converter (DS1104) and encoders (2.1) ---
     # A/D converter resolution (DS1104) [bit] (range 8 .. 24)

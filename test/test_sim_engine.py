@@ -344,18 +344,20 @@ def test_bad_options_are_rejected():
 
 
 def test_rk4_matches_a_tight_reference_solver(params):
-    """0.2 s open loop with a varying held input: the 0.1 ms RK4 agrees with DOP853 (rtol 1e-10)
-    to 1e-5 of each state's range (RK4's error on the 1 ms slider lag is ~5e-7 per period)."""
+    """80 ms open loop (unstable: kept short) with a varying held input: the 0.1 ms RK4 agrees
+    with DOP853 (rtol 1e-10) to 1e-5 of each state's range (RK4's error on the 1 ms slider lag
+    is ~5e-7 per period)."""
     from scipy.integrate import solve_ivp
     opts = SimOptions(slider_accel_limit=1000.0, **QUIET)   # the model has no actuator limits
     rig = Rig(params, opts)
     s0 = levitating(params, x=2e-6, y=0.5e-3, z=-0.3e-3)
-    cmds = [Command(params.plant.E1 + 0.3 * math.sin(k / 9.0), (0.02 * math.cos(k / 13.0), 0.01), True)
-            for k in range(201)]
+    n = 80
+    cmds = [Command(params.plant.E1 + 0.05 * math.sin(k / 9.0), (0.02 * math.cos(k / 13.0), 0.01), True)
+            for k in range(n + 1)]
     rig.reset(s0, command=cmds[0])
     x = s0.copy()
     ref, sim = [], []
-    for k in range(200):
+    for k in range(n):
         c = cmds[k]
         u = (c.coil_voltage, *c.slider_velocity)
         sol = solve_ivp(lambda t, s: dynamics.derivative(t, s, u, params, options=opts.mechanics),
@@ -365,5 +367,6 @@ def test_rk4_matches_a_tight_reference_solver(params):
         rig.step(cmds[k + 1], DT)
         sim.append(rig.state.copy())
     ref, sim = np.array(ref), np.array(sim)
+    assert np.abs(ref[:, 0]).max() < 0.5e-3 and not rig.truth().on_support
     scale = np.abs(ref).max(axis=0)
     assert np.all(np.abs(sim - ref).max(axis=0) <= 1e-5 * scale), np.abs(sim - ref).max(axis=0) / scale

@@ -73,6 +73,8 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from .offline import SIMULATED_RIG_ESTIMATOR
+
 __all__ = [
     "GraphError",
     "NodeSpec",
@@ -263,7 +265,8 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
         specs.append(NodeSpec("driver", "maglev_driver", "driver",
                               _params_file(root, config_dir, "driver"), parameters=dparams))
     specs.append(NodeSpec("estimator", "maglev_estimator", "estimator",
-                          _params_file(root, config_dir, "estimator"), use_sim_time=lockstep))
+                          _params_file(root, config_dir, "estimator"),
+                          parameters=dict(SIMULATED_RIG_ESTIMATOR), use_sim_time=lockstep))
     cparams = dict(EMULATOR_LOCKSTEP_CONTROLLER) if (board == "emulator" and mode == "lockstep") else {}
     specs.append(NodeSpec("controller", "maglev_control", "controller",
                           _params_file(root, config_dir, "controller"), parameters=cparams,
@@ -293,8 +296,12 @@ def rig_graph(board_address: str | None = None, board_port: int | None = None,
         dparams["board_port"] = int(board_port)
     specs = [NodeSpec("driver", "maglev_driver", "driver", _params_file(root, config_dir, "driver"),
                       parameters=dparams)]
-    specs += [s for s in sim_graph("realtime", "sim", record, bag_dir, root, config_dir)
-              if s.name != "sim"]
+    for spec in sim_graph("realtime", "sim", record, bag_dir, root, config_dir):
+        if spec.name == "estimator":
+            # the real rig: steady Hall voltages as calibrated in the plant file
+            spec.parameters.pop("hall_steady", None)
+        if spec.name != "sim":
+            specs.append(spec)
     return specs
 
 

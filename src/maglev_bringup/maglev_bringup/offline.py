@@ -263,10 +263,18 @@ def _node_parameters(node: str, overrides: Mapping[str, Any]) -> dict:
     return flat
 
 
+#: Estimator settings whenever it observes the simulated rig. The simulated Hall
+#: sensors follow (3.16) exactly, so their steady voltages are the model's (3.21);
+#: config/estimator.yaml keeps ``plant`` (hall.H1 as calibrated on the real rig,
+#: Table 3.3, what ``estimator/calibrate`` writes). Without this the estimate of the
+#: simulated ball is biased by the 0-10 mV differences (about 0.3 mm in x).
+SIMULATED_RIG_ESTIMATOR = {"hall_steady": "model"}
+
+
 def make_observer(params, dt: float, overrides: Mapping[str, Any] | None = None):
     from maglev_estimator.observer import Observer, ObserverConfig
 
-    flat = _node_parameters("estimator", overrides or {})
+    flat = _node_parameters("estimator", {**SIMULATED_RIG_ESTIMATOR, **dict(overrides or {})})
     return Observer(params, ObserverConfig.from_mapping(flat), dt)
 
 

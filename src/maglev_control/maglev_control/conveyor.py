@@ -52,6 +52,7 @@ import numpy as np
 
 from maglev_model.validation import (
     ParameterError,
+    check_bool,
     check_choice,
     check_finite,
     check_mapping,
@@ -113,6 +114,12 @@ class ConveyorConfig:
     servo_w: float = 1000.0  #: W
     ff_time_constant: float = 0.0  #: s, disturbance-force feed-forward filter; 0 = off
     abort_swing: float = 0.010  #: m, |y| or |z| beyond it aborts the move
+    #: integrate the encoder-measured travel error (True) or the estimated
+    #: slider velocity error (False, the source's w = int (r - ys') dt)
+    integrate_encoder_travel: bool = True
+    #: take the servo bracket's x_r0 as the rest state (moves start from rest)
+    #: rather than the first, noisy estimate (see AxisServo)
+    bracket_from_rest: bool = True
 
     def __post_init__(self) -> None:
         p = "conveyor."
@@ -144,6 +151,9 @@ class ConveyorConfig:
         set_(self, "ff_time_constant",
              check_range(p + "ff_time_constant", self.ff_time_constant, 0.0, 60.0, "s"))
         set_(self, "abort_swing", check_positive(p + "abort_swing", self.abort_swing, "m"))
+        set_(self, "integrate_encoder_travel",
+             check_bool(p + "integrate_encoder_travel", self.integrate_encoder_travel))
+        set_(self, "bracket_from_rest", check_bool(p + "bracket_from_rest", self.bracket_from_rest))
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any] | None, prefix: str = "conveyor") -> "ConveyorConfig":
@@ -322,7 +332,8 @@ class Conveyor:
             return MoveResult(False, str(exc))
         self._move_id += 1
         self._plan = plan
-        self._servos = [AxisServo(d, self.config.servo_mode, self.config.ff_time_constant)
+        self._servos = [AxisServo(d, self.config.servo_mode, self.config.ff_time_constant,
+                                  rest_reference=self.config.bracket_from_rest)
                         for d in self.designs]
         self._k = 0
         self._start_pos = pos.copy()
@@ -412,11 +423,15 @@ class Conveyor:
             self._start_pos = pos.copy()
         r = plan.velocity(t)
         xr = (x[[2, 3, 7]], x[[4, 5, 8]])
+        err = plan.position(t) - (pos - self._start_pos)
+        # the servo's integral is the travel error measured by the encoders
+        # (see AxisServo.update), unless configured to integrate the estimate
+        w = err if self.config.integrate_encoder_travel else (None, None)
         u = tuple(
-            self._servos[i].update(float(r[i]), xr[i], None if ap is None else float(ap[i]))
+            self._servos[i].update(float(r[i]), xr[i], None if ap is None else float(ap[i]),
+                                   None if w[i] is None else float(w[i]))
             for i in range(2)
         )
-        err = plan.position(t) - (pos - self._start_pos)
         phase = "settling" if t >= end else ("stopping" if self._cancelled else "moving")
         self._set_progress(t, phase=phase, message=phase, error=err)
         self._k += 1

@@ -61,6 +61,12 @@ CONVEYOR_SPECS = (
               "disturbance-force feed-forward filter (0 = off)", "s", 0.0, 60.0, read_only=True),
     ParamSpec("conveyor.abort_swing", _C.abort_swing, "ball swing that aborts a move", "m", 1.0e-5, 0.1,
               read_only=True),
+    ParamSpec("conveyor.integrate_encoder_travel", _C.integrate_encoder_travel,
+              "servo integral from the encoder travel error (true) or the estimated velocity (false)",
+              read_only=True),
+    ParamSpec("conveyor.bracket_from_rest", _C.bracket_from_rest,
+              "2-DOF bracket referenced to the rest state (true) or to the first estimate (false)",
+              read_only=True),
 )
 
 SPECS = (

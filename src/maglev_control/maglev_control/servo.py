@@ -294,8 +294,13 @@ class AxisServo:
     """
 
     def __init__(self, design: ServoDesign, mode: str = "2dof",
-                 ff_time_constant: float = 0.0):
+                 ff_time_constant: float = 0.0, rest_reference: bool = False):
         self.design = design
+        # True: the bracket's x_r0 is the rest state (zeros) instead of the
+        # first sample, whose estimation noise (y' sigma ~0.3 m/s with the
+        # source's observer weights) would stay in the bracket as a constant
+        # that the integral turns into a fixed slider position error.
+        self.rest_reference = bool(rest_reference)
         self.mode = check_choice("servo.mode", mode, MODES)
         tau = check_nonnegative("servo.ff_time_constant", ff_time_constant, "s")
         self._d = design.discrete
@@ -314,7 +319,7 @@ class AxisServo:
     def start(self, x_r, u_prev: float | None = None) -> None:
         x = np.asarray(x_r, dtype=float).reshape(3)
         up = float(x[2]) if u_prev is None else float(u_prev)
-        self._xi0 = np.append(x, up)
+        self._xi0 = np.zeros(4) if self.rest_reference else np.append(x, up)
         self._xi_prev = None
         self._last_u = up
         self.w = 0.0
@@ -322,10 +327,22 @@ class AxisServo:
         self.force_estimate = 0.0
         self.started = True
 
-    def update(self, r: float, x_r, u_prev: float | None = None) -> float:
-        """Command ``u_k`` (m/s) for sample k; advances the integrator."""
+    def update(self, r: float, x_r, u_prev: float | None = None,
+               w_measured: float | None = None) -> float:
+        """Command ``u_k`` (m/s) for sample k; advances the integrator.
+
+        ``w_measured`` (m), when given, replaces the integrator state by the
+        measured ``w = int (r - ys') dt``: the planned travel minus the encoder
+        travel since the start. It is what the Euler sum estimates from the
+        velocity estimate, without the random walk that estimation noise
+        puts into that sum; in the noise-free linear model the two differ only
+        by the sampling of the integral (the bracket stays within
+        ``dt/2 |r - ys'|`` instead of exactly zero).
+        """
         if not self.started:
             self.start(x_r, u_prev)
+        if w_measured is not None:
+            self.w = float(w_measured)
         d = self._d
         x = np.asarray(x_r, dtype=float).reshape(3)
         xi = np.append(x, self._last_u if u_prev is None else float(u_prev))

@@ -174,8 +174,8 @@ class SimOptions:
         "amplitude (it scales with |speed| below; zero while the slider stands)", "m/s",
         1.0e-6, 10.0)
     anti_alias_filter: bool = _opt(
-        False, "analog 4th-order Butterworth low-pass before the A/D, f_c = 5 kHz, G5 of (6.8), on "
-        "the current and Hall channels")
+        True, "analog 4th-order Butterworth low-pass before the A/D, f_c = 5 kHz, G5 of (6.8), on "
+        "the current and Hall channels (on by default: the rig as rebuilt in Sec. 6.3)")
 
     # --- sensors: A/D converter and encoders ------------------------------------------
     adc_bits: int = _opt(16, "A/D converter resolution (DS1104)", "bit", 8, 24)

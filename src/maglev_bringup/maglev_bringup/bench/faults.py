@@ -178,7 +178,12 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
         min_gap = float((5.0e-3 + after[:, 2]).min()) if after.size else math.nan
         levitating = final_mode == MODE_LEVITATE and max_x <= X_BOUND and not on_support
         landed = "LANDING" in modes and on_support
-        diag = _diagnostic_text(probe) or ctx.notes.get("diagnostic", "")
+        diag = _diagnostic_text(probe)
+        dead = run.graph.check()
+        if dead:
+            # what the entry script (sim_rig) reports for a process that died
+            diag = " | ".join([f"entry script: {run.graph.describe_exit(c, tail=0)}" for c in dead]
+                              + ([diag] if diag else []))
         res.update({"modes_after_fault": modes, "final_mode": MODE_NAMES.get(final_mode, final_mode),
                     "touched_pole_face": touched, "ball_on_support_at_end": on_support,
                     "max_abs_x_after_fault_m": max_x, "min_gap_m": min_gap,
@@ -201,12 +206,13 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
         else:
             gaps = int(np.sum(np.diff(np.asarray(seqs)) != 1)) if len(seqs) > 1 else 0
             if case.name == "kill_recorder":
-                # what the recorder may lose: the last flush_period (1 s) before the kill
-                # (+ 0.5 s for the close and the load), judged on the bag's receive stamps
-                lost = ctx.notes["killed_at_wall"] - stamps[-1] / 1e9
+                # what the recorder may lose: the last flush_period (1 s on its clock, sim time
+                # in lockstep) before the kill (+ 0.5 s for the close), judged on the bag's
+                # receive stamps (sim time in lockstep)
+                lost = t_fault - stamps[-1] / 1e9
                 data_ok = gaps == 0 and lost <= 1.5
                 res["data"] = (f"bag raw_sample seq {seqs[0]}..{seqs[-1]}, {gaps} gaps; the last "
-                               f"{lost:.2f} s before the kill lost (flush_period 1 s)")
+                               f"{lost:.2f} s (sim) before the kill lost (flush_period 1 s)")
             else:
                 data_ok = gaps == 0 and seqs[-1] >= seq_fault
                 res["data"] = f"bag raw_sample seq {seqs[0]}..{seqs[-1]}, {gaps} gaps; seq at fault {seq_fault}"
@@ -410,11 +416,20 @@ def case_board_link_loss(workdir: Path) -> dict:
     shutil.copytree(G.repo_root() / "config", cfg_dir)
     specs = G.sim_graph("realtime", "emulator", root=G.repo_root(), config_dir=cfg_dir,
                         board_port=port, driver_port=port + 1)
-    graph = G.Graph(specs, namespace=ns, env=dds_env(), log_dir=workdir / f"{ns}-logs", root=G.repo_root())
+    env = dds_env()
+    env["MAGLEV_EXECUTOR"] = "events"
+    graph = G.Graph(specs, namespace=ns, env=env, log_dir=workdir / f"{ns}-logs", root=G.repo_root())
     probe = None
     try:
         graph.start()
-        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True)
+        # real time on a shared 2-core machine: the graph at SCHED_FIFO (docs/performance.md)
+        from .common import set_realtime
+        time.sleep(3.0)
+        for c in graph.children:
+            for pid in c.members():
+                set_realtime(pid, 50)
+        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True,
+                      rt_priority=50)
         from maglev_msgs.msg import RawSample
         from maglev_ros.qos import CONTROL
 
@@ -424,25 +439,28 @@ def case_board_link_loss(workdir: Path) -> dict:
         err = levitate(probe, timeout=60.0, settle_wall=1.0)
         levitated = err is None
         driver = graph.child("driver")
+        seq_fault = flags[-1][0] if flags else 0
         driver.signal_group(signal.SIGSTOP)
         time.sleep(1.0)
         driver.signal_group(signal.SIGCONT)
         time.sleep(2.0)
-        link = [f for f in flags if f[1] & 8]
-        pole = [f for f in flags if f[1] & 2]
+        link = [f for f in flags if f[1] & 8 and f[0] >= seq_fault]
+        pole = [f for f in flags if f[1] & 2 and f[0] >= seq_fault]
+        pole_before = [f for f in flags if f[1] & 2 and f[0] < seq_fault]
         support_end = bool(flags and flags[-1][1] & 4)
         diag = _diagnostic_text(probe)
         res.update(levitated_before=levitated, levitate_error=err, link_loss_flags=len(link),
-                   pole_contact_samples=len(pole), ball_on_support_at_end=support_end,
+                   pole_contact_samples=len(pole), pole_contact_samples_before_fault=len(pole_before), ball_on_support_at_end=support_end,
                    diagnostic=diag[:600], final_mode=MODE_NAMES.get(probe.mode(), probe.mode()))
         res["observed"] = (f"{'levitating' if levitated else 'not levitating (' + str(err) + ')'} before; driver "
                            f"frozen 1 s: {len(link)} samples with FLAG_LINK_LOSS, pole contact in "
                            f"{len(pole)} samples, ball on support at end {support_end}; diagnostic: {diag or 'none'}")
-        res["passed"] = bool(not pole and (link or "link" in diag.lower() or "timeout" in diag.lower())
-                             and support_end)
+        res["passed"] = bool(levitated and not pole and (link or "link" in diag.lower()
+                                                         or "time-out" in diag.lower()) and support_end)
         if not levitated:
-            res["note"] = ("the real-time graph does not levitate on this loaded machine (see ./maglev bench "
-                           "realtime); the safe-output path is exercised from whatever state the rig was in")
+            res["note"] = ("not judged: the real-time graph did not levitate before the fault on this "
+                           "machine (see ./maglev bench realtime); the safe-output path was exercised "
+                           "from the state the rig was in")
         return res
     except Exception as exc:  # noqa: BLE001
         res.update(observed=f"{type(exc).__name__}: {exc}", passed=False)
