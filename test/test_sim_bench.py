@@ -11,7 +11,7 @@ pytestmark = pytest.mark.slow
 
 def test_bench_reports_every_figure(capsys):
     pytest.importorskip("control")
-    assert bench.main(["--duration", "0.2", "--python-control-duration", "0.02",
+    assert bench.main(["--duration", "0.2", "--python-control-duration", "0.02", "--repeat", "1",
                        "--sampled-duration", "0.005", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     for key in ("real_time_factor", "engine_real_time_factor", "python_binding_real_time_factor",

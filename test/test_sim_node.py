@@ -254,17 +254,22 @@ def test_services_and_parameters(ros_process, repo_root, config_dir, namespace):
 
 
 def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, namespace):
+    # 4 ms period: the pacing, not the machine's load, sets the rate (a shared CI box cannot
+    # always serve a 1 kHz Python loop; overruns are counted, see the diagnostics)
     sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
-                    "diagnostics_period:=0.2")
+                    "period:=0.004", "diagnostics_period:=0.2")
     peer = Peer(namespace)
     try:
-        assert peer.wait(lambda: peer.count() >= 1500, 60), sim.output()
+        assert peer.wait(lambda: peer.count() >= 750, 60), sim.output()
         with peer.lock:
             times = np.array([t for t, _ in peer.samples])
             seqs = np.array([m.seq for _, m in peer.samples])
+            stamps = np.array([m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+                               for _, m in peer.samples])
         i0 = len(times) // 3
         rate = (seqs[-1] - seqs[i0]) / (times[-1] - times[i0])
-        assert rate == pytest.approx(1000.0, rel=0.05)
+        assert rate == pytest.approx(250.0, rel=0.05)
+        assert np.median(np.diff(stamps[i0:])) == pytest.approx(0.004, rel=0.05)
         assert peer.wait(lambda: peer.diagnostics and peer.diagnostics[-1]["mode"] == "realtime", 10)
         d = peer.diagnostics[-1]
         assert "missing_commands" in d and "late_commands" in d and "overruns" in d

@@ -811,6 +811,10 @@ class RigClient:
         self._progress.append((self._stamp(msg.header), msg))
 
     # -- data --------------------------------------------------------------------
+    def progress_reports(self) -> list:
+        """``move_progress`` received so far, as ``(stamp, msg)`` pairs."""
+        return list(self._progress)
+
     def truth(self) -> np.ndarray:
         """Ground truth received so far, rows ``[t, seq, state(11), force(3), pole, support]``."""
         with self._gt_lock:

@@ -8,7 +8,8 @@ default :class:`SimOptions` (all sensors on, 0.1 ms RK4 substeps).
 1. ``real_time_factor``: the closed loop is run once to record its commands,
    then the *identical* command sequence is replayed on a fresh rig with the
    same seed and timed: only ``Rig.step`` + ``Rig.sample`` are measured
-   (the replay reproduces the run bit for bit; checked). Also
+   (the replay reproduces the run bit for bit; checked). Best of ``--repeat``
+   runs (every figure). Also
    ``engine_real_time_factor`` (plant integration alone) and
    ``python_binding_real_time_factor`` (the interpreted check path).
 2. python-control's ``input_output_response`` on the same non-linear model
@@ -160,8 +161,13 @@ def _python_control_sampled(params, options, commands, duration: float):
 
 
 def run_benchmark(duration: float = 5.0, python_control_duration: float = 1.0,
-                  sampled_duration: float = 0.1, seed: int = 0) -> dict:
-    """Run the benchmark; returns the figures (see the module docstring)."""
+                  sampled_duration: float = 0.1, seed: int = 0, repeat: int = 3) -> dict:
+    """Run the benchmark; returns the figures (see the module docstring).
+
+    Every timing is the best of ``repeat`` runs (as ``timeit`` does: the least
+    disturbed by other load on the machine); ``real_time_factor_median`` is
+    the median over the repeats of the engine run.
+    """
     from maglev_model.params import load_params
 
     from .kernel import HAVE_NUMBA
@@ -171,28 +177,39 @@ def run_benchmark(duration: float = 5.0, python_control_duration: float = 1.0,
     options = SimOptions()
     # warm-up (numba compilation or cache load)
     _closed_loop_commands(params, options, 0.05, seed)
+    repeat = max(1, int(repeat))
     commands, final, _ = _closed_loop_commands(params, options, duration, seed)
-    wall, replayed = _replay(params, options, commands, seed)
-    if not np.array_equal(final, replayed):
-        raise RuntimeError("the replay did not reproduce the closed-loop run")
+    walls = []
+    for _ in range(repeat):
+        wall, replayed = _replay(params, options, commands, seed)
+        if not np.array_equal(final, replayed):
+            raise RuntimeError("the replay did not reproduce the closed-loop run")
+        walls.append(wall)
+    wall = min(walls)
     out = {
         "duration": duration,
         "internal_step": options.internal_step,
         "period": DT,
+        "repeat": repeat,
         "binding": "numba" if (HAVE_NUMBA and options.use_numba) else "python",
         "real_time_factor": duration / wall,
-        "seconds_per_period_us": wall / len(commands) * 1e6,
-        "engine_real_time_factor": duration / _engine_only(params, options, duration),
+        "real_time_factor_median": duration / float(np.median(walls)),
+        "us_per_period": wall / len(commands) * 1e6,
+        "engine_real_time_factor": duration / min(_engine_only(params, options, duration)
+                                                  for _ in range(repeat)),
     }
     n_py = 50
     wall_py, _ = _replay(params, options.replace(use_numba=False), commands[:n_py], seed)
     out["python_binding_real_time_factor"] = n_py * DT / wall_py
     try:
-        wall_pc, peak_x = _python_control_continuous(params, options, python_control_duration)
+        runs = [_python_control_continuous(params, options, python_control_duration)
+                for _ in range(repeat)]
+        wall_pc, peak_x = min(r[0] for r in runs), runs[0][1]
         out["python_control_duration"] = python_control_duration
         out["python_control_real_time_factor"] = python_control_duration / wall_pc
         out["python_control_peak_x"] = peak_x
-        wall_pcs = _python_control_sampled(params, options, commands, sampled_duration)
+        wall_pcs = min(_python_control_sampled(params, options, commands, sampled_duration)
+                       for _ in range(repeat))
         out["python_control_sampled_duration"] = sampled_duration
         out["python_control_sampled_real_time_factor"] = sampled_duration / wall_pcs
         out["speedup_vs_python_control"] = out["real_time_factor"] / out["python_control_real_time_factor"]
@@ -214,6 +231,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--sampled-duration", type=float, default=0.1,
                         help="simulated seconds of the per-period python-control run (default 0.1)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--repeat", type=int, default=3, help="best of N runs (default 3)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     parser.add_argument("--check", action="store_true",
                         help="exit 1 when a target (50x real time, 10x python-control) is missed")
@@ -226,14 +244,16 @@ def run(args: argparse.Namespace) -> int:
             print(f"error: --{name.replace('_', '-')} = {getattr(args, name)!r}: expected > 0",
                   file=sys.stderr)
             return 2
-    res = run_benchmark(args.duration, args.python_control_duration, args.sampled_duration, args.seed)
+    res = run_benchmark(args.duration, args.python_control_duration, args.sampled_duration, args.seed,
+                        args.repeat)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
         print(f"maglev_sim benchmark ({res['binding']}, internal step {res['internal_step'] * 1e3:g} ms, "
               f"period {res['period'] * 1e3:g} ms, {res['duration']:g} s simulated)")
         print(f"  real_time_factor                     {res['real_time_factor']:10.1f}  "
-              f"(target >= {TARGET_REAL_TIME_FACTOR:g}; {res['seconds_per_period_us']:.1f} us/period)")
+              f"(target >= {TARGET_REAL_TIME_FACTOR:g}; {res['us_per_period']:.1f} us/period; "
+              f"median {res['real_time_factor_median']:.1f})")
         print(f"  engine_real_time_factor (plant only) {res['engine_real_time_factor']:10.1f}")
         print(f"  python_binding_real_time_factor      {res['python_binding_real_time_factor']:10.3f}")
         if "python_control_real_time_factor" in res:

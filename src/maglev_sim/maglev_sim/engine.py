@@ -49,9 +49,8 @@ FORCE_KINDS = ("impulse", "step", "clear")
 
 
 def plant_constant_array(params: ModelParams, options: SimOptions) -> np.ndarray:
-    """The model constants of :func:`maglev_model.dynamics.constants` as a float array."""
-    c = dynamics.constants(params, options.mechanics)
-    return np.array([float(v) for v in c], dtype=float)
+    """The model constants of :func:`maglev_model.dynamics.constants` as the kernel's ``c`` array."""
+    return K.constant_array(dynamics.constants(params, options.mechanics))
 
 
 def hall_constant_array(params: ModelParams, options: SimOptions) -> np.ndarray:
@@ -81,7 +80,7 @@ def model_adapters(params: ModelParams, options: SimOptions):
     steady = options.hall_steady_source
 
     def plant_derivative(s, e, uy, uz, fx, fy, fz, c, out):
-        values = dict(zip(fields, (float(v) for v in c)))
+        values = dict(zip(fields, (float(v) for v in c[:len(fields)])))
         values["saturating"] = bool(values["saturating"] > 0.5)
         values["coupling"] = bool(values["coupling"] > 0.5)
         out[:] = dynamics.derivative_from_constants(

@@ -24,9 +24,10 @@ Array layouts (all float64 unless noted; indices are module constants):
 ``s`` (11)
     simulator state ``[x, x_dot, y, y_dot, z, z_dot, i, ys, ys_dot, zs, zs_dot]``
     (m, m/s, A), x positive downward.
-``c`` (16)
+``c`` (21)
     plant constants in the order of :class:`maglev_model.dynamics.DynamicsConstants`
-    (``c[C_R]`` is the *present* coil resistance, drift included).
+    (``c[C_R]`` is the *present* coil resistance, drift included), then the
+    reciprocals ``1/m, k/m, 1/T, 1/(2W), 1/I_eq`` (:func:`constant_array`).
 ``lim`` (12)
     rig limits and contact geometry, ``L_*`` indices.
 ``mode`` (int64, 8)
@@ -66,7 +67,9 @@ HAVE_NUMBA = _numba is not None
 
 # plant constants (DynamicsConstants order)
 C_M, C_G, C_R, C_K, C_X, C_Q, C_L0, C_KY, C_CY, C_KZ, C_CZ, C_T, C_IEQ, C_SAT, C_W, C_COUP = range(16)
-N_C = 16
+# derived reciprocals (filled by :func:`constant_array`)
+C_INV_M, C_K_M, C_INV_T, C_INV_2W, C_INV_IEQ = range(16, 21)
+N_C = 21
 
 # rig limits
 (L_SUPPORT_X, L_POLE_X, L_I_LIMIT, L_A_MAX, L_YS_MIN, L_YS_MAX, L_ZS_MIN, L_ZS_MAX,
@@ -161,12 +164,28 @@ class Buffers:
 # -----------------------------------------------------------------------------
 # model mirrors (compiled binding); the python binding replaces these two
 
+def constant_array(constants) -> np.ndarray:
+    """``c`` from the 16 values of a ``DynamicsConstants`` (plus the derived reciprocals)."""
+    c = np.zeros(N_C)
+    c[:16] = [float(v) for v in constants]
+    c[C_INV_M] = 1.0 / c[C_M]
+    c[C_K_M] = c[C_K] / c[C_M]
+    c[C_INV_T] = 1.0 / c[C_T]
+    c[C_INV_2W] = 1.0 / (2.0 * c[C_W]) if c[C_W] > 0.0 else 0.0
+    c[C_INV_IEQ] = 1.0 / c[C_IEQ]
+    return c
+
+
+
 
 def plant_derivative(s, e, uy, uz, fx, fy, fz, c, out):
     """Mirror of ``maglev_model.dynamics.derivative_from_constants`` (2.14)-(2.23).
 
     Writes ds/dt of the 11-state ``s`` into ``out``. ``e`` coil voltage (V),
     ``uy, uz`` slider velocity commands (m/s), ``fx, fy, fz`` external force (N).
+    Same equations, with the divisions by m, T, 2W and the gap done as
+    multiplications by reciprocals (``c[C_INV_*]``, ``inv_gap``): equal to the
+    model to a few ulp (tested to 1e-12 relative).
     """
     x = s[0]
     xd = s[1]
@@ -177,35 +196,36 @@ def plant_derivative(s, e, uy, uz, fx, fy, fz, c, out):
     i = s[6]
     ysd = s[8]
     zsd = s[10]
-    m = c[C_M]
+    inv_m = c[C_INV_M]
     X = c[C_X]
     gap = X + x  # (2.21)
+    inv_gap = 1.0 / gap
     # horizontal restoring forces and coupling pull (maglev_model.dynamics._horizontal)
     q = c[C_KY] * y * y + c[C_KZ] * z * z
     if c[C_SAT] > 0.5:
-        shape = math.exp(-q / (2.0 * c[C_W]))
+        shape = math.exp(-q * c[C_INV_2W])
         potential = c[C_W] * (1.0 - shape)
     else:
         shape = 1.0
         potential = 0.5 * q
     if c[C_COUP] > 0.5:
-        ratio = i / c[C_IEQ]
+        ratio = i * c[C_INV_IEQ]
         ratio = ratio * ratio
-        scale = ratio * X / gap
-        f_couple = potential * ratio * X / (gap * gap)
+        scale = ratio * X * inv_gap
+        f_couple = potential * ratio * X * (inv_gap * inv_gap)
     else:
         scale = 1.0
         f_couple = 0.0
     f_y = -c[C_KY] * y * shape * scale
     f_z = -c[C_KZ] * z * shape * scale
-    i_gap = i / gap
-    xdd = c[C_G] - (c[C_K] / m) * (i_gap * i_gap) + (f_couple + fx) / m  # (2.21)
-    inductance = c[C_Q] / gap + c[C_L0]  # (2.19)
-    i_dot = (e - c[C_R] * i + c[C_Q] * i * xd / (gap * gap)) / inductance  # (2.22)
-    ysdd = (uy - ysd) / c[C_T]  # (2.23)
-    zsdd = (uz - zsd) / c[C_T]
-    ydd = (-c[C_CY] * yd + f_y + fy) / m - ysdd  # (2.15)
-    zdd = (-c[C_CZ] * zd + f_z + fz) / m - zsdd  # (2.16)
+    i_gap = i * inv_gap
+    xdd = c[C_G] - c[C_K_M] * (i_gap * i_gap) + (f_couple + fx) * inv_m  # (2.21)
+    inductance = c[C_Q] * inv_gap + c[C_L0]  # (2.19)
+    i_dot = (e - c[C_R] * i + c[C_Q] * i * xd * (inv_gap * inv_gap)) / inductance  # (2.22)
+    ysdd = (uy - ysd) * c[C_INV_T]  # (2.23)
+    zsdd = (uz - zsd) * c[C_INV_T]
+    ydd = (-c[C_CY] * yd + f_y + fy) * inv_m - ysdd  # (2.15)
+    zdd = (-c[C_CZ] * zd + f_z + fz) * inv_m - zsdd  # (2.16)
     out[0] = xd
     out[1] = xdd
     out[2] = yd
@@ -235,8 +255,9 @@ def hall_voltages(kind, hc, x, y, z, i, out):
         so = hc[H_NL + 5]
         X1 = hc[H_NL + 6]
         gain = a * i + b
+        gap_term = p / (X1 + x)
         for n in range(4):
-            out[n] = gain * (p / (X1 + x) + hc[H_NL + 7 + n] * q * y + hc[H_NL + 11 + n] * r * z + so)
+            out[n] = gain * (gap_term + hc[H_NL + 7 + n] * q * y + hc[H_NL + 11 + n] * r * z + so)
     else:
         di = i - hc[H_IEQ]
         for n in range(4):

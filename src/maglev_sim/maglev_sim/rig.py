@@ -314,12 +314,12 @@ class Rig:
                 v[10:12], self._enabled, self._flags)
         return smp
 
-    def truth(self) -> Truth:
-        """The true state at the present tick (a copy)."""
+    def truth(self, with_faults: bool = True) -> Truth:
+        """The true state at the present tick (a copy); ``faults`` empty unless ``with_faults``."""
         eng = self.engine
         return Truth(self.seq, self.t, eng.state.copy(), eng.forces.at(self.t),
                      self.b.drift.copy(), eng.resistance, eng.pole_contact, eng.on_support,
-                     self.faults())
+                     self.faults() if with_faults else [])
 
     @property
     def hall_drift(self) -> np.ndarray:

@@ -104,6 +104,7 @@ class SimNode(Node):
         self._awaiting = 0              # seq of the published sample awaiting its answer
         self._answered = False
         self._reset_request: threading.Event | None = None
+        self._lockstep_running = False  # lockstep: answers step the rig in the callback
         self.late_commands = 0          # answers that arrived after their tick
         self.stray_commands = 0         # commands for a sample not yet published
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
@@ -164,9 +165,13 @@ class SimNode(Node):
         seq = int(msg.seq)
         with self._wake:
             if seq == self._awaiting and not self._answered:
-                self._answer = cmd
-                self._answered = True
-                self._wake.notify_all()
+                if self._lockstep_running:
+                    # lockstep: advance right here (no thread hand-off), publish in order
+                    self._publish(*self._advance(cmd))
+                    self._wake.notify_all()
+                else:
+                    self._answer = cmd
+                    self._answered = True
             elif seq < self._awaiting or (seq == self._awaiting and self._answered):
                 self.late_commands += 1
             else:
@@ -225,7 +230,7 @@ class SimNode(Node):
 
     def _snapshot(self) -> tuple:
         rig = self.rig
-        truth = rig.truth() if rig.seq % int(self.values["truth_decimation"]) == 0 else None
+        truth = rig.truth(False) if rig.seq % int(self.values["truth_decimation"]) == 0 else None
         return rig.sample(), truth, self._t_offset + rig.t
 
     def _publish(self, sample, truth, t: float, stamp=None) -> None:
@@ -290,28 +295,29 @@ class SimNode(Node):
                 "starting anyway")
 
     def _run_lockstep(self) -> None:
+        """Lockstep watchdog: sample 0 after the start gate, then a step with the held command
+        whenever no answer arrived within ``command_timeout`` (the answers themselves step the
+        rig in :meth:`_on_command`), and the sim/reset requests."""
         self._wait_for_peers()
-        with self._lock:
-            snap = self._snapshot()
-        self._publish(*snap)
-        timeout = float(self.values["command_timeout"])
+        with self._wake:
+            self._publish(*self._snapshot())
+            self._lockstep_running = True
         while not self._stop.is_set():
             with self._wake:
                 if self._handle_reset_request():
                     continue
-                deadline = time.monotonic() + timeout
-                while not (self._answered or self._stop.is_set() or self._reset_request is not None):
+                seq0 = self._awaiting
+                deadline = time.monotonic() + float(self.values["command_timeout"])
+                while (self._awaiting == seq0 and not self._stop.is_set()
+                       and self._reset_request is None):
                     left = deadline - time.monotonic()
                     if left <= 0.0:
                         break
                     self._wake.wait(left)
                 if self._stop.is_set():
                     break
-                if self._reset_request is not None:
-                    continue
-                snap = self._advance(self._take_answer())
-            self._publish(*snap)
-            timeout = float(self.values["command_timeout"])
+                if self._reset_request is None and self._awaiting == seq0:
+                    self._publish(*self._advance(None))   # time-out: hold, count a miss
 
     def _run_realtime(self) -> None:
         period_ns = int(round(self.dt * 1e9))
@@ -364,7 +370,7 @@ class SimNode(Node):
             level, message = DiagnosticStatus.WARN, "late or missing commands"
         if faults:
             level, message = DiagnosticStatus.WARN, "; ".join(faults)
-        if rig.truth().pole_contact:
+        if rig.engine.pole_contact:
             level = DiagnosticStatus.ERROR
         wall = time.monotonic() - self._wall0
         values = [

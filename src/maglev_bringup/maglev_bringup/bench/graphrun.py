@@ -146,6 +146,10 @@ class GraphRun:
         env = dds_env(env, cfg.transport, cfg.publication_mode)
         if cfg.executor:
             env["MAGLEV_EXECUTOR"] = cfg.executor
+        if log_dir is None:
+            # never the bench's own stdout (``--json`` must stay one JSON object)
+            import tempfile
+            log_dir = Path(tempfile.gettempdir()) / "maglev-bench-logs" / namespace
         self.graph = G.Graph(specs_for(cfg, namespace, self.root), namespace=namespace, env=env,
                              log_dir=log_dir, root=self.root)
 

@@ -121,6 +121,8 @@ def run(options: dict | None = None) -> dict:
             progress(f"lockstep: round {r + 1}/{rounds} {n}")
             runs[n].append(measure(CONFIGS[n], duration))
     configs = {n: summarize(runs[n]) for n in names}
-    best = configs[names[-1]]
-    return finite({"steps_per_second": best.get("steps_per_second"), "selected": names[-1],
+    ok = [n for n in names if configs[n].get("ok")]
+    chosen = max(ok, key=lambda n: configs[n]["steps_per_second"]) if ok else names[-1]
+    best = configs[chosen]
+    return finite({"steps_per_second": best.get("steps_per_second"), "selected": chosen,
                    "cpu": best.get("cpu"), "duration_s": duration, "configs": configs})

@@ -8,7 +8,8 @@ seconds of levitation:
   the sim's own ``/diagnostics`` (``missing_commands``, ``seq``): a command
   is on time when it is in the sim before the next sample tick;
 - ``latency_p50/p99/max_ms``: sample tick (the RawSample stamp, wall clock)
-  to the arrival of the command answering it, measured by a probe node
+  to the arrival of the command answering it, measured by a probe process
+  (:mod:`.latency_probe`, EventsExecutor, at the graph's priority)
   subscribed to ``actuator_command`` (a parallel subscriber of the sim);
 - ``lost_samples``: samples that got no command at all (seqs missing at the
   probe within the measured window), plus the estimator's ``seq_gaps``;
@@ -25,15 +26,14 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 
-from .common import finite, load_average, median, unique_ns
+from .common import Proc, dds_env, finite, last_json_line, load_average, median, python_module, unique_ns
 from .graphrun import GraphConfig, GraphRun, levitate
-from .probe import Probe, latency_stats
+from .probe import Probe
 
 PERIOD = 1.0e-3
 
-#: name -> configuration (the first is the shipped default, the last the recommended one)
+#: name -> configuration (the first is the shipped default; the best measured one is reported)
 CONFIGS = {
     "naive": GraphConfig(mode="realtime"),
     "fifo": GraphConfig(mode="realtime", rt_priority=50),
@@ -77,7 +77,7 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
     probe = None
     try:
         run.start()
-        probe = Probe(ns, use_sim_time=False, commands=True, status=True, diagnostics=True,
+        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True,
                       rt_priority=cfg.rt_priority)
         err = levitate(probe, timeout=30.0)
         out["levitated"] = err is None
@@ -96,25 +96,27 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
         probe.wait_for(lambda: _sim_counters(probe) is not None, 5.0)
         n0 = len(probe.diag_series("simulator"))
         probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, 3.0)
+        lat = Proc(python_module("maglev_bringup.bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
+                                 "--rt-priority", str(cfg.rt_priority)), dds_env(transport=cfg.transport))
+        lat.wait_for_line("latency_probe: ready", 20.0)
+        time.sleep(1.0)   # discovery
         c0, e0 = _sim_counters(probe), _est_counters(probe)
-        probe.clear()
         meter = run.cpu_meter().start()
         load0 = load_average()
         time.sleep(duration)
+        lat.stop()
         n1 = len(probe.diag_series("simulator"))
         probe.wait_for(lambda: len(probe.diag_series("simulator")) > n1, 3.0)
         cpu = meter.stop()
         c1, e1 = _sim_counters(probe), _est_counters(probe)
-        cmds = probe.commands()
+        lat_res = last_json_line(lat.output()) or {}
         out["load_average"] = [load0, load_average()]
         out["cpu"] = cpu
         out["cpu_total"] = round(sum(v for v in cpu.values() if v), 3)
         out["dead"] = run.dead()
-        out.update(latency_stats(cmds, PERIOD))
-        if cmds.size:
-            seqs = np.unique(cmds[:, 0].astype(np.int64))
-            expected = int(seqs[-1] - seqs[0] + 1)
-            out["probe_missing_commands"] = expected - len(seqs)
+        out.update({k: v for k, v in lat_res.items() if k != "missing_commands"})
+        if "missing_commands" in lat_res:
+            out["probe_missing_commands"] = lat_res["missing_commands"]
         if c0 and c1:
             ticks = c1["seq"] - c0["seq"]
             missing = c1["missing_commands"] - c0["missing_commands"]
@@ -179,8 +181,12 @@ def run(options: dict | None = None) -> dict:
             progress(f"realtime: round {r + 1}/{rounds} {n}")
             runs[n].append(measure(CONFIGS[n], duration))
     configs = {n: summarize(runs[n]) for n in names}
-    best = configs[names[-1]]
+    ok = [n for n in names if configs[n].get("ok") and configs[n].get("on_time_fraction") is not None]
+    # the winner: most commands on time, then the lowest p99
+    chosen = (max(ok, key=lambda n: (configs[n]["on_time_fraction"], -configs[n].get("latency_p99_ms", 1e9)))
+              if ok else names[-1])
+    best = configs[chosen]
     result = {k: best.get(k) for k in KEYS}
-    result.update({"period_s": PERIOD, "duration_s": duration, "selected": names[-1],
+    result.update({"period_s": PERIOD, "duration_s": duration, "selected": chosen,
                    "cpu": best.get("cpu"), "configs": configs})
     return finite(result)

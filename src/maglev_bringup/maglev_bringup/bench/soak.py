@@ -20,14 +20,13 @@ the last 4096 samples), so memory of the soak itself stays flat.
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .common import finite, load_average, median, rss_bytes, unique_ns
+from .common import finite, load_average, median, unique_ns
 from .graphrun import GraphRun, levitate
 from .lockstep import CONFIGS
 from .probe import Probe

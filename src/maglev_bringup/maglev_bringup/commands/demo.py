@@ -363,6 +363,14 @@ class Session:
         self.moves.append(mv)
         self.events.append(("move", t_move, {"distance_y": distance, "max_speed": speed}))
         self.wait_sim(mv["planned_end"] + settle)
+        # the controller's own clock of the move: the first progress report's stamp plus
+        # its time left (the service call above can return a sample after the start);
+        # `./maglev analyze` reads the same from the bag, so both agree exactly
+        reports = [(t, m) for t, m in c.progress_reports() if int(m.move_id) == mv["move_id"]]
+        if reports:
+            running = [(t, m) for t, m in reports if int(m.state) == 0] or reports  # STATE_RUNNING
+            mv["t"] = float(reports[0][0])
+            mv["planned_end"] = float(running[0][0] + running[0][1].time_left)
         p = c.last_progress
         if p is not None:
             mv["end_progress"] = {"state": int(p.state), "message": p.message,
