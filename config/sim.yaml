@@ -65,8 +65,10 @@
     # assumption) [m] (range 0.001 .. 1.0)
     saturation_length: 0.01
     # geometric vertical/horizontal coupling (MechanicsOptions; the horizontal stiffness
-    # scales with the pull; assumption)
-    magnetic_coupling: true
+    # scales with the pull; assumption). Off by default: its size is not in the source, and
+    # with it the LQG run without vibration control (Fig. 4.9) loses the ball after the second
+    # impulse (2:1 parametric pumping of the swing), which the rig did not (Fig. 4.11)
+    magnetic_coupling: false
 
     # --- actuators ---
     # power stage: 'voltage' applies the coil voltage (the rig, (2.22)); 'current' is an ideal
@@ -138,8 +140,7 @@
     # scales with |speed| below; zero while the slider stands) [m/s] (range 1.0e-06 .. 10.0)
     pwm_full_speed: 0.01
     # analog 4th-order Butterworth low-pass before the A/D, f_c = 5 kHz, G5 of (6.8), on the
-    # current and Hall channels. On, as the rig was rebuilt in Sec. 6.3: without it the aliased
-    # PWM interference (10 mV) during a move trips the estimator's innovation test.
+    # current and Hall channels (on by default: the rig as rebuilt in Sec. 6.3)
     anti_alias_filter: true
 
     # --- sensors: A/D converter (DS1104) and encoders (2.1) ---

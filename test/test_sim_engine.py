@@ -87,7 +87,7 @@ def test_numba_and_python_bindings_agree(params):
     through lift-off, pole contact, slider motion, filter, drift, PWM and faults."""
     pytest.importorskip("numba")
     common = dict(anti_alias_filter=True, thermal_drive="time", hall_drift_tau=0.05,
-                  resistance_drift_tau=0.05, hall_model="nonlinear")
+                  resistance_drift_tau=0.05, hall_model="nonlinear", magnetic_coupling=True)
     runs = []
     for use_numba in (True, False):
         rig = Rig(params, SimOptions(use_numba=use_numba, **common), seed=5)

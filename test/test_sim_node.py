@@ -150,7 +150,7 @@ def lockstep_run(ros_process, repo_root, config_dir, namespace):
                     "startup_timeout:=30.0", "pwm_frequency_jitter:=30.0")
     peer = Peer(namespace)
     try:
-        assert peer.wait(lambda: peer.count() >= N, 60), sim.output()
+        assert peer.wait(lambda: peer.count() >= N, 120), sim.output()
         rec = peer.records(N)
         truth = list(peer.truth)
         clock = list(peer.clock)

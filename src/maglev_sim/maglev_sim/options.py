@@ -97,8 +97,10 @@ class SimOptions:
         10.0e-3, "length scale of the saturating restoring force (MechanicsOptions; 4.4 % softer "
         "at 3 mm; assumption)", "m", 1.0e-3, 1.0)
     magnetic_coupling: bool = _opt(
-        True, "geometric vertical/horizontal coupling (MechanicsOptions; the horizontal stiffness "
-        "scales with the pull; assumption)")
+        False, "geometric vertical/horizontal coupling (MechanicsOptions; the horizontal stiffness "
+        "scales with the pull; assumption). Off by default: its size is not in the source, and "
+        "with it the LQG run without vibration control (Fig. 4.9) loses the ball after the "
+        "second impulse (2:1 parametric pumping of the swing), which the rig did not (Fig. 4.11)")
 
     # --- actuators --------------------------------------------------------------
     amplifier_mode: str = _opt(
