@@ -13,6 +13,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         # The workspace's config/*.yaml (plant and node parameter files).
         ('share/' + package_name + '/config', glob('../../config/*.yaml')),
+        ('share/' + package_name + '/config/scenarios', glob('../../config/scenarios/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,
