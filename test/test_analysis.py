@@ -338,9 +338,12 @@ def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
     exact = json.loads(out.stdout)["details"]["moves"][0]["t"] == pytest.approx(
         json.loads(demo.stdout.strip().splitlines()[-1])["moves"][0]["t"], abs=1e-9)
     tol = 1e-9 if exact else 0.02
+    # the client may miss a few ground_truth samples under load (it is not in the lockstep
+    # loop) while the bag has them all: agree within 1 % of the 0.1 mm targets
+    AGREE = 1.0e-6
     for axis in ("y", "z"):
-        assert rep["residual_swing_m"][axis] == pytest.approx(summary["residual_swing_m"][axis], rel=tol, abs=1e-9)
-    assert rep["final_position_error_m"] == pytest.approx(summary["final_position_error_m"], rel=tol, abs=1e-9)
+        assert rep["residual_swing_m"][axis] == pytest.approx(summary["residual_swing_m"][axis], rel=tol, abs=AGREE)
+    assert rep["final_position_error_m"] == pytest.approx(summary["final_position_error_m"], rel=tol, abs=AGREE)
     assert rep["max_abs_x_m"] == pytest.approx(summary["max_abs_x_m"], rel=1e-9)
     details = json.loads(out.stdout)["details"]
     assert details["deadlines"]["raw_sample"]["missing"] == 0

@@ -174,6 +174,11 @@ class EstimatorNode(Node):
                 self._cal_done.set()
 
     def _on_calibrate(self, request: Calibrate.Request, response: Calibrate.Response) -> Calibrate.Response:
+        if not isinstance(self.executor, MultiThreadedExecutor):
+            response.success = False
+            response.reason = ("estimator/calibrate waits for samples inside the service call: start the "
+                               "estimator with MAGLEV_EXECUTOR=multi (two threads) to calibrate")
+            return response
         reason = cal.calibration_refusal(self.status, request.duration, self.values["calibration.max_duration"])
         if not reason and self._cal_avg is not None:
             reason = "a calibration is already running"
@@ -185,7 +190,7 @@ class EstimatorNode(Node):
             self._cal_needed = max(1, int(round(request.duration / self.dt)))
             self._cal_abort = ""
             self._cal_done.clear()
-        finished = self._cal_done.wait(timeout=request.duration * 3.0 + 2.0)
+        finished = self._cal_done.wait(timeout=request.duration * 3.0 + 30.0)
         with self._lock:
             avg, self._cal_avg = self._cal_avg, None
             abort = self._cal_abort
@@ -273,8 +278,11 @@ def main(argv: list[str] | None = None) -> int:
     if wants_help(argv):
         print_help("estimator", SUMMARY, SPECS, TOPICS)
         return 0
-    # two threads: the calibration service waits while samples keep flowing
-    return spin_node(EstimatorNode, argv, executor=_LazyExecutor(2))
+    # Single-threaded by default: rclpy's MultiThreadedExecutor busy-waits on the busy
+    # sample callback group and starved the graph (~3 ms CPU per sample, lockstep
+    # demo 488 steps/s single against a crawl with two threads). estimator/calibrate
+    # waits for samples inside its callback, so it needs MAGLEV_EXECUTOR=multi.
+    return spin_node(EstimatorNode, argv)
 
 
 if __name__ == "__main__":
