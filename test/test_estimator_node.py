@@ -84,12 +84,8 @@ def _env(ros_env, domain):
 
 
 @pytest.mark.graph
-@pytest.mark.skip(reason="estimator/calibrate blocks inside its callback and needs the "
-                  "MultiThreadedExecutor, which starves the sample callbacks on this machine "
-                  "(14 of 200 samples in time): open work, see the closing note of issue 4")
 def test_estimator_node_answers_and_calibrates(repo_root, config_dir, ros_env, ros_process, tmp_path):
     env = _env(ros_env, 71)
-    env["MAGLEV_EXECUTOR"] = "multi"  # calibrate waits for samples inside its callback
     plant = tmp_path / "plant.yaml"
     shutil.copy(config_dir / "plant.yaml", plant)
     params = load_params(plant)

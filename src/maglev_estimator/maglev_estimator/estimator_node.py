@@ -20,7 +20,9 @@ from typing import Any
 import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import MultiThreadedExecutor
+from rclpy.task import Future
 from rclpy.node import Node
 
 from maglev_model.hall import hall_rows
@@ -113,7 +115,7 @@ class EstimatorNode(Node):
         self.last_estimate = None
         self._cal_avg: cal.HallAverager | None = None
         self._cal_needed = 0
-        self._cal_done = threading.Event()
+        self._cal_future: Future | None = None
         self._cal_abort = ""
 
     # -- callbacks ----------------------------------------------------------------
@@ -159,7 +161,12 @@ class EstimatorNode(Node):
             else:
                 avg.add(msg.current, msg.hall)
             if self._cal_abort or avg.n >= self._cal_needed:
-                self._cal_done.set()
+                self._finish_calibration(True)
+
+    def _finish_calibration(self, finished: bool) -> None:
+        fut = self._cal_future
+        if fut is not None and not fut.done():
+            fut.set_result(finished)
 
     def _on_command(self, msg: ActuatorCommand) -> None:
         self.commands += 1
@@ -171,14 +178,9 @@ class EstimatorNode(Node):
         with self._lock:
             if self._cal_avg is not None and cal.calibration_refusal(msg, 1.0):
                 self._cal_abort = "controller left LEVITATE/lqi: " + cal.calibration_refusal(msg, 1.0)
-                self._cal_done.set()
+                self._finish_calibration(True)
 
-    def _on_calibrate(self, request: Calibrate.Request, response: Calibrate.Response) -> Calibrate.Response:
-        if not isinstance(self.executor, MultiThreadedExecutor):
-            response.success = False
-            response.reason = ("estimator/calibrate waits for samples inside the service call: start the "
-                               "estimator with MAGLEV_EXECUTOR=multi (two threads) to calibrate")
-            return response
+    async def _on_calibrate(self, request: Calibrate.Request, response: Calibrate.Response) -> Calibrate.Response:
         reason = cal.calibration_refusal(self.status, request.duration, self.values["calibration.max_duration"])
         if not reason and self._cal_avg is not None:
             reason = "a calibration is already running"
@@ -189,8 +191,17 @@ class EstimatorNode(Node):
             self._cal_avg = cal.HallAverager()
             self._cal_needed = max(1, int(round(request.duration / self.dt)))
             self._cal_abort = ""
-            self._cal_done.clear()
-        finished = self._cal_done.wait(timeout=request.duration * 3.0 + 30.0)
+            self._cal_future = Future()
+        # a coroutine: the executor keeps running the sample callbacks while this waits
+        # (no second thread needed); a steady-clock timer bounds the wait
+        fut = self._cal_future
+        timer = self.create_timer(request.duration * 3.0 + 2.0, lambda: self._finish_calibration(False),
+                                  clock=Clock(clock_type=ClockType.STEADY_TIME))
+        try:
+            finished = bool(await fut)
+        finally:
+            timer.cancel()
+            self.destroy_timer(timer)
         with self._lock:
             avg, self._cal_avg = self._cal_avg, None
             abort = self._cal_abort
@@ -278,10 +289,9 @@ def main(argv: list[str] | None = None) -> int:
     if wants_help(argv):
         print_help("estimator", SUMMARY, SPECS, TOPICS)
         return 0
-    # Single-threaded by default: rclpy's MultiThreadedExecutor busy-waits on the busy
-    # sample callback group and starved the graph (~3 ms CPU per sample, lockstep
-    # demo 488 steps/s single against a crawl with two threads). estimator/calibrate
-    # waits for samples inside its callback, so it needs MAGLEV_EXECUTOR=multi.
+    # Single-threaded: rclpy's MultiThreadedExecutor busy-waits on the busy sample
+    # callback group and starved the graph (lockstep demo 488 steps/s single against a
+    # crawl with two threads); estimator/calibrate is a coroutine instead of a wait.
     return spin_node(EstimatorNode, argv)
 
 
