@@ -21,7 +21,6 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.task import Future
 from rclpy.node import Node
 
@@ -268,20 +267,6 @@ class EstimatorNode(Node):
                 self._cal_abort = "estimator shutting down"
                 self._cal_done.set()
         self.get_logger().info("estimator: stopped")
-
-
-class _LazyExecutor:
-    """A MultiThreadedExecutor created on first use, i.e. after rclpy.init()
-    (spin_node takes an executor object; rclpy cannot build one before init)."""
-
-    def __init__(self, num_threads: int) -> None:
-        self._num_threads = num_threads
-        self._executor = None
-
-    def __getattr__(self, name: str):
-        if self._executor is None:
-            self._executor = MultiThreadedExecutor(num_threads=self._num_threads)
-        return getattr(self._executor, name)
 
 
 def main(argv: list[str] | None = None) -> int:
