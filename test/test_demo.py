@@ -71,7 +71,7 @@ def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path):
         assert m["residual_swing_after"] == "move"
     # every node stopped
     pids = [int(p) for p in re.findall(r"\((\d+)\)", r.stderr.split("demo: graph up", 1)[1].splitlines()[0])]
-    assert len(pids) >= 3
+    assert len(pids) >= 1  # the shipped default hosts sim, estimator, controller in one process
     assert not [p for p in pids if _alive(p)]
     if record:
         assert (bag / "metadata.yaml").is_file(), os.listdir(tmp_path)

@@ -90,7 +90,7 @@ def test_sigterm_to_sim_rig_stops_every_node(repo_root, ros_env, tmp_path):
     out = tmp_path / "sim_rig.out"
     with open(out, "wb") as log:
         proc = subprocess.Popen([str(exe), "--ns", f"term_{os.getpid()}", "--log-dir",
-                                 str(tmp_path / "logs")], env=ros_env, stdout=log,
+                                 str(tmp_path / "logs"), "--compose", "separate"], env=ros_env, stdout=log,
                                 stderr=subprocess.STDOUT, start_new_session=True)
     try:
         deadline = time.monotonic() + 30

@@ -127,6 +127,38 @@ def test_commands_have_params_file_namespace_and_sim_time(tmp_path, stub_env):
     assert "board_address:=10.0.0.5" in " ".join(real[0].command(root))
 
 
+def test_composition_keeps_every_node_its_parameters(tmp_path, stub_env):
+    root, _, _ = stub_env({})
+    specs = G.sim_graph("lockstep", "sim", record=True, root=root, compose="all", executor="events",
+                        rt_priority=50)
+    assert [s.name for s in specs] == ["rig", "recorder"]
+    rig = G.Graph(specs, namespace="r3", root=root).commands()[0]
+    text = " ".join(rig)
+    assert rig[0].endswith("maglev_bringup/lib/maglev_bringup/composed")
+    assert rig[1:4] == ["sim", "estimator", "controller"] and "--direct" in rig
+    for name in ("sim", "estimator", "controller"):
+        assert f"--params {name}={root}/config/{name}.yaml" in text
+    # the sim keeps the system clock (it publishes /clock); the others follow it
+    assert "--param sim:mode:=lockstep" in text and "sim:use_sim_time" not in text
+    assert "--param estimator:use_sim_time:=true" in text and "--param controller:use_sim_time:=true" in text
+    assert "--param estimator:hall_steady:=model" in text
+    # node-wide arguments once, after --ros-args; no __node rename of the hosted nodes
+    tail = rig[rig.index("--ros-args"):]
+    assert "-r" in tail and "__ns:=/r3" in tail and not any("__node" in a for a in rig)
+    env = {s.name: s.env for s in specs}
+    assert env["rig"]["MAGLEV_EXECUTOR"] == "events" and env["rig"]["MAGLEV_RT_PRIORITY"] == "50"
+    assert "MAGLEV_RT_PRIORITY" not in env["recorder"]  # the recorder is not on the control path
+    direct = G.sim_graph("realtime", "sim", root=root, compose="direct")
+    assert [s.name for s in direct] == ["sim", "estimator_controller"]
+    assert "--param estimator:use_sim_time" not in " ".join(direct[1].args)
+    with pytest.raises(ValueError, match=r"compose = 'fast': expected one of"):
+        G.sim_graph("lockstep", "sim", root=root, compose="fast")
+    with pytest.raises(ValueError, match=r"rt_priority = 120: expected an integer 0..99"):
+        G.sim_graph("realtime", "sim", root=root, rt_priority=120)
+    with pytest.raises(ValueError, match=r"compose = 'all': needs the nodes"):
+        G.sim_graph("lockstep", "emulator", root=root, compose="all")
+
+
 def test_bad_namespace_and_mode_are_refused():
     with pytest.raises(ValueError, match="namespace"):
         G.validate_namespace("9rig")
@@ -157,8 +189,9 @@ def test_stop_escalates_and_reaps_everything(stub_env, tmp_path):
 
 def _start_sim_rig(env, tmp_path, *extra):
     log = open(tmp_path / "sim_rig.out", "wb")
+    # one process per (stub) node: the reaping of every child is what these tests are about
     proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.sim_rig", "--log-dir",
-                             str(tmp_path / "logs"), *extra], env=env, stdout=log,
+                             str(tmp_path / "logs"), "--compose", "separate", *extra], env=env, stdout=log,
                             stderr=subprocess.STDOUT, start_new_session=True)
     return proc, tmp_path / "sim_rig.out"
 

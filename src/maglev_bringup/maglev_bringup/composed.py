@@ -11,10 +11,14 @@ with ``--direct``, one DDS hop of the control path::
 Nodes: the names ``sim``, ``estimator``, ``controller``, ``recorder`` (the
 graph's node classes) or ``module:factory`` (a Node subclass or a function
 returning one). ``--params NAME=FILE`` gives a node its own parameter file
-(node-local ``--ros-args --params-file``, for node classes that take
-``**kwargs``; other classes get it as a global argument, harmless for the
-``/**:`` files because a node only reads the parameters it declares).
+(node-local ``--ros-args --params-file``; the node class must take
+``**kwargs`` or ``cli_args``), ``--param NAME:KEY:=VALUE`` one parameter of
+one node (node-local ``-p``, after the file).
 Arguments after ``--ros-args`` are global (namespace, ``use_sim_time``).
+
+``--direct`` with ``sim`` too: the whole control path by calls
+(:class:`ControlPath`): sample -> estimate -> command without DDS, in one
+thread of its own.
 
 ``--direct`` (estimator and controller both present): the controller's
 ``state_estimate`` callback is called straight from the estimator's
@@ -82,22 +86,188 @@ def _topic_ends(name: str, suffix: str) -> bool:
     return name == suffix or name.endswith("/" + suffix)
 
 
+def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct"):
+    """Call ``consumer``'s ``topic`` callback from ``producer``'s ``topic`` publish, first,
+    then publish on DDS for every other subscriber; the consumer's own subscription goes
+    (it would see every message twice). ``lock``: held around the consumer's callback."""
+    if not any(_topic_ends(p.topic_name, topic) for p in producer.publishers):
+        raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
+    callback = _take_callback(consumer, topic, what)
+    if lock is None:
+        _wrap_publish(producer, topic, callback, what)
+    else:
+        def locked(msg):
+            with lock:
+                callback(msg)
+        _wrap_publish(producer, topic, locked, what)
+
+
 def connect_direct(estimator, controller) -> None:
     """Feed the estimator's ``state_estimate`` publications to the controller's callback directly."""
-    pub = next((p for p in estimator.publishers if _topic_ends(p.topic_name, "state_estimate")), None)
-    sub = next((s for s in controller.subscriptions if _topic_ends(s.topic_name, "state_estimate")), None)
-    if pub is None or sub is None:
-        raise ValueError("--direct: the estimator publishes no state_estimate or the controller "
-                         "does not subscribe to it")
+    _hand_off(estimator, "state_estimate", controller)
+
+
+def serialize_callbacks(node, lock) -> int:
+    """Wrap every synchronous service and timer callback of ``node`` in ``lock``: with
+    ``--direct`` and the ``sim``, the control-path thread runs the estimator's and the
+    controller's sample and estimate callbacks, and the executor thread must not run
+    their services and timers (mode changes, moves, the watchdog) at the same time.
+    Subscriptions left on DDS only observe (counters, the last status) and are not
+    wrapped: a lock taken at 1 kHz by two threads costs more than the whole step.
+    Coroutines are left alone (they guard their own state). Returns the number wrapped."""
+    import asyncio
+
+    count = 0
+    for entity in [*node.services, *node.timers]:
+        callback = entity.callback
+        if asyncio.iscoroutinefunction(callback):
+            continue
+
+        def locked(*args, _cb=callback):
+            with lock:
+                return _cb(*args)
+
+        entity.callback = locked
+        count += 1
+    return count
+
+
+class ControlPath:
+    """The whole control path of ``sim`` + estimator + controller by calls, in one thread.
+
+    The sim's ``raw_sample`` publish puts the sample in a queue (then publishes it on
+    DDS for the others); this object's thread takes it and runs the estimator's sample
+    callback, which hands the estimate to the controller (:func:`connect_direct`), whose
+    ``actuator_command`` publish calls the sim's command callback (then DDS). In lockstep
+    the sim advances inside that callback and publishes the next sample, which is next
+    in the queue: no DDS hop and no executor wake-up per step, and no recursion. In real
+    time the chain runs in the sim's ticking thread itself (:meth:`_step`): the command
+    is in the sim before the tick's publish returns.
+    One re-entrant lock serialises the estimator's and the controller's callbacks between
+    this thread and the executor thread (services, timers). In lockstep the sim's
+    ``/clock`` sets the hosted nodes' clocks by a call too (:func:`_feed_clocks`).
+    """
+
+    def __init__(self, sim, estimator, controller):
+        import queue
+        import threading
+
+        self.lock = threading.RLock()
+        self._queue: "queue.SimpleQueue" = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        serialize_callbacks(estimator, self.lock)
+        serialize_callbacks(controller, self.lock)
+        self._on_sample = _take_callback(estimator, "raw_sample", "--direct (sim)")
+        self.threaded = getattr(sim, "mode", "lockstep") == "lockstep"
+        _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,
+                      "--direct (sim)")
+        connect_direct(estimator, controller)
+        to_sim = _take_callback(sim, "actuator_command", "--direct (sim)")
+        to_estimator = _take_callback(estimator, "actuator_command", "--direct (sim)")
+
+        def command(msg):
+            to_sim(msg)          # the plant first (in lockstep it steps here)
+            to_estimator(msg)    # the estimator's command bookkeeping
+
+        _wrap_publish(controller, "actuator_command", command, "--direct (sim)")
+        self.clocks_fed = _feed_clocks(sim, (estimator, controller))
+        self._thread = threading.Thread(target=self._run, name="control-path", daemon=True)
+        if self.threaded:
+            self._thread.start()
+
+    def _step(self, msg) -> None:
+        """Real time: the chain right in the sim's ticking thread (no thread hand-off:
+        measured, the wake-up of a second thread cost more deadlines than it saved)."""
+        if self.error is not None or self._stop.is_set():
+            return
+        try:
+            with self.lock:
+                self._on_sample(msg)
+        except Exception as exc:  # noqa: BLE001 - as in _run
+            self.error = exc
+            print(f"composed: control path failed: {type(exc).__name__}: {exc}", file=sys.stderr,
+                  flush=True)
+
+    def _run(self) -> None:
+        import queue
+
+        get = self._queue.get
+        while not self._stop.is_set():
+            try:
+                msg = get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if msg is None:
+                break
+            try:
+                with self.lock:
+                    self._on_sample(msg)
+            except Exception as exc:  # noqa: BLE001 - report and stop the path (the sim's
+                self.error = exc      # command watchdog then takes the coil to safe output)
+                print(f"composed: control path failed: {type(exc).__name__}: {exc}", file=sys.stderr,
+                      flush=True)
+                break
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """End the thread (before the nodes are destroyed)."""
+        self._stop.set()
+        self._queue.put(None)
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+
+def _feed_clocks(sim, nodes) -> int:
+    """Lockstep: the sim's ``/clock`` publish sets the sim time of ``nodes`` by a call
+    (their ``TimeSource.clock_callback``), and their own ``/clock`` subscriptions go:
+    1000 wake-ups per simulated second of the executor thread that only contend with
+    the control path for the GIL. Returns the number of nodes fed (0: nothing changed,
+    e.g. real time, or an rclpy without the ``_time_source._clock_sub`` attributes)."""
+    pub = next((p for p in sim.publishers if _topic_ends(p.topic_name, "clock")), None)
+    if pub is None:
+        return 0
+    sources = []
+    for node in nodes:
+        ts = getattr(node, "_time_source", None)
+        sub = getattr(ts, "_clock_sub", None)
+        if ts is None or sub is None or not ts.ros_time_is_active:
+            continue
+        node.destroy_subscription(sub)
+        ts._clock_sub = None
+        sources.append(ts)
+    if sources:
+        callbacks = [ts.clock_callback for ts in sources]
+
+        def feed(msg):
+            for cb in callbacks:
+                cb(msg)
+
+        _wrap_publish(sim, "clock", feed, "--direct (sim clock)")
+    return len(sources)
+
+
+def _take_callback(consumer, topic: str, what: str):
+    """Remove ``consumer``'s ``topic`` subscription; return its callback."""
+    sub = next((s for s in consumer.subscriptions if _topic_ends(s.topic_name, topic)), None)
+    if sub is None:
+        raise ValueError(f"{what}: {consumer.get_name()} does not subscribe to {topic}")
     callback = sub.callback
-    controller.destroy_subscription(sub)
+    consumer.destroy_subscription(sub)
+    return callback
+
+
+def _wrap_publish(producer, topic: str, first, what: str) -> None:
+    """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS."""
+    pub = next((p for p in producer.publishers if _topic_ends(p.topic_name, topic)), None)
+    if pub is None:
+        raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
     publish = pub.publish
 
-    def publish_and_control(msg):
-        callback(msg)        # the command first: it is on the control path
-        publish(msg)         # then the estimate for the other subscribers
+    def publish_after(msg):
+        first(msg)
+        publish(msg)
 
-    pub.publish = publish_and_control
+    pub.publish = publish_after
 
 
 def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
@@ -110,6 +280,8 @@ def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("nodes", nargs="+", metavar="NODE", help=f"{', '.join(KNOWN)} or module:factory")
     p.add_argument("--params", action="append", default=[], metavar="NAME=FILE",
                    help="parameter file of one node (repeatable)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME:KEY:=VALUE",
+                   help="one parameter of one node (repeatable; after its --params file)")
     p.add_argument("--executor", choices=("single", "multi", "events"), default="single")
     p.add_argument("--direct", action="store_true",
                    help="estimator -> controller by a direct call (no DDS hop)")
@@ -125,6 +297,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(f"composed: error: --params {item!r}: expected NAME=FILE", file=sys.stderr)
             return 2
         params[name] = path
+    overrides: dict[str, list[str]] = {}
+    for item in args.param:
+        name, sep, assignment = item.partition(":")
+        if not sep or ":=" not in assignment or not assignment.partition(":=")[0]:
+            print(f"composed: error: --param {item!r}: expected NAME:KEY:=VALUE", file=sys.stderr)
+            return 2
+        if name not in args.nodes:
+            print(f"composed: error: --param {item!r}: node {name!r} is not one of {args.nodes}",
+                  file=sys.stderr)
+            return 2
+        overrides.setdefault(name, []).append(assignment)
     if args.direct and not {"estimator", "controller"} <= set(args.nodes):
         print("composed: error: --direct needs both estimator and controller", file=sys.stderr)
         return 2
@@ -142,21 +325,29 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     global_args = list(ros_args)
     for name, factory in factories:
-        if name in params and not _accepts_kwargs(factory):
-            global_args = (global_args or ["--ros-args"]) + ["--params-file", params[name]]
+        if (name in params or name in overrides) and not _accepts_kwargs(factory):
+            print(f"composed: error: node {name!r} takes no node-local arguments "
+                  "(--params/--param)", file=sys.stderr)
+            return 2
     rclpy.init(args=["composed", *global_args],
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     stop = install_stop_handlers()
     nodes = {}
+    path = None
     code = 0
     try:
         try:
             for name, factory in factories:
-                if name in params and _accepts_kwargs(factory):
-                    nodes[name] = factory(cli_args=["--ros-args", "--params-file", params[name]])
+                local = (["--params-file", params[name]] if name in params else [])
+                for assignment in overrides.get(name, []):
+                    local += ["-p", assignment]
+                if local:
+                    nodes[name] = factory(cli_args=["--ros-args", *local])
                 else:
                     nodes[name] = factory()
-            if args.direct:
+            if args.direct and "sim" in nodes:
+                path = ControlPath(nodes["sim"], nodes["estimator"], nodes["controller"])
+            elif args.direct:
                 connect_direct(nodes["estimator"], nodes["controller"])
         except (ValueError, TypeError) as exc:
             print(f"error: {exc}", file=sys.stderr)
@@ -165,12 +356,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         executor = make_executor(args.executor)
         for node in nodes.values():
             executor.add_node(node)
-        print(f"composed: running {', '.join(nodes)}" + (" (direct)" if args.direct else ""), flush=True)
+        from maglev_ros.run import freeze_heap, promote_self
+
+        _, note = promote_self()
+        freeze_heap()
+        print(f"composed: running {', '.join(nodes)}" + (" (direct)" if args.direct else "")
+              + (f", {note}" if note else ""), flush=True)
         # the events executor must be spun from the main thread (spin_once loop): from a
         # worker thread it cannot be stopped (see maglev_bringup.pingpong._stop_executor)
         spin_until(executor, stop, "once" if args.executor == "events" else "spin",
-                   done=lambda: any(getattr(n, "finished", False) for n in nodes.values()))
+                   done=lambda: (any(getattr(n, "finished", False) for n in nodes.values())
+                                 or (path is not None and path.error is not None)))
+        if path is not None and path.error is not None:
+            code = 1
     finally:
+        if path is not None:
+            path.stop()
         for node in reversed(list(nodes.values())):
             close = getattr(node, "close", None)
             if callable(close):

@@ -82,6 +82,11 @@ __all__ = [
     "RigClient",
     "MODES",
     "BOARDS",
+    "COMPOSE",
+    "EXECUTORS",
+    "compose_specs",
+    "realtime_allowed",
+    "set_realtime",
     "clean_stale_shm",
     "find_executable",
     "free_udp_ports",
@@ -95,6 +100,13 @@ __all__ = [
 MODES = ("lockstep", "realtime")
 #: Sources of the raw samples: the ``sim`` node's topics or the board emulator + ``driver``.
 BOARDS = ("sim", "emulator")
+#: How the estimator and the controller are hosted: ``separate`` processes, one
+#: ``composed`` process (DDS between them), or one process with the estimate handed to
+#: the controller by a ``direct`` call (docs/performance.md: one DDS hop less), or ``all``:
+#: ``sim``, estimator and controller in one process with the control path by calls.
+COMPOSE = ("separate", "composed", "direct", "all")
+#: Executors of the nodes (``MAGLEV_EXECUTOR``; "" = each node's own choice).
+EXECUTORS = ("", "single", "multi", "events")
 
 
 class GraphError(RuntimeError):
@@ -164,18 +176,25 @@ class NodeSpec:
     args: list[str] = field(default_factory=list)
     ros: bool = True
     use_sim_time: bool = False
+    #: extra environment of this process (e.g. ``MAGLEV_EXECUTOR``)
+    env: dict[str, str] = field(default_factory=dict)
+    #: several nodes in one process (``composed``): only the global ROS arguments
+    #: (namespace, clock, ``use_sim_time``), no ``__node`` rename, params in ``args``
+    multi_node: bool = False
 
     def command(self, root: Path, namespace: str = "") -> list[str]:
         exe = find_executable(self.package, self.executable, root)
         cmd = [str(exe), *map(str, self.args)]
         if not self.ros:
             return cmd
-        cmd += ["--ros-args", "-r", f"__node:={self.name}"]
-        if self.params_file is not None:
-            cmd += ["--params-file", str(self.params_file)]
+        cmd += ["--ros-args"]
+        if not self.multi_node:
+            cmd += ["-r", f"__node:={self.name}"]
+            if self.params_file is not None:
+                cmd += ["--params-file", str(self.params_file)]
         if namespace:
             cmd += ["-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]
-        params = dict(self.parameters)
+        params = {} if self.multi_node else dict(self.parameters)
         if self.use_sim_time:
             params.setdefault("use_sim_time", True)
         for key, value in params.items():
@@ -223,8 +242,13 @@ def _sim_clock_parameter() -> str:
 def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               bag_dir: str | None = None, root: Path | None = None,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
-              board_port: int | None = None, driver_port: int | None = None) -> list[NodeSpec]:
+              board_port: int | None = None, driver_port: int | None = None,
+              compose: str = "separate", executor: str = "", rt_priority: int = 0) -> list[NodeSpec]:
     """The processes of the simulated rig.
+
+    ``compose``, ``executor``, ``rt_priority``: see :func:`compose_specs` (the defaults here
+    keep one process per node with its own executor; the entry scripts ship
+    the measured best, ``direct`` + ``events``).
 
     ``board="sim"``: ``sim`` publishes ``raw_sample`` and takes
     ``actuator_command`` itself. ``board="emulator"``: the board emulator
@@ -234,6 +258,8 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
     """
     if mode not in MODES:
         raise ValueError(f"mode = {mode!r}: expected one of {list(MODES)}")
+    _check_choice("compose", compose, COMPOSE)
+    _check_choice("executor", executor, EXECUTORS)
     if board not in BOARDS:
         raise ValueError(f"board = {board!r}: expected one of {list(BOARDS)}")
     root = repo_root() if root is None else Path(root)
@@ -280,7 +306,76 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
         specs.append(NodeSpec("recorder", "maglev_analysis", "recorder",
                               _params_file(root, config_dir, "recorder"), parameters=rparams,
                               use_sim_time=lockstep))
-    return specs
+    return compose_specs(specs, compose, executor, rt_priority)
+
+
+def _check_choice(name: str, value: str, choices: Sequence[str]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} = {value!r}: expected one of {list(choices)}")
+
+
+#: processes of the control path (they take ``rt_priority``; the recorder does not)
+CONTROL_PATH = ("sim", "driver", "estimator", "controller")
+
+
+def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
+                  executor: str = "", rt_priority: int = 0) -> list[NodeSpec]:
+    """Host the ``estimator`` and ``controller`` of ``specs`` as ``compose`` says.
+
+    ``separate``: unchanged. ``composed``/``direct``: one ``maglev_bringup/composed``
+    process named ``estimator_controller`` in the estimator's place, both nodes
+    still their own nodes (names, parameter files, parameters, topics, services);
+    ``direct`` hands each estimate to the controller by a call. ``all``: the
+    ``sim`` too, in a process named ``rig``, the control path by calls
+    (:class:`maglev_bringup.composed.ControlPath`); every message still goes
+    out on DDS for the recorder and the clients. ``executor``
+    (``single``/``multi``/``events``, "" = the nodes' own) goes to every ROS
+    process as ``MAGLEV_EXECUTOR`` and to the composed process as ``--executor``.
+    ``rt_priority`` > 0: the processes of :data:`CONTROL_PATH` take SCHED_FIFO at
+    that priority once built (``MAGLEV_RT_PRIORITY``, :func:`maglev_ros.run.promote_self`).
+    """
+    _check_choice("compose", compose, COMPOSE)
+    _check_choice("executor", executor, EXECUTORS)
+    if not isinstance(rt_priority, int) or not 0 <= rt_priority <= 99:
+        raise ValueError(f"rt_priority = {rt_priority!r}: expected an integer 0..99 (0 = normal)")
+    specs = [NodeSpec(**{**s.__dict__, "parameters": dict(s.parameters), "args": list(s.args),
+                         "env": dict(s.env)}) for s in specs]
+    for s in specs:
+        if executor and s.ros:
+            s.env["MAGLEV_EXECUTOR"] = executor
+        if rt_priority and s.ros and s.name in CONTROL_PATH:
+            s.env["MAGLEV_RT_PRIORITY"] = str(rt_priority)
+    names = {s.name for s in specs}
+    members = ["sim", "estimator", "controller"] if compose == "all" else ["estimator", "controller"]
+    if compose == "separate":
+        return specs
+    if not set(members) <= names:
+        raise ValueError(f"compose = {compose!r}: needs the nodes {members} "
+                         f"(the graph has {sorted(names)})")
+    hosted = [next(s for s in specs if s.name == n) for n in members]
+    args = list(members)
+    for s in hosted:
+        if s.params_file is not None:
+            args += ["--params", f"{s.name}={s.params_file}"]
+        params = dict(s.parameters)
+        if s.use_sim_time:  # node-local: the sim of ``all`` keeps the system clock
+            params.setdefault("use_sim_time", True)
+        for key, value in params.items():
+            args += ["--param", f"{s.name}:{key}:={_ros_value(value)}"]
+    if compose in ("direct", "all"):
+        args.append("--direct")
+    if executor:
+        args += ["--executor", executor]
+    name = "rig" if compose == "all" else "estimator_controller"
+    composed = NodeSpec(name, "maglev_bringup", "composed", args=args, env=dict(hosted[0].env),
+                        multi_node=True)
+    out = []
+    for s in specs:
+        if s.name == members[0]:
+            out.append(composed)
+        elif s.name not in members:
+            out.append(s)
+    return out
 
 
 def rig_graph(board_address: str | None = None, board_port: int | None = None,
@@ -321,6 +416,38 @@ def free_udp_ports(n: int = 2) -> list:
         for sk in socks:
             sk.close()
     return ports
+
+
+# ----------------------------------------------------------------------------
+# scheduling
+
+
+def set_realtime(pid: int, priority: int) -> int:
+    """SCHED_FIFO ``priority`` for every thread of a running process; returns the threads changed."""
+    done = 0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0
+    for tid in tids:
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(int(priority)))
+            done += 1
+        except OSError:
+            pass
+    return done
+
+
+def realtime_allowed() -> bool:
+    """Whether this process may give SCHED_FIFO (root, or an RLIMIT_RTPRIO above 0)."""
+    import resource
+
+    try:
+        if os.sched_get_priority_max(os.SCHED_FIFO) <= 0:
+            return False
+    except OSError:
+        return False
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] > 0
 
 
 # ----------------------------------------------------------------------------
@@ -449,8 +576,9 @@ class Graph:
             for spec in self.specs:
                 argv = spec.command(self.root, self.namespace)
                 log = self.log_dir / f"{spec.name}.log" if self.log_dir is not None else None
+                env = {**self.env, **spec.env}
                 with self._lock:
-                    self.children.append(Child(spec, argv, self.env, log, self.cwd, self.pdeathsig))
+                    self.children.append(Child(spec, argv, env, log, self.cwd, self.pdeathsig))
         except BaseException:
             self.stop()
             raise
@@ -506,6 +634,17 @@ class Graph:
 
     def __exit__(self, *exc: Any) -> None:
         self.stop()
+
+    def promote(self, priority: int, names: Iterable[str] | None = None) -> int:
+        """SCHED_FIFO ``priority`` for every thread of every process of the graph (or of
+        the children ``names``), once it runs: not at start, where numba compilation and
+        the designs at real-time priority would hold both cores. Threads started later
+        inherit it. Returns the number of threads changed (0 when not permitted)."""
+        if priority <= 0:
+            return 0
+        wanted = None if names is None else set(names)
+        return sum(set_realtime(pid, priority) for c in self.children
+                   if wanted is None or c.name in wanted for pid in c.members())
 
     def pids(self) -> list[int]:
         """Pids of every live process of every child's group."""
@@ -684,7 +823,7 @@ class RigClient:
     GT_WIDTH = 19
 
     def __init__(self, namespace: str = "", use_sim_time: bool = True, name: str = "maglev_client",
-                 period: float | None = None):
+                 period: float | None = None, estimates: bool = True):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -718,6 +857,8 @@ class RigClient:
         self._progress: list[tuple[float, Any]] = []
         self.last_status = None
         self.last_progress = None
+        #: ``(stamp, mode_name, faults)`` each time the controller's mode or fault list changed
+        self.fault_log: list[tuple[float, str, tuple[str, ...]]] = []
         # deep reader queue: the client is not in the lockstep loop and may lag behind
         from rclpy.qos import QoSProfile
 
@@ -725,8 +866,14 @@ class RigClient:
                           durability=STATUS.durability)
         self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, deep)
         self.node.create_subscription(ControllerStatus, "controller_status", self._on_status, STATUS)
-        self.node.create_subscription(StateEstimate, "state_estimate", self._on_estimate, deep)
+        if estimates:  # 1 kHz: a real-time client leaves it to the recorder
+            self.node.create_subscription(StateEstimate, "state_estimate", self._on_estimate, deep)
         self.node.create_subscription(MoveProgress, "move_progress", self._on_progress, STATUS)
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        #: latest /diagnostics status of this rig's nodes, by name (``<fq node>: <what>``)
+        self.diagnostics: dict[str, dict[str, str]] = {}
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATUS)
         self.types = {"SetMode": SetMode, "Move": Move, "InjectDisturbance": InjectDisturbance,
                       "Trigger": Trigger, "ControllerStatus": ControllerStatus}
         self.clients = {
@@ -798,6 +945,9 @@ class RigClient:
             r[2:11] = msg.state
 
     def _on_status(self, msg) -> None:
+        faults = tuple(msg.faults)
+        if not self.fault_log or self.fault_log[-1][1:] != (msg.mode_name, faults):
+            self.fault_log.append((self._stamp(msg.header), msg.mode_name, faults))
         self.last_status = msg
         with self._gt_lock:
             r = self._status.row()
@@ -806,14 +956,51 @@ class RigClient:
             r[2] = msg.mode
             r[3] = msg.move_active
 
+    def _on_diagnostics(self, msg) -> None:
+        prefix = f"/{self.namespace}/" if self.namespace else "/"
+        for st in msg.status:
+            node = st.name.partition(":")[0]
+            if node.startswith(prefix) and "/" not in node[len(prefix):]:
+                values = {kv.key: kv.value for kv in st.values}
+                values["_message"] = st.message
+                self.diagnostics[st.name] = values
+
+    def sim_counters(self) -> dict[str, int] | None:
+        """The simulator's deadline counters (its latest ``/diagnostics``): ``seq`` (ticks),
+        ``missing_commands``, ``late_commands``, ``overruns``; None before the first report."""
+        for name, values in list(self.diagnostics.items()):
+            if name.endswith(": simulator"):
+                try:
+                    return {k: int(values[k]) for k in ("seq", "missing_commands", "late_commands",
+                                                         "overruns")}
+                except (KeyError, ValueError):
+                    return None
+        return None
+
     def _on_progress(self, msg) -> None:
         self.last_progress = msg
         self._progress.append((self._stamp(msg.header), msg))
 
     # -- data --------------------------------------------------------------------
     def progress_reports(self) -> list:
-        """``move_progress`` received so far, as ``(stamp, msg)`` pairs."""
-        return list(self._progress)
+        """``move_progress`` received so far, as ``(t, msg)`` pairs on the time base of
+        :meth:`truth` (the stamp with sim time; in real time the stamp is the sample's wall
+        clock, mapped to ``seq * period`` through the ground truth of the same stamp)."""
+        reports = list(self._progress)
+        if self.use_sim_time or not reports:
+            return reports
+        return [(self.sample_time(stamp), msg) for stamp, msg in reports]
+
+    def sample_time(self, stamp: float) -> float:
+        """Real time: the ``seq * period`` time of the sample stamped ``stamp`` (nearest
+        ground-truth stamp; extrapolated by wall time past the last one)."""
+        gt = self.truth()
+        if gt.shape[0] == 0:
+            return float("nan")
+        stamps, t = gt[:, 18], gt[:, 0]
+        i = int(np.clip(np.searchsorted(stamps, stamp), 1, stamps.size - 1)) if stamps.size > 1 else 0
+        j = i if i == 0 or abs(stamps[i] - stamp) <= abs(stamps[i - 1] - stamp) else i - 1
+        return float(t[j] + (stamp - stamps[j]))
 
     def truth(self) -> np.ndarray:
         """Ground truth received so far, rows ``[t, seq, state(11), force(3), pole, support]``."""
@@ -847,9 +1034,25 @@ class RigClient:
         return max(a, b)
 
     def sim_time(self) -> float:
-        """Time of the latest ground truth sample (s), nan before the first."""
+        """Time of the latest ground truth sample recorded (s), nan before the first."""
         with self._gt_lock:
             return float(self._gt.data[self._gt.n - 1, 0]) if self._gt.n else math.nan
+
+    def now(self) -> float:
+        """The rig's present time (s) on the :meth:`truth` time base, however far the
+        recording lags behind: with sim time the node clock (``/clock``: a small
+        message, never queued behind the ground truth); in real time the wall clock
+        minus the offset between a ground truth's stamp and its ``seq * period``.
+        At least :meth:`sim_time`; nan before the first ground truth."""
+        with self._gt_lock:
+            if not self._gt.n:
+                return math.nan
+            t_last, stamp_last = float(self._gt.data[self._gt.n - 1, 0]), float(self._gt.data[self._gt.n - 1, 18])
+        if self.use_sim_time:
+            now = self.node.get_clock().now().nanoseconds * 1e-9
+        else:
+            now = time.time() - (stamp_last - t_last)
+        return max(now, t_last)
 
     # -- waiting -----------------------------------------------------------------
     def wait_for(self, predicate, timeout: float, poll: float = 0.01) -> bool:

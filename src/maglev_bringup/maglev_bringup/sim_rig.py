@@ -7,7 +7,10 @@ on free loopback UDP ports instead of ``sim``'s direct topics), each from
 config/<node>.yaml -r __ns:=/<ns>``, in lockstep (default; ``use_sim_time``
 on the sim's ``/clock``; with the emulator, whose clock is not on the graph,
 the nodes keep the system clock and their wall-clock supervision is relaxed)
-or real time. It keeps them running until Ctrl-C, SIGTERM or SIGHUP (or
+or real time. By default the estimator and the controller share one process
+with a direct hand-off, every node runs the EventsExecutor, and in real time
+the control path takes SCHED_FIFO 50 once built (``--compose``,
+``--executor``, ``--rt-priority``; docs/performance.md). It keeps them running until Ctrl-C, SIGTERM or SIGHUP (or
 ``--duration`` wall seconds, or a node dies), then stops every one of them
 (:meth:`maglev_bringup.graph.Graph.stop`: SIGINT to each child's process
 group, wait, SIGTERM, SIGKILL, reap) and exits 0 (1 when a node died or
@@ -28,8 +31,8 @@ import threading
 import time
 from pathlib import Path
 
-from .graph import (BOARDS, MODES, Graph, GraphError, free_udp_ports, repo_root, sim_graph,
-                    validate_namespace)
+from .graph import (BOARDS, COMPOSE, EXECUTORS, MODES, Graph, GraphError, free_udp_ports,
+                    realtime_allowed, repo_root, sim_graph, validate_namespace)
 
 READY_LINE = "sim_rig: running"
 
@@ -48,6 +51,41 @@ def add_graph_arguments(parser: argparse.ArgumentParser, simulated: bool = True)
                         help="directory of the <node>.yaml parameter files (default: config/)")
     parser.add_argument("--log-dir", default=None, metavar="DIR", help="one log file per node here")
     parser.add_argument("--screen", action="store_true", help="node output to this terminal")
+
+
+#: The shipped performance choices (docs/performance.md, "What is kept"): the estimator and
+#: the controller in one process with a direct hand-off, the EventsExecutor, and in real
+#: time SCHED_FIFO 50 for the control path once the nodes are built.
+DEFAULT_COMPOSE = "all"
+DEFAULT_EXECUTOR = "events"
+REALTIME_PRIORITY = 50
+
+
+def add_performance_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--compose``, ``--executor``, ``--rt-priority`` (shared by ``sim_rig`` and ``./maglev demo``)."""
+    parser.add_argument("--compose", choices=COMPOSE, default=DEFAULT_COMPOSE,
+                        help="estimator+controller: separate processes, one composed process, or "
+                             f"composed with a direct hand-off (default {DEFAULT_COMPOSE})")
+    parser.add_argument("--executor", choices=[e for e in EXECUTORS if e], default=DEFAULT_EXECUTOR,
+                        help=f"executor of every node (default {DEFAULT_EXECUTOR})")
+    parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                        help=f"SCHED_FIFO priority of the control path, 0 = none (default: "
+                             f"{REALTIME_PRIORITY} in real time when permitted, else 0)")
+
+
+def rt_priority_for(mode: str, requested: int | None) -> tuple[int, str]:
+    """The priority to use and a note: ``requested``, or the default of ``mode``."""
+    if requested is not None:
+        if not 0 <= requested <= 99:
+            raise ValueError(f"--rt-priority = {requested}: expected 0..99 (0 = normal scheduling)")
+        if requested and not realtime_allowed():
+            return 0, f"SCHED_FIFO {requested} not permitted here (no root, RLIMIT_RTPRIO 0): normal scheduling"
+        return requested, ""
+    if mode != "realtime":
+        return 0, ""
+    if not realtime_allowed():
+        return 0, "SCHED_FIFO not permitted here: normal scheduling (deadlines will suffer)"
+    return REALTIME_PRIORITY, ""
 
 
 def default_log_dir(root: Path, prog: str, namespace: str) -> Path:
@@ -118,6 +156,7 @@ def run_graph(graph: Graph, prog: str, duration: float | None, stop: StopFlag) -
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sim_rig", description=__doc__.split("\n\n")[0])
     add_graph_arguments(parser)
+    add_performance_arguments(parser)
     parser.add_argument("--record", action="store_true", help="also start the recorder")
     parser.add_argument("--bag", default=None, metavar="DIR", help="bag directory (implies --record)")
     parser.add_argument("--duration", type=float, default=None, metavar="S",
@@ -136,9 +175,13 @@ def main(argv: list[str] | None = None) -> int:
             extra[key] = value
         root = repo_root()
         ports = free_udp_ports(2) if args.board == "emulator" else (None, None)
+        priority, note = rt_priority_for(args.mode, args.rt_priority)
+        if note:
+            print(f"sim_rig: {note}", file=sys.stderr)
         specs = sim_graph(args.mode, args.board, record=args.record or bool(args.bag), bag_dir=args.bag,
                           root=root, config_dir=args.config_dir, sim_parameters=extra,
-                          board_port=ports[0], driver_port=ports[1])
+                          board_port=ports[0], driver_port=ports[1], compose=args.compose,
+                          executor=args.executor, rt_priority=priority)
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)
         return 2

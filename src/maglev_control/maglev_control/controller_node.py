@@ -103,7 +103,11 @@ def _make_node_class():
 
         # -- callbacks -------------------------------------------------------------------
         def _on_estimate(self, msg: StateEstimate) -> None:
-            self._last_rx = self._now()
+            # the later of the arrival (node clock) and the sample's own stamp: composed with
+            # the sim, the control path outruns the executor thread that moves /clock, and
+            # a node clock that lags the estimates must not look like estimates that stopped
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            self._last_rx = max(self._now(), stamp)
             cmd = self.core.update(self.dt, _Estimate(msg), msg.current)
             out = ActuatorCommand()
             out.header = msg.header

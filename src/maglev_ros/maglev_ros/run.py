@@ -53,6 +53,50 @@ def wants_help(argv: Sequence[str]) -> bool:
 
 
 EXECUTORS = ("single", "multi", "events")
+#: environment variable: SCHED_FIFO priority a node process takes once it is built
+RT_PRIORITY_ENV = "MAGLEV_RT_PRIORITY"
+
+
+def freeze_heap() -> None:
+    """Move every object alive after start-up (numpy, scipy, python-control, rclpy, the
+    designs) to the collector's permanent generation: a full collection then scans only
+    what the loop allocates, instead of pausing the loop for tens of milliseconds."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
+
+
+def promote_self(priority: int | None = None) -> tuple[int, str]:
+    """SCHED_FIFO ``priority`` (default: ``$MAGLEV_RT_PRIORITY``, none when unset or 0)
+    for every thread of this process (DDS threads included; threads started later inherit it).
+
+    Called once the node is built, right before spinning: the designs and numba
+    compilation of start-up must not run at real-time priority (they would hold
+    the cores). Returns ``(threads changed, message)``; never raises: without
+    the permission (no root, RLIMIT_RTPRIO 0) the process stays at normal priority
+    and the message says so.
+    """
+    if priority is None:
+        text = os.environ.get(RT_PRIORITY_ENV, "").strip()
+        try:
+            priority = int(text) if text else 0
+        except ValueError:
+            return 0, f"{RT_PRIORITY_ENV} = {text!r}: expected an integer 1..99; normal scheduling"
+    if priority <= 0:
+        return 0, ""
+    if priority > 99:
+        return 0, f"{RT_PRIORITY_ENV} = {priority}: expected 1..99; normal scheduling"
+    changed, error = 0, ""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            changed += 1
+        except OSError as exc:
+            error = exc.strerror or str(exc)
+    if error and not changed:
+        return 0, f"SCHED_FIFO {priority} refused ({error}): normal scheduling"
+    return changed, f"SCHED_FIFO {priority} on {changed} threads"
 
 
 def make_executor(kind: str):
@@ -106,6 +150,10 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
                 return 1
         executor = executor or SingleThreadedExecutor()
         executor.add_node(node)
+        _, note = promote_self()
+        if note:
+            node.get_logger().info(note)
+        freeze_heap()
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.05)
             if getattr(node, "finished", False):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import math
 import os
+
 import platform
 import signal
 import subprocess
@@ -15,6 +16,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Iterable, Mapping, Sequence
+
+from maglev_bringup.graph import realtime_allowed, set_realtime  # noqa: F401 - re-exported
 
 # ----------------------------------------------------------------------------
 # machine
@@ -215,37 +218,6 @@ def realtime_preexec(priority: int):
         except OSError:
             pass  # no CAP_SYS_NICE: run at normal priority
     return _apply
-
-
-def set_realtime(pid: int, priority: int) -> int:
-    """SCHED_FIFO ``priority`` for every thread of a running process; returns the threads changed."""
-    done = 0
-    try:
-        tids = os.listdir(f"/proc/{pid}/task")
-    except OSError:
-        return 0
-    for tid in tids:
-        try:
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(int(priority)))
-            done += 1
-        except OSError:
-            pass
-    return done
-
-
-def realtime_allowed() -> bool:
-    try:
-        return os.sched_get_priority_max(os.SCHED_FIFO) > 0 and _can_fifo()
-    except OSError:
-        return False
-
-
-def _can_fifo() -> bool:
-    import resource
-    if os.geteuid() == 0:
-        return True
-    soft, _ = resource.getrlimit(resource.RLIMIT_RTPRIO)
-    return soft > 0
 
 
 class Proc:

@@ -22,7 +22,7 @@ from typing import Any
 
 from .common import CpuMeter, dds_env, rss_bytes
 
-COMPOSE = ("none", "composed", "direct")
+COMPOSE = ("none", "composed", "direct", "all")
 
 
 @dataclass
@@ -96,41 +96,12 @@ def inherited_priority(priority: int):
 
 
 def specs_for(cfg: GraphConfig, namespace: str, root: Path):
-    """The NodeSpecs of the configuration (composition replaces estimator + controller)."""
+    """The NodeSpecs of the configuration (:func:`maglev_bringup.graph.compose_specs`)."""
     from maglev_bringup import graph as G
 
-    specs = G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
-                        sim_parameters=cfg.sim_parameters)
-    if cfg.compose == "none":
-        return specs
-    lockstep = cfg.mode == "lockstep"
-    est = next(s for s in specs if s.name == "estimator")
-    ctl = next(s for s in specs if s.name == "controller")
-    args = ["estimator", "controller"]
-    for s in (est, ctl):
-        if s.params_file is not None:
-            args += ["--params", f"{s.name}={s.params_file}"]
-    if cfg.compose == "direct":
-        args.append("--direct")
-    if cfg.executor:
-        args += ["--executor", cfg.executor]
-    # ros=False: the spec must not rename every node of the process (-r __node:=);
-    # the global ROS arguments are given here
-    args.append("--ros-args")
-    if namespace:
-        args += ["-r", f"__ns:=/{namespace}", "-r", f"/clock:=/{namespace}/clock"]
-    if lockstep:
-        args += ["-p", "use_sim_time:=true"]
-    composed = G.NodeSpec("estimator_controller", "maglev_bringup", "composed", args=args, ros=False)
-    out = []
-    for s in specs:
-        if s.name == "estimator":
-            out.append(composed)
-        elif s.name == "controller":
-            continue
-        else:
-            out.append(s)
-    return out
+    compose = {"none": "separate"}.get(cfg.compose, cfg.compose)
+    return G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
+                       sim_parameters=cfg.sim_parameters, compose=compose, executor=cfg.executor)
 
 
 class GraphRun:
@@ -162,12 +133,7 @@ class GraphRun:
         """SCHED_FIFO ``rt_priority`` for every thread of every process of the graph, once it
         runs (not at start: numba compilation and the designs at start-up would hold both
         cores at real-time priority). Threads started later inherit it. Returns the threads."""
-        from .common import set_realtime
-
-        if self.cfg.rt_priority <= 0:
-            return 0
-        return sum(set_realtime(pid, self.cfg.rt_priority)
-                   for c in self.graph.children for pid in c.members())
+        return self.graph.promote(self.cfg.rt_priority)
 
     def stop(self) -> dict[str, int]:
         return self.graph.stop()

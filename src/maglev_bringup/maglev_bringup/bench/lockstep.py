@@ -25,8 +25,11 @@ CONFIGS = {
     "direct_events": GraphConfig(mode="lockstep", compose="direct", executor="events"),
     "direct_events_nice": GraphConfig(mode="lockstep", compose="direct", executor="events", nice=-10),
     "naive_nice": GraphConfig(mode="lockstep", nice=-10),
+    "all_events": GraphConfig(mode="lockstep", compose="all", executor="events"),
+    "all_single": GraphConfig(mode="lockstep", compose="all", executor="single"),
 }
-DEFAULT = ["naive", "events", "direct", "direct_events"]
+#: the last is the shipped default (sim_rig / demo), the one reported
+DEFAULT = ["naive", "events", "direct_events", "all_events"]
 
 
 def _seq(values) -> int | None:

@@ -44,6 +44,10 @@ TARGETS = {
 #: s (wall), lockstep: the hosted board's longest wait for an answer (board.yaml's 0.5 s
 #: trips the board's command watchdog when the machine is slow)
 LOCKSTEP_WAIT = 5.0
+#: sim parameters of the demo: ground truth at 100 Hz, enough for every metric (at 1 kHz the
+#: client's Python executor falls behind a fast lockstep graph, and in real time its load
+#: delays the loop)
+DEMO_SIM = {"truth_decimation": 10}
 DEFAULT_IMPULSES = ((1.0, (0.10, 0.15, 0.20), 0.01), (4.5, (0.10, 0.15, 0.20), 0.01))
 
 
@@ -62,6 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wall-clock limit of the whole run (s)")
     parser.add_argument("--log-dir", default=None, metavar="DIR", help="node logs (default log/demo/...)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    from maglev_bringup.sim_rig import add_performance_arguments
+
+    add_performance_arguments(parser)
 
 
 def _thesis_impulses():
@@ -113,9 +120,16 @@ def run(args: argparse.Namespace) -> int:
     from maglev_bringup.graph import free_udp_ports
 
     ports = free_udp_ports(2) if args.board == "emulator" else (None, None)
+    from maglev_bringup.sim_rig import rt_priority_for
+
     try:
+        priority, note = rt_priority_for(args.mode, args.rt_priority)
+        if note:
+            print(f"demo: {note}", file=sys.stderr)
         specs = sim_graph(args.mode, args.board, record=record, bag_dir=bag, root=root,
-                          board_port=ports[0], driver_port=ports[1])
+                          board_port=ports[0], driver_port=ports[1], compose=args.compose,
+                          executor=args.executor, rt_priority=priority,
+                          sim_parameters=DEMO_SIM)
         if args.board == "emulator":  # hosted here (TruthTap): the driver and the nodes are processes
             specs = [sp for sp in specs if sp.name != "board_emulator"]
         graph = Graph(specs, namespace=args.ns, root=root,
@@ -136,13 +150,17 @@ def run(args: argparse.Namespace) -> int:
         say(f"demo: graph up ({', '.join(f'{c.name} ({c.pid})' for c in graph.children)}"
             f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
             f"logs in {graph.log_dir}")
-        client = RigClient(args.ns, use_sim_time=args.mode == "lockstep" and tap is None)
+        realtime = args.mode == "realtime"
+        client = RigClient(args.ns, use_sim_time=not realtime and tap is None, estimates=not realtime)
         summary = drive(client, graph, args, bag if record else None, truth=tap)
     except _Terminated as exc:
         print(f"demo: stopped by {exc}", file=sys.stderr)
         return 130
     except DemoError as exc:
         print(f"demo: error: {exc}", file=sys.stderr)
+        for stamp, mode_name, faults in (client.fault_log if client is not None else [])[-8:]:
+            print(f"demo:   t = {stamp:.3f} s  controller {mode_name}"
+                  + (f": {'; '.join(faults)}" if faults else ""), file=sys.stderr)
         for child in graph.check():
             print(graph.describe_exit(child), file=sys.stderr)
         return 3
@@ -281,9 +299,16 @@ class Session:
         self.moves: list = []
         self.wall0 = time.monotonic()
         self.seq0 = 0
+        self.counters0: dict | None = None
 
     def sim_time(self) -> float:
+        """Sim time recorded so far (the ground truth in hand)."""
         return self.client.sim_time() if self.truth is None else self.truth.sim_time()
+
+    def now(self) -> float:
+        """The rig's present sim time (ahead of :meth:`sim_time` when the recording lags):
+        the time base of requests and scheduled disturbances."""
+        return self.client.now() if self.truth is None else self.truth.sim_time()
 
     def truth_rows(self):
         return self.client.truth() if self.truth is None else self.truth.truth_rows()
@@ -314,27 +339,34 @@ class Session:
             raise DemoError("no controller_status received")
         self.wall0 = time.monotonic()
         self.seq0 = src.latest_seq()
+        if self.truth is None:  # the sim's counters (realtime: deadline statistics)
+            c.wait_for(lambda: c.sim_counters() is not None, min(3.0, self.left()))
+        self.counters0 = c.sim_counters()
 
     def levitate(self, settle: float = 1.0, limit: float = 20.0) -> float:
         """Request LEVITATE, wait for it, then ``settle`` s; returns the sim time then."""
         from maglev_bringup.offline import MODE_LEVITATE
 
         c = self.client
-        t_req = self.sim_time()
+        t_req = self.now()
         r = c.set_mode("levitate")
         if r is None or not r.success:
             raise DemoError(f"levitate refused: {getattr(r, 'reason', 'no answer')}")
         self.requests.append((t_req, "levitate", True, ""))
         while not c.wait_for_mode(MODE_LEVITATE, min(1.0, self.left())):
-            if self.sim_time() > t_req + limit:
-                raise DemoError(f"no LEVITATE {limit:g} s after the request (mode {c.mode()})")
-        t_lev = max(self.sim_time(), t_req)
+            if self.now() > t_req + limit:
+                st = c.last_status
+                why = "; ".join(getattr(st, "faults", []) or []) if st is not None else ""
+                raise DemoError(f"no LEVITATE {limit:g} s after the request (mode {c.mode()}"
+                                + (f": {why}" if why else "") + ")")
+        t_lev = max(self.now(), t_req)
         self.wait_sim(t_lev + settle)
         return t_lev + settle
 
     def impulses(self, t0: float, impulses=None, after: float = 3.5) -> float:
         """Schedule the impulses at ``t0 + rel`` (sim time) and wait ``after`` s past the last."""
         impulses = _thesis_impulses() if impulses is None else impulses
+        t0 = max(t0, self.now() + 0.1)  # never in the rig's past
         for rel, force, dur in impulses:
             resp = (self.client if self.truth is None else self.truth).inject(force, t0 + rel, dur)
             if resp is None or not resp.accepted:
@@ -353,7 +385,7 @@ class Session:
             return None
         truth = self.truth_rows()
         start = [float(truth[-1, 2 + 7]), float(truth[-1, 2 + 9])] if truth.size else [0.0, 0.0]
-        t_move = self.sim_time()
+        t_move = self.now()
         resp = c.move(distance, 0.0, speed)
         if resp is None or not resp.accepted:
             raise DemoError(f"move refused: {getattr(resp, 'reason', 'no answer')}")
@@ -381,7 +413,7 @@ class Session:
         from maglev_bringup.offline import MODE_IDLE
 
         c = self.client
-        t_land = self.sim_time()
+        t_land = self.now()
         r = c.set_mode("land")
         ok = bool(r is not None and r.success)
         self.requests.append((t_land, "land", ok, getattr(r, "reason", "no answer")))
@@ -390,9 +422,9 @@ class Session:
             if c.wait_for_mode(MODE_IDLE, min(1.0, self.left())):
                 landed = True
                 break
-            if self.sim_time() > t_land + limit:
+            if self.now() > t_land + limit:
                 break
-        self.wait_sim(self.sim_time() + 0.2)
+        self.wait_sim(self.now() + 0.2)
         return landed
 
     def summary(self) -> dict:
@@ -421,9 +453,27 @@ def drive(client, graph, args, bag: str | None, truth=None) -> dict:
     say(f"demo: {'landed' if landed else 'landing not confirmed'} at t = {ses.sim_time():.3f} s")
     summary = ses.summary()
     summary["landed"] = landed
+    summary["deadlines"] = deadline_statistics(ses.counters0, client.sim_counters())
+    summary["controller_modes"] = [
+        {"t": client.sample_time(stamp) if not client.use_sim_time else stamp, "mode": mode,
+         "faults": list(faults)} for stamp, mode, faults in client.fault_log]
     summary["mode"] = args.mode
     summary["bag"] = bag
     return summary
+
+
+def deadline_statistics(start: dict | None, end: dict | None) -> dict | None:
+    """The simulator's deadline counters over the run (from ``start``, the counters when
+    the session connected, to ``end``): a command is on time when it reached the sim
+    before the next sample tick; a missing one was held over (the board's behaviour)."""
+    if end is None:
+        return None
+    start = start or {k: 0 for k in end}
+    d = {k: end[k] - start.get(k, 0) for k in end}
+    ticks = max(d["seq"], 1)
+    return {"ticks": d["seq"], "missing_commands": d["missing_commands"],
+            "late_commands": d["late_commands"], "overruns": d["overruns"],
+            "on_time_fraction": 1.0 - d["missing_commands"] / ticks}
 
 
 def summarise(gt, client, requests, events, moves, steps: int, wall: float) -> dict:
@@ -438,7 +488,7 @@ def summarise(gt, client, requests, events, moves, steps: int, wall: float) -> d
         raise DemoError("no ground truth recorded (board emulator without ground_truth?)")
     t, seq = gt[:, 0], gt[:, 1].astype(np.int64)
     truth = gt[:, 2:13]
-    est_rows = client.estimates()
+    est_rows = client.estimates() if hasattr(client, "estimates") else np.zeros((0, 11))
     est = np.full((t.size, 9), np.nan)
     if est_rows.shape[0]:
         order = np.argsort(est_rows[:, 1])
@@ -465,6 +515,16 @@ def summarise(gt, client, requests, events, moves, steps: int, wall: float) -> d
         requests=list(requests),
         steps=int(steps), wall_time=float(wall))
     m = compute_metrics(res)
+    have = np.isfinite(est).all(axis=1)
+    if not have.all():
+        # estimates missing for some samples (a client that fell behind, or none taken in
+        # real time): the error over the levitating samples that have one, else none
+        lo, hi = m.get("levitating_from_s"), m.get("levitating_until_s")
+        sel = have & (t >= (lo if lo is not None else np.inf)) & (t <= (hi if hi is not None else -np.inf))
+        m["rms_estimation_error_m"] = (
+            {a: float(np.sqrt(np.mean((est[sel, ei] - truth[sel, ti]) ** 2)))
+             for a, ti, ei in (("x", 0, 0), ("y", 2, 2), ("z", 4, 4))}
+            if sel.any() else {"x": None, "y": None, "z": None})
     checks = check_targets(m, with_move=bool(moves))
     return {"metrics": m, "checks": checks, "passed": all(c["ok"] for c in checks),
             "source": source, "samples": int(t.size), "steps": int(steps), "wall_time_s": wall,
@@ -523,6 +583,11 @@ def print_summary(s: dict) -> None:
           f" (after the {m.get('residual_swing_after')})")
     print(f"  final error                {_mm(m.get('final_position_error_m'))}")
     print(f"  rms estimation error       x {_mm(est.get('x'))}, y {_mm(est.get('y'))}, z {_mm(est.get('z'))}")
+    dl = s.get("deadlines")
+    if dl:
+        print(f"  deadlines (sim)            {100 * dl['on_time_fraction']:.2f} % of {dl['ticks']} "
+              f"commands on time; {dl['missing_commands']} held over, {dl['late_commands']} late, "
+              f"{dl['overruns']} sim overruns")
     if s.get("bag"):
         print(f"  bag                        {s['bag']}")
     for c in s["checks"]:
