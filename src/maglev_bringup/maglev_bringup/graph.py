@@ -243,8 +243,12 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               bag_dir: str | None = None, root: Path | None = None,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
               board_port: int | None = None, driver_port: int | None = None,
-              compose: str = "separate", executor: str = "", rt_priority: int = 0) -> list[NodeSpec]:
+              compose: str = "separate", executor: str = "", rt_priority: int = 0,
+              node_parameters: Mapping[str, Mapping[str, Any]] | None = None) -> list[NodeSpec]:
     """The processes of the simulated rig.
+
+    ``node_parameters``: extra parameters by node name (``{"controller": {...}}``),
+    applied before the composition, so a composed node gets them too.
 
     ``compose``, ``executor``, ``rt_priority``: see :func:`compose_specs` (the defaults here
     keep one process per node with its own executor; the entry scripts ship
@@ -306,6 +310,13 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
         specs.append(NodeSpec("recorder", "maglev_analysis", "recorder",
                               _params_file(root, config_dir, "recorder"), parameters=rparams,
                               use_sim_time=lockstep))
+    extra = dict(node_parameters or {})
+    unknown = sorted(set(extra) - {s.name for s in specs})
+    if unknown:
+        raise ValueError(f"node_parameters: no node {unknown} in this graph "
+                         f"(nodes {[s.name for s in specs]})")
+    for spec in specs:
+        spec.parameters.update(extra.get(spec.name, {}))
     return compose_specs(specs, compose, executor, rt_priority)
 
 

@@ -105,7 +105,7 @@ def _int(values: dict, key: str) -> int:
         return 0
 
 
-def run(minutes: float = 60.0, config: str = "direct_events", window: float = 60.0,
+def run(minutes: float = 60.0, config: str = "all_events", window: float = 60.0,
         warmup: float = 10.0, progress=lambda _m: None, log_dir: Path | None = None) -> dict:
     """See the module docstring; returns the JSON-able result."""
     return finite(_run(minutes, config, window, warmup, progress, log_dir))

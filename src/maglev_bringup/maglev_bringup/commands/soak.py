@@ -22,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60)")
     parser.add_argument("--window", type=float, default=60.0, metavar="S",
                         help="statistics window in simulated seconds (default 60)")
-    parser.add_argument("--config", default="direct_events",
+    parser.add_argument("--config", default="all_events",
                         help="lockstep configuration of maglev_bringup.bench.lockstep.CONFIGS")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
