@@ -75,3 +75,32 @@ def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path):
     assert not [p for p in pids if _alive(p)]
     if record:
         assert (bag / "metadata.yaml").is_file(), os.listdir(tmp_path)
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_demo_realtime_reports_deadline_statistics(repo_root, ros_env, tmp_path):
+    """The same demo at 1 kHz on the wall clock: it levitates, takes the impulses, lands,
+    and reports the simulator's deadline counters (the figures themselves are the
+    benchmark's: ``./maglev bench realtime``)."""
+    for pkg, exe in NODES:
+        try:
+            G.find_executable(pkg, exe, repo_root)
+        except G.GraphError:
+            pytest.skip(f"{pkg}/{exe} not installed yet")
+    args = ["--json", "--mode", "realtime", "--no-record", "--no-move", "--ns", f"rt_{os.getpid()}",
+            "--log-dir", str(tmp_path / "logs"), "--timeout", "500"]
+    r = _demo(args, ros_env, 560)
+    assert r.returncode in (0, 1), r.stderr[-3000:]
+    summary = json.loads(r.stdout)
+    assert summary["mode"] == "realtime"
+    dl = summary["deadlines"]
+    # a real-time run of ~14 s: the sim ticked on the wall clock the whole time
+    assert dl["ticks"] >= 8000, dl
+    assert 0.0 <= dl["on_time_fraction"] <= 1.0
+    assert dl["on_time_fraction"] == pytest.approx(1.0 - dl["missing_commands"] / dl["ticks"])
+    m = summary["metrics"]
+    assert m["touched_pole_face"] is False
+    assert summary["landed"] is True
+    assert len(m["ring_down"]) == 2
