@@ -148,6 +148,26 @@ def ros_env(repo_root) -> dict:
     return dict(os.environ)
 
 
+#: executables of the simulated graph: the nodes, and the process hosting them composed
+GRAPH_EXECUTABLES = (("maglev_sim", "sim"), ("maglev_estimator", "estimator"),
+                     ("maglev_control", "controller"), ("maglev_bringup", "composed"))
+
+
+@pytest.fixture
+def graph_nodes(repo_root):
+    """Skip the test unless every executable of the simulated graph is installed."""
+    from maglev_bringup import graph as G
+
+    missing = []
+    for pkg, exe in GRAPH_EXECUTABLES:
+        try:
+            G.find_executable(pkg, exe, repo_root)
+        except G.GraphError:
+            missing.append(f"{pkg}/{exe}")
+    if missing:
+        pytest.skip("node executables not installed yet: " + ", ".join(missing))
+
+
 @pytest.fixture
 def ros_process(ros_env, tmp_path):
     """Factory ``ros_process(args, env=None, cwd=None, **timeouts) -> ManagedProcess``.

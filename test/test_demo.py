@@ -10,7 +10,6 @@ import pytest
 
 from maglev_bringup import graph as G
 
-NODES = (("maglev_sim", "sim"), ("maglev_estimator", "estimator"), ("maglev_control", "controller"))
 
 
 def _alive(pid: int) -> bool:
@@ -36,12 +35,7 @@ def test_demo_bad_arguments_exit_2(ros_env):
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
-def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path):
-    for pkg, exe in NODES:
-        try:
-            G.find_executable(pkg, exe, repo_root)
-        except G.GraphError:
-            pytest.skip(f"{pkg}/{exe} not installed yet")
+def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path, graph_nodes):
     bag = tmp_path / "demo_bag"
     record = True
     try:
@@ -80,15 +74,10 @@ def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path):
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-def test_demo_realtime_reports_deadline_statistics(repo_root, ros_env, tmp_path):
+def test_demo_realtime_reports_deadline_statistics(repo_root, ros_env, tmp_path, graph_nodes):
     """The same demo at 1 kHz on the wall clock: it levitates, takes the impulses, lands,
     and reports the simulator's deadline counters (the figures themselves are the
     benchmark's: ``./maglev bench realtime``)."""
-    for pkg, exe in NODES:
-        try:
-            G.find_executable(pkg, exe, repo_root)
-        except G.GraphError:
-            pytest.skip(f"{pkg}/{exe} not installed yet")
     args = ["--json", "--mode", "realtime", "--no-record", "--no-move", "--ns", f"rt_{os.getpid()}",
             "--log-dir", str(tmp_path / "logs"), "--timeout", "500"]
     r = _demo(args, ros_env, 560)

@@ -19,19 +19,6 @@ from maglev_bringup import graph as G
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
-NODES = (("maglev_sim", "sim"), ("maglev_estimator", "estimator"), ("maglev_control", "controller"))
-
-
-def _require_nodes(repo_root):
-    missing = []
-    for pkg, exe in NODES:
-        try:
-            G.find_executable(pkg, exe, repo_root)
-        except G.GraphError:
-            missing.append(f"{pkg}/{exe}")
-    if missing:
-        pytest.skip("node executables not installed yet: " + ", ".join(missing))
-
 
 def _alive(pid: int) -> bool:
     try:
@@ -42,8 +29,7 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.timeout(900)  # lockstep speed is the machine's: generous under load
-def test_lockstep_graph_levitates_and_damps_the_impulses(repo_root, ros_env, tmp_path):
-    _require_nodes(repo_root)
+def test_lockstep_graph_levitates_and_damps_the_impulses(repo_root, ros_env, tmp_path, graph_nodes):
     from maglev_bringup.commands.demo import Session
 
     ns = f"lockstep_{os.getpid()}"
@@ -84,8 +70,7 @@ def test_lockstep_graph_levitates_and_damps_the_impulses(repo_root, ros_env, tmp
     assert seq.size / (seq[-1] - seq[0] + 1) > 0.95
 
 
-def test_sigterm_to_sim_rig_stops_every_node(repo_root, ros_env, tmp_path):
-    _require_nodes(repo_root)
+def test_sigterm_to_sim_rig_stops_every_node(repo_root, ros_env, tmp_path, graph_nodes):
     exe = G.find_executable("maglev_bringup", "sim_rig", repo_root)
     out = tmp_path / "sim_rig.out"
     with open(out, "wb") as log:

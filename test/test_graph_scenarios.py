@@ -22,7 +22,6 @@ from maglev_bringup import graph as G
 from maglev_bringup import graph_scenarios as GS
 from maglev_bringup import offline
 
-NODES = (("maglev_sim", "sim"), ("maglev_estimator", "estimator"), ("maglev_control", "controller"))
 
 
 # ----------------------------------------------------------------------------
@@ -127,17 +126,6 @@ def test_simulate_offline_json_has_through_and_creep():
 # through the graph
 
 
-def _require_nodes(repo_root):
-    missing = []
-    for pkg, exe in NODES:
-        try:
-            G.find_executable(pkg, exe, repo_root)
-        except G.GraphError:
-            missing.append(f"{pkg}/{exe}")
-    if missing:
-        pytest.skip("node executables not installed yet: " + ", ".join(missing))
-
-
 def _run(name, repo_root, ros_env, tmp_path):
     res = GS.run(name, root=repo_root, env=ros_env, log_dir=tmp_path / name, timeout=800.0)
     print(f"{name} (graph): {res.steps} steps, {res.steps_per_second:.0f} steps/s, "
@@ -151,8 +139,7 @@ def _run(name, repo_root, ros_env, tmp_path):
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.timeout(900)
-def test_matched_period_2dof_move_through_the_graph(repo_root, ros_env, tmp_path):
-    _require_nodes(repo_root)
+def test_matched_period_2dof_move_through_the_graph(repo_root, ros_env, tmp_path, graph_nodes):
     res = _run("conveyance_2dof_period_0p4", repo_root, ros_env, tmp_path)
     m = res.metrics
     mv = res.moves[0]
@@ -173,8 +160,7 @@ def test_matched_period_2dof_move_through_the_graph(repo_root, ros_env, tmp_path
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
-def test_step_force_two_dof_comes_to_rest_optimal_servo_creeps(repo_root, ros_env, tmp_path):
-    _require_nodes(repo_root)
+def test_step_force_two_dof_comes_to_rest_optimal_servo_creeps(repo_root, ros_env, tmp_path, graph_nodes):
     runs = {name: _run(f"conveyance_step_disturbance_{name}", repo_root, ros_env, tmp_path)
             for name in ("two_dof", "optimal")}
     for res in runs.values():
