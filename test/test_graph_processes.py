@@ -335,16 +335,23 @@ def test_rig_entry_script_real_board(stub_env, tmp_path):
     """``rig``: driver (board address from config or the command line) + estimator +
     controller, no sim; SIGTERM stops all of them."""
     root, env, pidfile = stub_env({"driver": "stubborn"})
-    r = subprocess.run([sys.executable, "-m", "maglev_bringup.rig", "--dry-run", "--board-address",
-                        "10.1.2.3", "--board-port", "47100"], env=env, capture_output=True, text=True,
-                       timeout=30)
+    # the shipped default composes estimator and controller with the direct hand-off
+    composed = G.rig_graph("10.1.2.3", 47100, root=root, compose="direct", executor="events")
+    assert [s.name for s in composed] == ["driver", "estimator_controller"]
+    assert composed[1].args[:2] == ["estimator", "controller"] and "--direct" in composed[1].args
+    with pytest.raises(ValueError, match="the real rig has no sim"):
+        G.rig_graph(root=root, compose="all")
+    r = subprocess.run([sys.executable, "-m", "maglev_bringup.rig", "--dry-run", "--compose", "separate",
+                        "--board-address", "10.1.2.3", "--board-port", "47100"], env=env,
+                       capture_output=True, text=True, timeout=30)
     assert r.returncode == 0, r.stderr
     lines = r.stdout.splitlines()
     assert [Path(line.split()[0]).name for line in lines] == ["driver", "estimator", "controller"]
     assert "board_address:=10.1.2.3" in lines[0] and "board_port:=47100" in lines[0]
     assert not any("use_sim_time" in line for line in lines)
     log = open(tmp_path / "rig.out", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.rig", "--log-dir", str(tmp_path / "rl")],
+    proc = subprocess.Popen([sys.executable, "-m", "maglev_bringup.rig", "--log-dir", str(tmp_path / "rl"),
+                             "--compose", "separate"],
                             env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
     try:
         assert _wait_text(tmp_path / "rig.out", "rig: running")

@@ -391,9 +391,14 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
 
 def rig_graph(board_address: str | None = None, board_port: int | None = None,
               record: bool = False, bag_dir: str | None = None, root: Path | None = None,
-              config_dir: Path | None = None) -> list[NodeSpec]:
+              config_dir: Path | None = None, compose: str = "separate", executor: str = "",
+              rt_priority: int = 0) -> list[NodeSpec]:
     """The processes of the real rig: ``driver`` (to the board of ``config/driver.yaml``,
-    or ``board_address``/``board_port``), ``estimator``, ``controller`` [, ``recorder``]."""
+    or ``board_address``/``board_port``), ``estimator``, ``controller`` [, ``recorder``];
+    ``compose``/``executor``/``rt_priority`` as :func:`compose_specs` (not ``all``: no sim)."""
+    if compose == "all":
+        raise ValueError("compose = 'all': the real rig has no sim to host (expected separate, "
+                         "composed or direct)")
     root = repo_root() if root is None else Path(root)
     dparams: dict[str, Any] = {}
     if board_address:
@@ -408,7 +413,7 @@ def rig_graph(board_address: str | None = None, board_port: int | None = None,
             spec.parameters.pop("hall_steady", None)
         if spec.name != "sim":
             specs.append(spec)
-    return specs
+    return compose_specs(specs, compose, executor, rt_priority)
 
 
 def free_udp_ports(n: int = 2) -> list:

@@ -4,7 +4,9 @@ Starts ``driver`` (talking UDP to the control board whose address and port
 are in ``config/driver.yaml``, ``board_address``/``board_port``; override
 with ``--board-address``/``--board-port``), ``estimator`` and ``controller``
 (``--record``: also ``recorder``), all in real time (the board's clock), no
-simulator. Stops every one of them on Ctrl-C, SIGTERM or SIGHUP exactly as
+simulator. By default the estimator and the controller share one process with a
+direct hand-off, every node runs the EventsExecutor and the control path takes
+SCHED_FIFO 50 once built (``--compose``, ``--executor``, ``--rt-priority``). Stops every one of them on Ctrl-C, SIGTERM or SIGHUP exactly as
 ``sim_rig`` does (:mod:`maglev_bringup.sim_rig`). A node that dies stops the
 rest: the driver's loss of commands makes the board go to its safe output
 after its command time-out (docs/board_protocol.md).
@@ -14,15 +16,15 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
-from .graph import Graph, GraphError, repo_root, rig_graph, validate_namespace
-from .sim_rig import StopFlag, add_graph_arguments, default_log_dir, run_graph
+from .graph import repo_root, rig_graph, validate_namespace
+from .sim_rig import add_graph_arguments, add_performance_arguments, rt_priority_for, run_entry
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="rig", description=__doc__.split("\n\n")[0])
     add_graph_arguments(parser, simulated=False)
+    add_performance_arguments(parser, simulated=False)
     parser.add_argument("--board-address", default=None, metavar="ADDR",
                         help="the board's IP address (default: board_address of config/driver.yaml)")
     parser.add_argument("--board-port", type=int, default=None, metavar="PORT",
@@ -38,27 +40,16 @@ def main(argv: list[str] | None = None) -> int:
         if args.board_port is not None and not 0 < args.board_port < 65536:
             raise ValueError(f"board_port = {args.board_port}: expected 1..65535")
         root = repo_root()
+        priority, note = rt_priority_for("realtime", args.rt_priority)
+        if note:
+            print(f"rig: {note}", file=sys.stderr)
         specs = rig_graph(args.board_address, args.board_port, record=args.record or bool(args.bag),
-                          bag_dir=args.bag, root=root, config_dir=args.config_dir)
+                          bag_dir=args.bag, root=root, config_dir=args.config_dir,
+                          compose=args.compose, executor=args.executor, rt_priority=priority)
     except ValueError as exc:
         print(f"rig: error: {exc}", file=sys.stderr)
         return 2
-    log_dir = None if args.screen else Path(args.log_dir or default_log_dir(root, "rig", ns))
-    graph = Graph(specs, namespace=ns, log_dir=log_dir, root=root)
-    if args.dry_run:
-        try:
-            for cmd in graph.commands():
-                print(" ".join(cmd))
-        except GraphError as exc:
-            print(f"rig: error: {exc}", file=sys.stderr)
-            return 1
-        return 0
-    stop = StopFlag().install()
-    try:
-        return run_graph(graph, "rig", args.duration, stop)
-    finally:
-        graph.stop()
-        stop.restore()
+    return run_entry(specs, "rig", args, ns, root)
 
 
 if __name__ == "__main__":

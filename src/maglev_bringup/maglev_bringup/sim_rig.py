@@ -61,11 +61,15 @@ DEFAULT_EXECUTOR = "events"
 REALTIME_PRIORITY = 50
 
 
-def add_performance_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--compose``, ``--executor``, ``--rt-priority`` (shared by ``sim_rig`` and ``./maglev demo``)."""
-    parser.add_argument("--compose", choices=COMPOSE, default=DEFAULT_COMPOSE,
-                        help="estimator+controller: separate processes, one composed process, or "
-                             f"composed with a direct hand-off (default {DEFAULT_COMPOSE})")
+def add_performance_arguments(parser: argparse.ArgumentParser, simulated: bool = True) -> None:
+    """``--compose``, ``--executor``, ``--rt-priority`` (``sim_rig``, ``rig``, ``./maglev demo``)."""
+    choices = COMPOSE if simulated else tuple(c for c in COMPOSE if c != "all")
+    default = DEFAULT_COMPOSE if simulated else "direct"
+    parser.add_argument("--compose", choices=choices, default=default,
+                        help="separate processes, estimator+controller composed (DDS between them), "
+                             "composed with a direct hand-off" + (", or sim+estimator+controller in "
+                             "one process with the control path by calls" if simulated else "")
+                        + f" (default {default})")
     parser.add_argument("--executor", choices=[e for e in EXECUTORS if e], default=DEFAULT_EXECUTOR,
                         help=f"executor of every node (default {DEFAULT_EXECUTOR})")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
@@ -185,19 +189,26 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)
         return 2
-    log_dir = None if args.screen else Path(args.log_dir or default_log_dir(root, "sim_rig", ns))
-    graph = Graph(specs, namespace=ns, log_dir=log_dir, root=root)
+    return run_entry(specs, "sim_rig", args, ns, root)
+
+
+def run_entry(specs, prog: str, args: argparse.Namespace, namespace: str, root: Path) -> int:
+    """The end of an entry script (``sim_rig``, ``rig``): ``--dry-run`` prints the
+    commands; else the graph runs until a signal, ``--duration`` or a dead node, and
+    is always stopped."""
+    log_dir = None if args.screen else Path(args.log_dir or default_log_dir(root, prog, namespace))
+    graph = Graph(specs, namespace=namespace, log_dir=log_dir, root=root)
     if args.dry_run:
         try:
             for cmd in graph.commands():
                 print(" ".join(cmd))
         except GraphError as exc:
-            print(f"sim_rig: error: {exc}", file=sys.stderr)
+            print(f"{prog}: error: {exc}", file=sys.stderr)
             return 1
         return 0
     stop = StopFlag().install()
     try:
-        return run_graph(graph, "sim_rig", args.duration, stop)
+        return run_graph(graph, prog, args.duration, stop)
     finally:
         graph.stop()
         stop.restore()
