@@ -224,28 +224,42 @@ def synthetic_bag(tmp_path_factory):
     return path, run, stamps
 
 
-@pytest.mark.parametrize("use_offline", [True, False])
-def test_analysis_report_matches_offline_definitions(synthetic_bag, use_offline):
-    """analyze == the demo/offline summary; also for the local mirror of compute_metrics."""
-    from maglev_analysis.report import analyze, extra_metrics, load_run, summary_metrics, to_jsonable
+def _assert_same_summary(got, want, where="summary"):
+    """``got == want`` key by key, numbers to 1e-9 (the bag's stamps are nanosecond integers)."""
+    if isinstance(want, dict):
+        assert isinstance(got, dict), where
+        assert set(got) == set(want), (where, sorted(set(got) ^ set(want)))
+        for key in want:
+            _assert_same_summary(got[key], want[key], f"{where}.{key}")
+    elif isinstance(want, list):
+        assert isinstance(got, list) and len(got) == len(want), where
+        for k, (g, w) in enumerate(zip(got, want)):
+            _assert_same_summary(g, w, f"{where}[{k}]")
+    elif isinstance(want, float):
+        assert got == pytest.approx(want, rel=1e-9, abs=1e-15), where
+    else:
+        assert got == want and type(got) is type(want), where
+
+
+def test_analysis_report_matches_offline_definitions(synthetic_bag):
+    """One run, two paths: ``analyze`` of its bag and the offline runner's ``compute_metrics``
+    of its arrays give the same summary (same keys, same numbers)."""
+    from maglev_analysis.report import analyze
 
     path, run, stamps = synthetic_bag
-    r = load_run(path)
-    rep = {"summary": to_jsonable(summary_metrics(r, use_offline=use_offline)),
-           "details": to_jsonable(extra_metrics(r))}
-    s = rep["summary"]
-    ref = _offline_metrics(run, stamps)
-    assert s["source"] == "ground_truth"
+    rep = analyze(path)
+    s = dict(rep["summary"])
+    assert s.pop("source") == "ground_truth"
+    assert s.pop("definitions") == "maglev_analysis.metrics.run_summary"
+    ref = dict(_offline_metrics(run, stamps))
+    assert math.isfinite(ref.pop("steps_per_second"))
+    _assert_same_summary(s, ref)
+    # ... and they are the run's numbers
+    assert s["residual_swing_after"] == "move"
     for axis in ("y", "z"):
-        assert s["residual_swing_m"][axis] == pytest.approx(ref["residual_swing_m"][axis], rel=1e-9, abs=1e-15)
-        assert s["ring_down_time_s"][axis] == pytest.approx(ref["ring_down_time_s"][axis], rel=1e-9)
         assert 0.5 < s["ring_down_time_s"][axis] < 1.0
-    assert s["final_position_error_m"] == pytest.approx(ref["final_position_error_m"], rel=1e-9)
     assert s["final_position_error_m"] == pytest.approx(2.0e-5, rel=1e-6)
-    assert s["max_abs_x_m"] == pytest.approx(ref["max_abs_x_m"], rel=1e-12)
-    assert s["settling_time_s"] == pytest.approx(ref["settling_time_s"], rel=1e-9)
-    for axis in ("x", "y", "z"):
-        assert s["rms_estimation_error_m"][axis] == pytest.approx(ref["rms_estimation_error_m"][axis], rel=1e-9)
+    assert s["rms_estimation_error_m"]["x"] == pytest.approx(1e-5, rel=0.1)
     d = rep["details"]
     assert d["deadlines"]["raw_sample"]["missing"] == 0
     assert d["deadlines"]["unanswered_samples"] == 1
@@ -258,7 +272,45 @@ def test_analysis_report_matches_offline_definitions(synthetic_bag, use_offline)
     assert d["tracking_error_m"]["final"]["y"] == pytest.approx(-2.0e-5, rel=1e-6)
     assert d["estimation_error"]["x"]["rms"] == pytest.approx(1e-5, rel=0.1)
     json.dumps(rep, allow_nan=False)
-    json.dumps(analyze(path), allow_nan=False)
+
+
+def test_analysis_run_summary_estimation_error_over_finite_estimates():
+    """Rows without an estimate (nan) are left out of the rms error; none at all gives None."""
+    from maglev_bringup.offline import Event
+
+    run = synthetic_run(T=3.0)
+    t, truth, mode = run["t_nominal"], run["truth"], run["mode"]
+    events = [Event(0.5, "levitate", {}),
+              Event(run["imp"], "force", {"kind": "impulse", "force": [0.10, 0.15, 0.20], "duration": 0.01})]
+    requests = [(0.5, "levitate", True, "")]
+    flags = np.zeros(t.size, np.uint32)
+
+    def summary(est, **kw):
+        return M.run_summary(t, truth, est, mode, kw.pop("flags", flags), events, [], requests, **kw)
+
+    full = summary(run["est"])
+    est = run["est"].copy()
+    est[::3] = np.nan  # a client that fell behind
+    est[t < 1.0, 2] = np.nan  # and no y estimate before 1 s
+    part = summary(est)
+    lev = (mode == 2) & (t <= t[-1])
+    for axis, k in (("x", 0), ("y", 2), ("z", 4)):
+        ok = lev & np.isfinite(est[:, k])
+        want = math.sqrt(np.mean((est[ok, k] - truth[ok, k]) ** 2))
+        assert part["rms_estimation_error_m"][axis] == pytest.approx(want, rel=1e-12)
+        assert part["rms_estimation_error_m"][axis] == pytest.approx(full["rms_estimation_error_m"][axis], rel=0.1)
+    # everything else is the truth's
+    for key in full:
+        if key != "rms_estimation_error_m":
+            assert repr(part[key]) == repr(full[key]), key
+    none = {"x": None, "y": None, "z": None}
+    assert summary(np.full_like(est, np.nan))["rms_estimation_error_m"] == none
+    assert summary(None)["rms_estimation_error_m"] == none
+    assert summary(run["est"], flags=None)["touched_pole_face"] is None
+    assert summary(run["est"], flags=flags | 2 * (t > 2.0))["touched_pole_face"] is True
+    assert summary(run["est"], pole_contacts=1)["touched_pole_face"] is True
+    with pytest.raises(ValueError, match="estimate shape"):
+        summary(run["est"][:, :6])
 
 
 def test_analysis_plots(synthetic_bag, tmp_path):

@@ -56,6 +56,21 @@ def test_thesis_impulses_without_vibration_control_keep_ringing(without_vc, with
     assert np.max(np.abs(without_vc.command[:, 1:])) < 1e-9
 
 
+def test_metrics_are_the_shared_run_summary(with_vc):
+    """compute_metrics is maglev_analysis.metrics.run_summary (the definitions ./maglev demo
+    and ./maglev analyze use) plus steps_per_second."""
+    from maglev_analysis.metrics import run_summary
+
+    r = with_vc
+    want = offline.to_jsonable(run_summary(r.t, r.truth, r.estimate, r.mode, r.flags, r.events, r.moves,
+                                           r.requests, pole_contacts=r.pole_contacts))
+    got = dict(r.metrics)
+    assert got.pop("steps_per_second") == pytest.approx(r.steps_per_second)
+    assert json.dumps(got) == json.dumps(want)
+    assert np.all(np.isfinite(r.estimate))  # offline runs estimate every sample
+    assert offline.compute_metrics(r, ring_fraction=0.2)["ring_down_fraction"] == 0.2
+
+
 def test_histories_and_one_sample_latch(with_vc):
     r = with_vc
     n = r.t.size

@@ -16,6 +16,12 @@ Conventions
 - Deviation signals (x, y, z, ball position relative to the magnet,
   tracking error) are compared against 0 unless a baseline or reference is
   given.
+
+:func:`run_summary` is the summary of one whole run (max |x|, pole contact,
+settling, ring-down per impulse, residual swing, estimation error, final
+error) from its histories and events: the one definition behind
+``./maglev simulate`` (``maglev_bringup.offline.compute_metrics``),
+``./maglev demo`` and ``./maglev analyze`` (``maglev_analysis.report``).
 """
 
 from __future__ import annotations
@@ -36,6 +42,7 @@ __all__ = [
     "residual_swing",
     "ring_down_time",
     "rms_error",
+    "run_summary",
     "sequence_gaps",
     "settling_time",
     "window",
@@ -213,6 +220,290 @@ def overshoot(signal: Any, target: float, start: float, t: Any | None = None,
         return math.nan
     beyond = (s - target) / step
     return float(max(0.0, np.max(beyond)))
+
+
+# ----------------------------------------------------------------------------
+# the summary of a run
+
+#: maglev_msgs/ControllerStatus MODE_LEVITATE
+_MODE_LEVITATE = 2
+#: maglev_msgs/RawSample FLAG_POLE_CONTACT
+_FLAG_POLE_CONTACT = 2
+# indices in the 11-state [x, x_dot, y, y_dot, z, z_dot, i, ys, ys_dot, zs, zs_dot]
+# and in the 9-state estimate [x, x_dot, y, y_dot, z, z_dot, i, ys_dot, zs_dot]
+_SX, _SY, _SZ, _SYS, _SZS = 0, 2, 4, 7, 9
+_EX, _EY, _EZ = 0, 2, 4
+
+
+def _by_axis(value: Any, names: str) -> dict[str, float]:
+    v = np.atleast_1d(np.asarray(value, dtype=float))
+    return {n: float(v[k]) for k, n in enumerate(names)}
+
+
+def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any | None,
+                events: Sequence[Any], moves: Sequence[dict], requests: Sequence[Sequence[Any]], *,
+                pole_contacts: int = 0, settling_tolerance: float = 5.0e-5,
+                ring_fraction: float = 0.1, ring_window: float = 3.5,
+                swing_window: Sequence[float] = (0.5, 2.5),
+                impulse_swing_window: Sequence[float] = (2.0, 3.0),
+                final_window: float = 0.5) -> dict[str, Any]:
+    """Summary metrics of one levitation/conveyance run (pure).
+
+    The one definition of the run summary: the offline runner
+    (``maglev_bringup.offline.compute_metrics``, ``./maglev simulate``), the
+    demo (from the ground truth it records) and the bag report
+    (``maglev_analysis.report.summary_metrics``, ``./maglev analyze``) all
+    call it, so they report the same numbers for the same run.
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times (s), increasing.
+    state : array_like, shape (N, 11)
+        The state the metrics are taken from, in the simulator's layout
+        ``[x, x_dot, y, y_dot, z, z_dot, i, ys, ys_dot, zs, zs_dot]`` (m, m/s,
+        A): the ground truth, or on the real rig the estimate mapped to that
+        layout.
+    estimate : array_like, shape (N, 9), or None
+        The estimator's ``x_k|k`` (deviations, ``[x, x_dot, y, y_dot, z,
+        z_dot, i, ys_dot, zs_dot]``), compared with ``state`` for the
+        estimation error; ``nan`` rows are samples without an estimate.
+        None: no estimate to compare (or no truth to compare it with).
+    mode : array_like of int, shape (N,)
+        Controller mode after each sample (``maglev_msgs/ControllerStatus``
+        ``MODE_*``; 2 = LEVITATE).
+    flags : array_like of int, shape (N,), or None
+        ``maglev_msgs/RawSample`` flags of each sample (bit 2 = pole
+        contact). None: pole contact unknown.
+    events : sequence
+        The run's events, each with ``.t`` (s), ``.action`` (``levitate``,
+        ``land``, ``force``, ``move``, ``sensor_fault``, ...) and ``.args``
+        (a mapping; ``force`` events: ``kind`` (impulse/step/clear, default
+        impulse) and ``force`` [3] (N)).
+    moves : sequence of dict
+        One dict per move request: ``accepted`` (bool), ``t`` (s, request
+        time), ``planned_end`` (s), ``distance`` ``[y, z]`` (m; may be absent
+        when unknown).
+    requests : sequence of tuple
+        Mode requests ``(t, request, accepted, reason)``.
+    pole_contacts : int, optional
+        Pole-face contacts counted by the simulator's engine (between
+        samples too); any counts as a touch.
+    settling_tolerance : float, optional
+        Band of the settling time (m). Default 5e-5 (0.05 mm).
+    ring_fraction : float, optional
+        Ring-down level as a fraction of the swing's peak, in (0, 1).
+        Default 0.1.
+    ring_window : float, optional
+        Longest ring-down window after an impulse (s). Default 3.5.
+    swing_window : (float, float), optional
+        Residual-swing window after the planned end of the last move (s);
+        its end also bounds the final-error window. Default (0.5, 2.5).
+    impulse_swing_window : (float, float), optional
+        Residual-swing window after the last impulse, without a move (s).
+        Default (2.0, 3.0).
+    final_window : float, optional
+        Averaging window of the final error (s). Default 0.5.
+
+    Returns
+    -------
+    dict
+        Levitating means from the first LEVITATE sample to the first accepted
+        ``land``/``estop`` request after it (or the end of the record). An
+        event boundary is any event but ``sensor_fault``, or a landing.
+        ``nan`` marks a metric that cannot be computed (nothing levitating,
+        empty window, never settled), None one that does not apply (JSON
+        writers write both as null). Keys, in order:
+
+        ``levitating_from_s``, ``levitating_until_s`` : float
+            The levitating window (s).
+        ``max_abs_x_m`` : float
+            Largest ``|x|`` while levitating (m); likewise ``max_abs_y_m``,
+            ``max_abs_z_m`` (m).
+        ``touched_pole_face`` : bool or None
+            Some sample carries the pole-contact flag, or the engine counted
+            a contact; None when ``flags`` is None.
+        ``settling_time_s`` : float
+            Vertical settling after the first accepted levitate request
+            (lift-off) or, without one, after the first impulse: time (s)
+            from it until ``|x - final| <= settling_tolerance`` holds up to
+            the next event boundary (or the end of levitation), ``final``
+            being the mean of that window's last 10 %. ``nan`` when still
+            outside the band at the window's end.
+        ``settling_tolerance_m`` : float
+            ``settling_tolerance`` (m).
+        ``ring_down`` : list of dict
+            Per impulse (``force`` event of kind impulse): ``t`` (s),
+            ``window_end`` (s: the next event boundary, ``t +
+            ring_window`` or the end of levitation, whichever is first),
+            and per horizontal axis with a force component ``y``/``z``: the
+            time (s) from the impulse until ``|y - baseline|`` stays below
+            ``ring_fraction`` of its peak in the window (``nan``: still
+            ringing at the window's end; None: no force on that axis), with
+            the peak ``peak_y_m``/``peak_z_m`` (m). ``baseline``: the mean
+            over the 0.2 s before the impulse.
+        ``ring_down_time_s`` : dict
+            ``{y, z}``: the largest ring-down time over the impulses (s);
+            ``nan`` when some impulse is still ringing, None when no impulse
+            pushed that axis.
+        ``ring_down_fraction`` : float
+            ``ring_fraction``.
+        ``residual_swing_after`` : str or None
+            ``"move"``, ``"impulse"`` or None: what the residual swing is
+            measured after.
+        ``residual_swing_m`` : dict
+            ``{y, z}``: largest ``|y - mean(y)|`` (m) over ``swing_window``
+            after the planned end of the last accepted move or, without a
+            move, over ``impulse_swing_window`` after the last impulse
+            (``nan`` without either).
+        ``rms_estimation_error_m`` : dict
+            ``{x, y, z}``: root mean square of estimate minus ``state`` (m)
+            over the levitating samples whose estimate of that axis is
+            finite; None for an axis without such a sample (or without
+            ``estimate``).
+        ``final_position_error_axes_m`` : dict
+            After a move ``{y, z}``: ``|slider travel - requested
+            distance|`` (m), travel measured from the sample of the move
+            request, mean over the last ``final_window`` of the move's settle
+            window (up to ``swing_window[1]`` after its planned end, before
+            the levitation controller takes the slider back, and not past the
+            end of levitation). Without a move ``{x}``: ``|x|`` (m), mean over
+            the last ``final_window`` while levitating. Absent when it cannot
+            be computed.
+        ``final_position_error_m`` : float
+            The norm over the axes of ``final_position_error_axes_m`` (m);
+            ``nan`` when it cannot be computed (no levitation; a move whose
+            distance is unknown).
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    state = np.asarray(state, dtype=float)
+    mode = np.asarray(mode)
+    n = t.size
+    if state.shape != (n, 11):
+        raise ValueError(f"state shape = {state.shape}: expected ({n}, 11), one row per sample of t")
+    if mode.shape != (n,):
+        raise ValueError(f"mode shape = {mode.shape}: expected ({n},), one per sample of t")
+    if estimate is not None:
+        estimate = np.asarray(estimate, dtype=float)
+        if estimate.shape != (n, 9):
+            raise ValueError(f"estimate shape = {estimate.shape}: expected ({n}, 9) or None")
+    if flags is not None:
+        flags = np.asarray(flags)
+        if flags.shape != (n,):
+            raise ValueError(f"flags shape = {flags.shape}: expected ({n},) or None")
+
+    x, y, z = state[:, _SX], state[:, _SY], state[:, _SZ]
+    end = float(t[-1]) if n else 0.0
+    lev = np.nonzero(mode == _MODE_LEVITATE)[0]
+    land_t = [r[0] for r in requests if r[1] in ("land", "estop") and r[2]]
+    has_lev = lev.size > 0
+    if has_lev:
+        lev_start = float(t[lev[0]])
+        lev_end = min([end] + [lt for lt in land_t if lt >= lev_start])
+    else:
+        lev_start = lev_end = math.nan
+    out: dict[str, Any] = {"levitating_from_s": lev_start, "levitating_until_s": lev_end}
+    out["max_abs_x_m"] = max_abs(x, t, lev_start, lev_end) if has_lev else math.nan
+    if flags is None:
+        out["touched_pole_face"] = None
+    else:
+        out["touched_pole_face"] = bool(np.any(flags & _FLAG_POLE_CONTACT) or pole_contacts > 0)
+    out["max_abs_y_m"] = max_abs(y, t, lev_start, lev_end) if has_lev else math.nan
+    out["max_abs_z_m"] = max_abs(z, t, lev_start, lev_end) if has_lev else math.nan
+
+    impulses = [e for e in events if e.action == "force" and e.args.get("kind", "impulse") == "impulse"]
+    boundaries = sorted({e.t for e in events if e.action != "sensor_fault"} | set(land_t))
+
+    def next_boundary(after: float) -> float:
+        later = [b for b in boundaries if b > after + 1e-9]
+        return min(later) if later else end
+
+    # settling: after the levitate request (lift-off), else after the first impulse
+    lev_req = [r[0] for r in requests if r[1] == "levitate" and r[2]]
+    settle_from = lev_req[0] if lev_req else (impulses[0].t if impulses else math.nan)
+    if math.isfinite(settle_from) and has_lev:
+        until = min(next_boundary(settle_from), lev_end)
+        out["settling_time_s"] = settling_time(x, t, settling_tolerance, t_start=settle_from, t_end=until)
+    else:
+        out["settling_time_s"] = math.nan
+    out["settling_tolerance_m"] = settling_tolerance
+
+    # ring-down after each impulse, per horizontal axis with a force component
+    rings = []
+    for e in impulses:
+        f = np.asarray(e.args.get("force", (0, 0, 0)), dtype=float)
+        stop = min(next_boundary(e.t), e.t + ring_window, lev_end if has_lev else end)
+        entry: dict[str, Any] = {"t": e.t, "window_end": stop}
+        for name, sig, comp in (("y", y, f[1]), ("z", z, f[2])):
+            if comp == 0.0:
+                entry[name] = None
+                continue
+            _, before = window(t, sig, e.t - 0.2, e.t - 1e-9)
+            base = float(np.mean(before)) if before.size else 0.0
+            entry[name] = ring_down_time(sig, t, ring_fraction, t_start=e.t, t_end=stop, baseline=base)
+            entry[f"peak_{name}_m"] = max_abs(sig, t, e.t, stop, baseline=base)
+        rings.append(entry)
+    out["ring_down"] = rings
+
+    def worst(name: str) -> float | None:
+        vals = [r[name] for r in rings if r.get(name) is not None]
+        if not vals:
+            return None
+        if any(not math.isfinite(v) for v in vals):
+            return math.nan  # still ringing after some impulse
+        return max(vals)
+
+    out["ring_down_time_s"] = {"y": worst("y"), "z": worst("z")}
+    out["ring_down_fraction"] = ring_fraction
+
+    # residual swing: after the last move, else after the last impulse
+    accepted = [m for m in moves if m.get("accepted") and "planned_end" in m]
+    if accepted:
+        ref_end, win = accepted[-1]["planned_end"], swing_window
+        out["residual_swing_after"] = "move"
+    elif impulses:
+        ref_end, win = impulses[-1].t, impulse_swing_window
+        out["residual_swing_after"] = "impulse"
+    else:
+        ref_end, win = None, swing_window
+        out["residual_swing_after"] = None
+    if ref_end is not None:
+        out["residual_swing_m"] = _by_axis(residual_swing(t, state[:, [_SY, _SZ]], ref_end, win), "yz")
+    else:
+        out["residual_swing_m"] = {"y": math.nan, "z": math.nan}
+
+    # estimation error while levitating, over the samples that have an estimate
+    errs: dict[str, float | None] = {"x": None, "y": None, "z": None}
+    if has_lev and estimate is not None:
+        sel = (t >= lev_start) & (t <= lev_end)
+        for name, si, ei in (("x", _SX, _EX), ("y", _SY, _EY), ("z", _SZ, _EZ)):
+            est = estimate[sel, ei]
+            ok = np.isfinite(est)
+            if ok.any():
+                errs[name] = rms_error(est[ok], state[sel, si][ok])
+    out["rms_estimation_error_m"] = errs
+
+    # final position error
+    tf = lev_end if has_lev else end
+    sel = t <= tf + 1e-12
+    if accepted and sel.any() and "distance" in accepted[-1]:
+        m = accepted[-1]
+        i0 = min(int(np.searchsorted(t, m["t"] - 1e-9)), n - 1)
+        travel = state[:, [_SYS, _SZS]] - state[i0, [_SYS, _SZS]]
+        # at the end of the move's settle window, before the levitation loop takes the slider back
+        sel = t <= min(tf, m["planned_end"] + swing_window[1]) + 1e-12
+        fe = final_error(travel[sel], np.asarray(m["distance"], dtype=float), t[sel], final_window)
+        out["final_position_error_axes_m"] = _by_axis(np.abs(fe), "yz")
+        out["final_position_error_m"] = float(np.hypot(*fe))
+    elif accepted:
+        out["final_position_error_m"] = math.nan  # the move's distance is unknown
+    elif has_lev and sel.any():
+        fe = final_error(x[sel], 0.0, t[sel], final_window)
+        out["final_position_error_axes_m"] = {"x": abs(fe)}
+        out["final_position_error_m"] = abs(fe)
+    else:
+        out["final_position_error_m"] = math.nan
+    return out
 
 
 # ----------------------------------------------------------------------------

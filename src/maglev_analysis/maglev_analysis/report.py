@@ -11,11 +11,10 @@
    truth's disturbance force, moves from ``move_progress`` (planned end =
    stamp + time left; distance = change of the conveyor's reference, the
    measured slider position plus the message's ``position_error``).
-2. :func:`summary_metrics` computes the run's summary with the offline
-   runner's ``maglev_bringup.offline.compute_metrics`` (which the demo uses
-   too; :func:`local_summary_metrics` mirrors it when that package is
-   absent), from the ground truth, or from the state estimate on the real
-   rig. :func:`extra_metrics` adds what only a bag has: deviations and
+2. :func:`summary_metrics` computes the run's summary with
+   :func:`maglev_analysis.metrics.run_summary` (the function the offline
+   runner and the demo use too), from the ground truth, or from the state
+   estimate on the real rig. :func:`extra_metrics` adds what only a bag has: deviations and
    tracking error, estimation error against the ground truth, deadline
    statistics from seq numbers and stamps (missing seqs, sample -> command
    latency), the recorder's drop counters.
@@ -40,8 +39,7 @@ import numpy as np
 from . import bagio
 from . import metrics as M
 
-__all__ = ["Run", "analyze", "extra_metrics", "load_run", "local_summary_metrics", "plot_run",
-           "summary_metrics", "to_jsonable"]
+__all__ = ["Run", "analyze", "extra_metrics", "load_run", "plot_run", "summary_metrics", "to_jsonable"]
 
 MODE_IDLE, MODE_LIFTOFF, MODE_LEVITATE, MODE_LANDING, MODE_ESTOP, MODE_FAULT = range(6)
 MODE_NAMES = ("IDLE", "LIFTOFF", "LEVITATE", "LANDING", "ESTOP", "FAULT")
@@ -369,177 +367,46 @@ def _axis(value, names):
     return {n: float(v[k]) for k, n in enumerate(names)}
 
 
-def summary_metrics(run: Run, use_offline: bool = True) -> dict:
-    """The run's summary, computed by the offline runner's ``compute_metrics``.
+def summary_metrics(run: Run, **options: Any) -> dict:
+    """The run's summary: :func:`maglev_analysis.metrics.run_summary` of the bag's histories.
 
-    ``./maglev simulate``, ``./maglev demo`` and ``./maglev analyze`` then
-    report the same numbers by construction: the run is handed to
-    ``maglev_bringup.offline.compute_metrics`` as an ``OfflineResult``. When
-    that package is not importable (or ``use_offline=False``),
-    :func:`local_summary_metrics` mirrors its definitions.
+    ``./maglev simulate``, ``./maglev demo`` and ``./maglev analyze`` report
+    the same numbers by construction: they all call that function. The
+    positions are the ground truth, or on the real rig the state estimate
+    (``source`` names which).
+
+    Parameters
+    ----------
+    run : Run
+        The bag's run (:func:`load_run`). Without ``controller_status`` the
+        run counts as levitating throughout.
+    **options
+        The options of :func:`~maglev_analysis.metrics.run_summary`
+        (``settling_tolerance``, ``ring_fraction``, ...), with its defaults.
+
+    Returns
+    -------
+    dict
+        The run summary (JSON-ready), plus ``source`` (``"ground_truth"`` or
+        ``"state_estimate"``) and ``definitions`` (the dotted name of the
+        function that defines the metrics). ``rms_estimation_error_m`` is
+        None per axis without both a ground truth and an estimate, and
+        ``touched_pole_face`` None without pole-contact data.
     """
-    if use_offline:
-        try:
-            from maglev_bringup.offline import Event as OEvent
-            from maglev_bringup.offline import OfflineResult, compute_metrics
-        except ImportError:
-            pass
-        else:
-            n = run.t.size
-            flags = np.zeros(n, dtype=np.uint32)
-            if run.pole_contact is not None:
-                flags |= run.pole_contact.astype(np.uint32) * FLAG_POLE_CONTACT
-            if run.on_support is not None:
-                flags |= run.on_support.astype(np.uint32) * FLAG_ON_SUPPORT
-            est = run.estimate if run.estimate is not None else np.zeros((n, 9))
-            mode = run.mode if run.mode is not None else np.full(n, MODE_LEVITATE, dtype=np.int8)
-            res = OfflineResult(
-                scenario=f"bag {run.bag}", dt=run.period, t=run.t, truth=run.position,
-                estimate=np.nan_to_num(est), command=np.zeros((n, 3)), enable=np.ones(n, bool),
-                mode=mode, current=run.position[:, _I], flags=flags,
-                force=run.force if run.force is not None else np.zeros((n, 3)),
-                events=[OEvent(e.t, e.action, dict(e.args)) for e in run.events],
-                moves=list(run.moves), requests=list(run.requests), steps=int(n), wall_time=0.0)
-            out = dict(compute_metrics(res))
-            out.pop("steps_per_second", None)
-            out["source"] = run.source
-            out["definitions"] = "maglev_bringup.offline.compute_metrics"
-            if run.truth is None or run.estimate is None:
-                out["rms_estimation_error_m"] = {"x": None, "y": None, "z": None}
-            if run.pole_contact is None:
-                out["touched_pole_face"] = None
-            return out
-    out = local_summary_metrics(run)
-    out["definitions"] = "maglev_analysis.report.local_summary_metrics"
-    return out
-
-
-def local_summary_metrics(run: Run, settling_tolerance: float = 5.0e-5, ring_fraction: float = 0.1,
-                          ring_window: float = 3.5, swing_window: tuple = (0.5, 2.5),
-                          impulse_swing_window: tuple = (2.0, 3.0), final_window: float = 0.5) -> dict:
-    """The definitions of ``maglev_bringup.offline.compute_metrics``, mirrored (see
-    :func:`summary_metrics`; a test keeps the two equal).
-
-    ``max_abs_x_m``, ``touched_pole_face``, ``settling_time_s``,
-    ``ring_down_time_s`` {y, z} (and per impulse ``ring_down``),
-    ``residual_swing_m`` {y, z} (0.5..2.5 s after the planned end of the last
-    move, else 2..3 s after the last impulse), ``rms_estimation_error_m``
-    {x, y, z}, ``final_position_error_m`` (after a move: ``|slider travel -
-    distance|`` over the last 0.5 s before the landing or the end of the
-    move's settle window, whichever is first; else ``|x|``).
-    Positions from the ground truth, or the estimate on the real rig.
-    """
-    t = run.t
-    pos = run.position
-    x, y, z = pos[:, _X], pos[:, _Y], pos[:, _Z]
-    end = float(t[-1]) if t.size else 0.0
-    mode = run.mode if run.mode is not None else np.full(t.size, MODE_LEVITATE, dtype=np.int8)
-    lev = np.nonzero(mode == MODE_LEVITATE)[0]
-    land_t = [r[0] for r in run.requests if r[1] in ("land", "estop") and r[2]]
-    if lev.size:
-        lev_start = float(t[lev[0]])
-        lev_end = min([end] + [lt for lt in land_t if lt >= lev_start])
-    else:
-        lev_start = lev_end = math.nan
-    out: dict[str, Any] = {"levitating_from_s": lev_start, "levitating_until_s": lev_end,
-                           "source": run.source}
-    has_lev = lev.size > 0
-    out["max_abs_x_m"] = M.max_abs(x, t, lev_start, lev_end) if has_lev else math.nan
-    pole = bool(np.any(run.pole_contact)) if run.pole_contact is not None else None
-    out["touched_pole_face"] = pole
-    out["max_abs_y_m"] = M.max_abs(y, t, lev_start, lev_end) if has_lev else math.nan
-    out["max_abs_z_m"] = M.max_abs(z, t, lev_start, lev_end) if has_lev else math.nan
-
-    impulses = [e for e in run.events if e.action == "force" and e.args.get("kind") == "impulse"]
-    boundaries = sorted({e.t for e in run.events} | set(land_t))
-
-    def next_boundary(after: float) -> float:
-        later = [b for b in boundaries if b > after + 1e-9]
-        return min(later) if later else end
-
-    lev_req = [r[0] for r in run.requests if r[1] == "levitate" and r[2]]
-    settle_from = lev_req[0] if lev_req else (impulses[0].t if impulses else math.nan)
-    if math.isfinite(settle_from) and has_lev:
-        until = min(next_boundary(settle_from), lev_end)
-        out["settling_time_s"] = M.settling_time(x, t, settling_tolerance, t_start=settle_from, t_end=until)
-    else:
-        out["settling_time_s"] = math.nan
-    out["settling_tolerance_m"] = settling_tolerance
-
-    rings = []
-    for e in impulses:
-        f = np.asarray(e.args.get("force", (0, 0, 0)), dtype=float)
-        stop = min(next_boundary(e.t), e.t + ring_window, lev_end if has_lev else end)
-        entry: dict[str, Any] = {"t": e.t, "window_end": stop}
-        for name, sig, comp in (("y", y, f[1]), ("z", z, f[2])):
-            if comp == 0.0:
-                entry[name] = None
-                continue
-            _, before = M.window(t, sig, e.t - 0.2, e.t - 1e-9)
-            base = float(np.mean(before)) if before.size else 0.0
-            entry[name] = M.ring_down_time(sig, t, ring_fraction, t_start=e.t, t_end=stop, baseline=base)
-            entry[f"peak_{name}_m"] = M.max_abs(sig, t, e.t, stop, baseline=base)
-        rings.append(entry)
-    out["ring_down"] = rings
-
-    def worst(name):
-        vals = [r[name] for r in rings if r.get(name) is not None]
-        if not vals:
-            return None
-        if any(not math.isfinite(v) for v in vals):
-            return math.nan
-        return max(vals)
-
-    out["ring_down_time_s"] = {"y": worst("y"), "z": worst("z")}
-    out["ring_down_fraction"] = ring_fraction
-
-    moves = [m for m in run.moves if m.get("accepted") and "planned_end" in m]
-    yz = pos[:, [_Y, _Z]]
-    if moves:
-        ref_end, window = moves[-1]["planned_end"], swing_window
-        out["residual_swing_after"] = "move"
-    elif impulses:
-        ref_end, window = impulses[-1].t, impulse_swing_window
-        out["residual_swing_after"] = "impulse"
-    else:
-        ref_end, window = None, swing_window
-        out["residual_swing_after"] = None
-    if ref_end is not None:
-        out["residual_swing_m"] = _axis(M.residual_swing(t, yz, ref_end, window), "yz")
-    else:
-        out["residual_swing_m"] = {"y": math.nan, "z": math.nan}
-
-    if has_lev and run.estimate is not None and run.truth is not None:
-        sel = (t >= lev_start) & (t <= lev_end)
-        errs = {}
-        for name, ti, ei in (("x", _X, 0), ("y", _Y, 2), ("z", _Z, 4)):
-            est = np.nan_to_num(run.estimate[sel, ei])
-            errs[name] = M.rms_error(est, run.truth[sel, ti])
-        out["rms_estimation_error_m"] = errs
-    else:
-        out["rms_estimation_error_m"] = {"x": math.nan, "y": math.nan, "z": math.nan}
-
-    tf = lev_end if has_lev else end
-    sel = t <= tf + 1e-12
-    if moves and sel.any() and "distance" in moves[-1]:
-        m = moves[-1]
-        i0 = int(np.searchsorted(t, m["t"] - 1e-9))
-        i0 = min(i0, t.size - 1)
-        travel = pos[:, [_YS, _ZS]] - pos[i0, [_YS, _ZS]]
-        # at the end of the move's settle window, before the levitation loop takes the slider back
-        sel = t <= min(tf, m["planned_end"] + swing_window[1]) + 1e-12
-        fe = M.final_error(travel[sel], np.asarray(m["distance"]), t[sel], final_window)
-        out["final_position_error_axes_m"] = _axis(np.abs(fe), "yz")
-        out["final_position_error_m"] = float(np.hypot(*fe))
-    elif moves:
-        out["final_position_error_m"] = math.nan  # distance unknown (no controller_status)
-    elif has_lev and sel.any():
-        fe = M.final_error(x[sel], 0.0, t[sel], final_window)
-        out["final_position_error_axes_m"] = {"x": abs(fe)}
-        out["final_position_error_m"] = abs(fe)
-    else:
-        out["final_position_error_m"] = math.nan
-    return out
+    n = run.t.size
+    flags = None
+    if run.pole_contact is not None:
+        flags = run.pole_contact.astype(np.uint32) * FLAG_POLE_CONTACT
+        if run.on_support is not None:
+            flags |= run.on_support.astype(np.uint32) * FLAG_ON_SUPPORT
+    # the estimation error needs the truth: without it the positions are the estimate itself
+    estimate = run.estimate if run.truth is not None else None
+    mode = run.mode if run.mode is not None else np.full(n, MODE_LEVITATE, dtype=np.int8)
+    out = M.run_summary(run.t, run.position, estimate, mode, flags, run.events, run.moves,
+                        run.requests, **options)
+    out["source"] = run.source
+    out["definitions"] = "maglev_analysis.metrics.run_summary"
+    return to_jsonable(out)
 
 
 def extra_metrics(run: Run) -> dict:

@@ -4,7 +4,7 @@ The offline loop (:mod:`maglev_bringup.offline`) wires the cores in one
 process; this module runs the *same* scenario file through the processes of
 ``sim_rig`` (``sim``, ``estimator``, ``controller``, lockstep, in a namespace
 of their own) and computes the *same* metrics from the ``ground_truth`` the
-client recorded (:func:`maglev_bringup.offline.compute_metrics`, through
+client recorded (:func:`maglev_analysis.metrics.run_summary`, through
 :func:`maglev_bringup.commands.demo.summarise`), so ``./maglev simulate
 --scenario NAME --graph`` and ``./maglev simulate --scenario NAME`` print
 the same keys and can be compared number by number.

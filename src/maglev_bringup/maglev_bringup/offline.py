@@ -26,36 +26,14 @@ overrides.
 :func:`run` returns an :class:`OfflineResult` with the time histories
 (numpy arrays, one row per recorded sample: ``t``, ``truth`` (11),
 ``estimate`` (9), ``command`` ``[e, uy, uz]``, ``enable``, ``mode``, ...) and
-the metrics of :func:`compute_metrics`, computed with
-:mod:`maglev_analysis.metrics` (``./maglev demo`` computes the same from the
-ground truth it records):
-
-``max_abs_x_m``
-    largest true ``|x|`` while levitating (from the first LEVITATE sample to
-    the landing request or the end);
-``touched_pole_face``
-    the ball touched the pole face at some sample (or the engine counted a contact);
-``settling_time_s``
-    vertical settling after the levitate request (lift-off) or, when the run
-    starts levitating, after the first impulse: time until
-    ``|x - final| <= settling_tolerance_m`` (0.05 mm) holds up to the next
-    event (``final``: the mean of the window's last 10 %);
-``ring_down_time_s``
-    ``{y, z}``: the largest over the impulses of the time from the impulse
-    until the swing ``|y - baseline|`` stays below 10 % of its peak (window: up
-    to the next event, at most 3.5 s; ``null`` = still ringing at its end);
-    per impulse (with the peaks) in ``ring_down``;
-``residual_swing_m``
-    ``{y, z}``: largest ``|y - mean|`` over 0.5..2.5 s after the planned end of
-    the last move or, without a move, over 2..3 s after the last impulse;
-``rms_estimation_error_m``
-    ``{x, y, z}``: rms of estimate minus truth while levitating;
-``final_position_error_m``
-    after a move: ``|slider travel - requested distance|`` (norm over y, z;
-    per axis in ``final_position_error_axes_m``), mean over the last 0.5 s of
-    the move's settle window (up to 2.5 s after its planned end, before the
-    levitation controller takes the slider back); without a move: ``|x|``,
-    mean over the last 0.5 s while levitating.
+the metrics of :func:`compute_metrics`: the run summary of
+:func:`maglev_analysis.metrics.run_summary` (its docstring defines each
+metric and its unit: ``max_abs_x_m``, ``touched_pole_face``,
+``settling_time_s``, ``ring_down_time_s`` {y, z} and per impulse
+``ring_down``, ``residual_swing_m`` {y, z}, ``rms_estimation_error_m``
+{x, y, z}, ``final_position_error_m``, ...) of the true state, plus
+``steps_per_second``. ``./maglev demo`` computes the same from the ground
+truth it records, ``./maglev analyze`` from a bag.
 
 Speed: one step is the rig's compiled integration plus the observer's and
 the controller's small mat-vec updates; the histories are preallocated
@@ -98,9 +76,6 @@ MODE_NAMES = ("idle", "liftoff", "levitate", "landing", "estop", "fault")
 #: maglev_msgs/RawSample flags
 FLAG_POLE_CONTACT = 2
 FLAG_ON_SUPPORT = 4
-
-# 11-state indices
-_X, _XD, _Y, _YD, _Z, _ZD, _I, _YS, _YSD, _ZS, _ZSD = range(11)
 
 
 # ----------------------------------------------------------------------------
@@ -487,126 +462,33 @@ def _force_history(t: np.ndarray, events: Sequence[Event]) -> np.ndarray:
 # metrics
 
 
-def _axis(d: Any, names: str) -> dict:
-    return {n: (float(v) if v is not None else math.nan) for n, v in zip(names, d)}
-
-
 def compute_metrics(res: OfflineResult, settling_tolerance: float = 5.0e-5,
                     ring_fraction: float = 0.1, ring_window: float = 3.5,
                     swing_window: tuple = (0.5, 2.5), impulse_swing_window: tuple = (2.0, 3.0),
                     final_window: float = 0.5) -> dict:
-    """The metrics of one run (see the module docstring), with :mod:`maglev_analysis.metrics`."""
-    t = res.t
-    x = res.truth[:, _X]
-    y = res.truth[:, _Y]
-    z = res.truth[:, _Z]
-    end = float(t[-1]) if t.size else 0.0
-    lev = np.nonzero(res.mode == MODE_LEVITATE)[0]
-    land_t = [r[0] for r in res.requests if r[1] in ("land", "estop") and r[2]]
-    if lev.size:
-        lev_start = float(t[lev[0]])
-        lev_end = min([end] + [lt for lt in land_t if lt >= lev_start])
-    else:
-        lev_start = lev_end = math.nan
-    out: dict[str, Any] = {"levitating_from_s": lev_start, "levitating_until_s": lev_end}
-    has_lev = lev.size > 0
-    out["max_abs_x_m"] = M.max_abs(x, t, lev_start, lev_end) if has_lev else math.nan
-    out["touched_pole_face"] = bool(np.any(res.flags & FLAG_POLE_CONTACT) or res.pole_contacts > 0)
-    out["max_abs_y_m"] = M.max_abs(y, t, lev_start, lev_end) if has_lev else math.nan
-    out["max_abs_z_m"] = M.max_abs(z, t, lev_start, lev_end) if has_lev else math.nan
+    """The metrics of one run: :func:`maglev_analysis.metrics.run_summary` of its histories.
 
-    impulses = [e for e in res.events if e.action == "force" and e.args.get("kind", "impulse") == "impulse"]
-    boundaries = sorted({e.t for e in res.events if e.action != "sensor_fault"} | set(land_t))
+    Parameters
+    ----------
+    res : OfflineResult
+        The run: its true state ``truth``, ``estimate``, ``mode``, ``flags``,
+        ``events``, ``moves``, ``requests`` and the engine's
+        ``pole_contacts``.
+    settling_tolerance, ring_fraction, ring_window, swing_window, impulse_swing_window, final_window
+        The options of :func:`~maglev_analysis.metrics.run_summary` (m, -,
+        s, s, s, s), with its defaults.
 
-    def next_boundary(after: float) -> float:
-        later = [b for b in boundaries if b > after + 1e-9]
-        return min(later) if later else end
-
-    # settling: after the levitate request (lift-off), else after the first impulse
-    lev_req = [r[0] for r in res.requests if r[1] == "levitate" and r[2]]
-    settle_from = lev_req[0] if lev_req else (impulses[0].t if impulses else math.nan)
-    if math.isfinite(settle_from) and has_lev:
-        until = min(next_boundary(settle_from), lev_end)
-        out["settling_time_s"] = M.settling_time(x, t, settling_tolerance,
-                                                 t_start=settle_from, t_end=until)
-    else:
-        out["settling_time_s"] = math.nan
-    out["settling_tolerance_m"] = settling_tolerance
-
-    # ring-down after each impulse, per horizontal axis with a force component
-    rings = []
-    for e in impulses:
-        f = np.asarray(e.args.get("force", (0, 0, 0)), dtype=float)
-        stop = min(next_boundary(e.t), e.t + ring_window, lev_end if has_lev else end)
-        entry: dict[str, Any] = {"t": e.t, "window_end": stop}
-        for name, sig, comp in (("y", y, f[1]), ("z", z, f[2])):
-            if comp == 0.0:
-                entry[name] = None
-                continue
-            _, before = M.window(t, sig, e.t - 0.2, e.t - 1e-9)
-            base = float(np.mean(before)) if before.size else 0.0
-            entry[name] = M.ring_down_time(sig, t, ring_fraction, t_start=e.t, t_end=stop, baseline=base)
-            entry[f"peak_{name}_m"] = M.max_abs(sig, t, e.t, stop, baseline=base)
-        rings.append(entry)
-    out["ring_down"] = rings
-
-    def worst(name: str) -> float | None:
-        vals = [r[name] for r in rings if r.get(name) is not None]
-        if not vals:
-            return None
-        if any(not math.isfinite(v) for v in vals):
-            return math.nan  # still ringing after some impulse
-        return max(vals)
-
-    out["ring_down_time_s"] = {"y": worst("y"), "z": worst("z")}
-    out["ring_down_fraction"] = ring_fraction
-
-    # residual swing
-    moves = [m for m in res.moves if m.get("accepted") and "planned_end" in m]
-    yz = res.truth[:, [_Y, _Z]]
-    if moves:
-        ref_end, window = moves[-1]["planned_end"], swing_window
-        out["residual_swing_after"] = "move"
-    elif impulses:
-        ref_end, window = impulses[-1].t, impulse_swing_window
-        out["residual_swing_after"] = "impulse"
-    else:
-        ref_end, window = None, swing_window
-        out["residual_swing_after"] = None
-    if ref_end is not None:
-        sw = M.residual_swing(t, yz, ref_end, window)
-        out["residual_swing_m"] = _axis(sw, "yz")
-    else:
-        out["residual_swing_m"] = {"y": math.nan, "z": math.nan}
-
-    # estimation error while levitating
-    if has_lev:
-        sel = (t >= lev_start) & (t <= lev_end)
-        errs = {}
-        for name, ti, ei in (("x", _X, 0), ("y", _Y, 2), ("z", _Z, 4)):
-            errs[name] = M.rms_error(res.estimate[sel, ei], res.truth[sel, ti])
-        out["rms_estimation_error_m"] = errs
-    else:
-        out["rms_estimation_error_m"] = {"x": math.nan, "y": math.nan, "z": math.nan}
-
-    # final position error
-    tf = lev_end if has_lev else end
-    sel = t <= tf + 1e-12
-    if moves and sel.any():
-        m = moves[-1]
-        i0 = int(np.searchsorted(t, m["t"] - 1e-9))
-        travel = res.truth[:, [_YS, _ZS]] - res.truth[i0, [_YS, _ZS]]
-        # at the end of the move's settle window, before the levitation LQR takes the slider back
-        sel = t <= min(tf, m["planned_end"] + swing_window[1]) + 1e-12
-        fe = M.final_error(travel[sel], np.asarray(m["distance"]), t[sel], final_window)
-        out["final_position_error_axes_m"] = _axis(np.abs(fe), "yz")
-        out["final_position_error_m"] = float(np.hypot(*fe))
-    elif has_lev and sel.any():
-        fe = M.final_error(x[sel], 0.0, t[sel], final_window)
-        out["final_position_error_axes_m"] = {"x": abs(fe)}
-        out["final_position_error_m"] = abs(fe)
-    else:
-        out["final_position_error_m"] = math.nan
+    Returns
+    -------
+    dict
+        The run summary (JSON-ready: non-finite numbers as None) and
+        ``steps_per_second`` (simulated samples per wall-clock second).
+    """
+    out = M.run_summary(res.t, res.truth, res.estimate, res.mode, res.flags, res.events, res.moves,
+                        res.requests, pole_contacts=res.pole_contacts,
+                        settling_tolerance=settling_tolerance, ring_fraction=ring_fraction,
+                        ring_window=ring_window, swing_window=swing_window,
+                        impulse_swing_window=impulse_swing_window, final_window=final_window)
     out["steps_per_second"] = res.steps_per_second
     return to_jsonable(out)
 

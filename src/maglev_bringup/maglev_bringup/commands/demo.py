@@ -16,7 +16,7 @@ drives it through the services:
 The summary (max |x|, lift-off settling time, horizontal ring-down time,
 residual swing, final error, estimation error) is computed from the
 ``ground_truth`` the client recorded, with the same functions as
-``./maglev simulate`` (:func:`maglev_bringup.offline.compute_metrics`). The
+``./maglev simulate`` (:func:`maglev_analysis.metrics.run_summary`). The
 exit status is 0 only when the run met the targets: |x| <= 1 mm, pole face
 never touched, swing down to 10 % within 2 s after each impulse, residual
 swing <= 0.1 mm, final error <= 0.1 mm (1 when not, 2 on bad arguments, 3
@@ -510,21 +510,11 @@ def summarise(gt, client, requests, events, moves, steps: int, wall: float) -> d
     evs.sort(key=lambda e: e.t)
     res = OfflineResult(
         scenario="demo", dt=float(np.median(np.diff(t))) if t.size > 1 else 0.0, t=t, truth=truth,
-        estimate=np.nan_to_num(est), command=np.zeros((t.size, 3)), enable=np.ones(t.size, bool),
+        estimate=est, command=np.zeros((t.size, 3)), enable=np.ones(t.size, bool),
         mode=mode, current=truth[:, 6], flags=flags, force=gt[:, 13:16], events=evs, moves=moves,
         requests=list(requests),
         steps=int(steps), wall_time=float(wall))
-    m = compute_metrics(res)
-    have = np.isfinite(est).all(axis=1)
-    if not have.all():
-        # estimates missing for some samples (a client that fell behind, or none taken in
-        # real time): the error over the levitating samples that have one, else none
-        lo, hi = m.get("levitating_from_s"), m.get("levitating_until_s")
-        sel = have & (t >= (lo if lo is not None else np.inf)) & (t <= (hi if hi is not None else -np.inf))
-        m["rms_estimation_error_m"] = (
-            {a: float(np.sqrt(np.mean((est[sel, ei] - truth[sel, ti]) ** 2)))
-             for a, ti, ei in (("x", 0, 0), ("y", 2, 2), ("z", 4, 4))}
-            if sel.any() else {"x": None, "y": None, "z": None})
+    m = compute_metrics(res)  # rms_estimation_error_m: over the samples that have an estimate
     checks = check_targets(m, with_move=bool(moves))
     return {"metrics": m, "checks": checks, "passed": all(c["ok"] for c in checks),
             "source": source, "samples": int(t.size), "steps": int(steps), "wall_time_s": wall,
