@@ -400,3 +400,14 @@ def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
     details = json.loads(out.stdout)["details"]
     assert details["deadlines"]["raw_sample"]["missing"] == 0
     assert int(details["recorder"]["dropped"]) == 0
+
+
+def test_moving_average_closed_forms():
+    from maglev_analysis.metrics import moving_average
+
+    t = np.arange(0.0, 5.0, 1e-3)
+    np.testing.assert_allclose(moving_average(np.full(t.size, 3.0), t, 1.0), 3.0)
+    ma = moving_average(2.0 * t, t, 1.0)
+    # a ramp's trailing 1 s mean lags it by half the window (n = 1000 samples: 0.4995 s)
+    np.testing.assert_allclose(ma[1000:], 2.0 * (t[1000:] - 0.4995), atol=1e-9)
+    assert ma[0] == 0.0 and ma[9] == pytest.approx(2.0 * t[:10].mean())

@@ -93,6 +93,21 @@ def max_abs(signal: Any, t: Any | None = None, t_start: float | None = None,
     return float(out) if np.ndim(out) == 0 else out
 
 
+def moving_average(signal: Any, t: Any, window: float) -> np.ndarray:
+    """Trailing mean of ``signal`` over ``window`` seconds (uniform sampling: ``t``'s median
+    step), same length; the first ``window`` s average what there is so far."""
+    s = np.asarray(signal, dtype=float)
+    t = np.asarray(t, dtype=float)
+    if s.size < 2:
+        return s.copy()
+    dt = float(np.median(np.diff(t)))
+    n = max(1, int(round(window / dt))) if dt > 0 else 1
+    c = np.concatenate(([0.0], np.cumsum(s)))
+    k = np.arange(1, s.size + 1)
+    lo = np.maximum(k - n, 0)
+    return (c[k] - c[lo]) / (k - lo)
+
+
 def peak(signal: Any, t: Any, t_start: float | None = None, t_end: float | None = None,
          baseline: float = 0.0) -> tuple[float, float]:
     """``(time, value)`` of the largest ``|signal - baseline|`` of a 1-D signal."""
@@ -320,6 +335,9 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
         ``max_abs_x_m`` : float
             Largest ``|x|`` while levitating (m); likewise ``max_abs_y_m``,
             ``max_abs_z_m`` (m).
+        ``max_abs_x_mean_1s_m`` : float
+            Largest ``|x|`` of the 1 s trailing moving average while levitating,
+            from 1 s after the start (m): the gap's drift (Figs 6.9, 6.10).
         ``touched_pole_face`` : bool or None
             Some sample carries the pole-contact flag, or the engine counted
             a contact; None when ``flags`` is None.
@@ -408,6 +426,8 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
         out["touched_pole_face"] = None
     else:
         out["touched_pole_face"] = bool(np.any(flags & _FLAG_POLE_CONTACT) or pole_contacts > 0)
+    out["max_abs_x_mean_1s_m"] = (max_abs(moving_average(x, t, 1.0), t, lev_start + 1.0, lev_end)
+                                  if has_lev and lev_end - lev_start >= 1.0 else math.nan)
     out["max_abs_y_m"] = max_abs(y, t, lev_start, lev_end) if has_lev else math.nan
     out["max_abs_z_m"] = max_abs(z, t, lev_start, lev_end) if has_lev else math.nan
 
