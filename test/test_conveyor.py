@@ -259,3 +259,14 @@ def test_decay_rate_helper():
     assert oscillation_decay_rate(t, y, 0.4) == pytest.approx(2.0, rel=0.1)
     with pytest.raises(ParameterError):
         oscillation_decay_rate(t[:100], y[:100], 0.4)
+
+
+def test_running_swing_equals_the_largest_deviation_from_the_mean():
+    from maglev_control.conveyor import _Spread
+
+    v = np.random.default_rng(3).normal(1e-4, 3e-5, 2500)
+    s = _Spread()
+    assert s.about_mean() == 0.0
+    for x in v:
+        s.add(float(x))
+    assert s.about_mean() == pytest.approx(np.max(np.abs(v - v.mean())), rel=1e-12)

@@ -46,6 +46,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from collections.abc import Mapping
 from enum import IntEnum
+import math
 from typing import Any
 
 import numpy as np
@@ -217,6 +218,28 @@ class Progress:
     active: bool = False  #: update() returns commands
 
 
+class _Spread:
+    """Running largest deviation from the mean, ``max |v - mean(v)|``, in O(1) per value:
+    it is ``max(max - mean, mean - min)`` (the progress reports it every period)."""
+
+    __slots__ = ("n", "total", "lo", "hi")
+
+    def __init__(self) -> None:
+        self.n, self.total, self.lo, self.hi = 0, 0.0, math.inf, -math.inf
+
+    def add(self, v: float) -> None:
+        self.n += 1
+        self.total += v
+        self.lo = min(self.lo, v)
+        self.hi = max(self.hi, v)
+
+    def about_mean(self) -> float:
+        if not self.n:
+            return 0.0
+        mean = self.total / self.n
+        return max(self.hi - mean, mean - self.lo)
+
+
 def residual_swing(t, y, end: float, window: tuple[float, float] = (0.5, 2.5)) -> float:
     """Largest ``|y - mean(y)|`` over ``t in [end + window[0], end + window[1]]``."""
     t = np.asarray(t, dtype=float)
@@ -282,7 +305,7 @@ class Conveyor:
         self._active = False
         self._cancelled = False
         self._stop_settle = False
-        self._swing: list[list[float]] = [[], []]
+        self._swing = [_Spread(), _Spread()]  # ball y, z over the swing window
         self._progress = Progress()
 
     # ------------------------------------------------------------------ API
@@ -340,7 +363,7 @@ class Conveyor:
         self._active = True
         self._cancelled = False
         self._stop_settle = False
-        self._swing = [[], []]
+        self._swing = [_Spread(), _Spread()]
         pp = plan.params
         self._progress = Progress(
             move_id=self._move_id, state=MoveState.RUNNING, fraction=0.0,
@@ -400,8 +423,8 @@ class Conveyor:
         end = plan.end_time
         rel = t - end
         if self.config.swing_window_start - 1e-9 <= rel <= self.config.swing_window_end + 1e-9:
-            self._swing[0].append(float(x[2]))
-            self._swing[1].append(float(x[4]))
+            self._swing[0].add(float(x[2]))
+            self._swing[1].add(float(x[4]))
         if self._stop_settle or t >= end + self.config.settle_time - 1e-9 * self.dt:
             self._finish(MoveState.CANCELLED if self._cancelled else MoveState.DONE,
                          "cancelled" if self._cancelled else "done", t)
@@ -439,14 +462,7 @@ class Conveyor:
 
     # -------------------------------------------------------------- helpers
     def _swing_values(self) -> tuple[float, float]:
-        out = []
-        for values in self._swing:
-            if values:
-                a = np.asarray(values)
-                out.append(float(np.max(np.abs(a - a.mean()))))
-            else:
-                out.append(0.0)
-        return (out[0], out[1])
+        return (self._swing[0].about_mean(), self._swing[1].about_mean())
 
     def _set_progress(self, t, *, phase, message, error=None):
         end = self._plan.end_time
