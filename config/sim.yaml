@@ -37,10 +37,31 @@
     spin_margin: 0.0002
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
+    # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a
+    # recorder of every sample keeps up only so fast [1/s] (range 0.0 .. 1000000.0)
+    lockstep_max_rate: 0.0
     # period of /diagnostics in sim time [s] (range 0.01 .. 60.0)
     diagnostics_period: 1.0
     # frame_id of the sample headers (read-only)
     frame_id: "magnet"
+
+    # --- command link (maglev_sim/command_link.py): the board's command watchdog, link faults ---
+    # command watchdog, as the board's command time-out (docs/board_protocol.md 5): a held
+    # command covers at most this many consecutive periods without a command (controller dead
+    # or late, sample lost; in lockstep each command_timeout step); at the next such tick the
+    # coil goes to the safe output (0 V: the ball drops onto the support) and the sliders stop,
+    # latched until sim/reenable or sim/reset (FLAG_LINK_LOSS, enabled false) [periods] (range
+    # 1 .. 1000000); 50 periods at 1 kHz = the board's 50 ms
+    command_watchdog_periods: 50
+    # fault injection: probability that a raw sample is not published (seeded by seed, its
+    # own stream); no one answers it, so the command is held over that period
+    # (FLAG_LATE_COMMAND on the next sample), as a board does with a lost packet (range 0.0 ..
+    # 1.0; service-settable: ros2 param set /sim sample_loss_fraction 0.05)
+    sample_loss_fraction: 0.0
+    # fault injection: probability that an arriving command misses its tick: the previous
+    # command is held over that period (FLAG_LATE_COMMAND) and the late one is latched one
+    # period late, unless a newer one arrived (seeded by seed) (range 0.0 .. 1.0)
+    late_command_fraction: 0.0
 
     # --- integration (SPEC section 3: fixed-step RK4, the thesis' Ts = 0.1 ms) ---
     # internal integration step of the fixed-step RK4 (the thesis' Ts); the control period is

@@ -1,9 +1,11 @@
 """The sim node as a real process (needs ./maglev test): lockstep determinism through the
-graph, equality with the offline engine, missing commands, services, parameters, real time,
+graph, equality with the offline engine, missing commands, the command watchdog and the
+link-fault injection (sample loss, late commands), services, parameters, real time,
 shutdown."""
 
 import math
 import os
+import re
 import signal
 import threading
 import time
@@ -85,7 +87,8 @@ class Peer:
         for st in msg.status:
             if "simulator" in st.name:
                 with self.lock:
-                    self.diagnostics.append({kv.key: kv.value for kv in st.values} | {"_level": st.level})
+                    self.diagnostics.append({kv.key: kv.value for kv in st.values}
+                                            | {"_level": st.level, "_message": st.message})
 
     def count(self):
         with self.lock:
@@ -118,6 +121,10 @@ class Peer:
             msgs = [m for _, m in self.samples][:n]
         return np.array([[m.seq, m.current, *m.hall, *m.slider_position, *m.slider_velocity,
                           m.coil_voltage, *m.slider_command, m.flags] for m in msgs])
+
+    def enabled(self, n=None):
+        with self.lock:
+            return np.array([m.enabled for _, m in self.samples][:n], dtype=bool)
 
     def close(self):
         self.running = False
@@ -289,3 +296,170 @@ def test_help_and_bad_start_parameters(ros_process, repo_root, config_dir, names
                        "-r", f"__ns:=/{namespace}", "-p", "support_x:=-0.5"])
     assert sim.popen.wait(timeout=60) == 1
     assert "support_x" in sim.output()
+
+
+# --- command watchdog and link-fault injection (maglev_sim.command_link in the node) -----------
+
+FLAG_LINK_LOSS, FLAG_LATE_COMMAND = 8, 16
+
+
+class ParameterRejected(Exception):
+    """The sim node refused a parameter update; the message is its reason."""
+
+
+def set_or_raise(peer, name, value):
+    r = peer.set_parameter(name, value)
+    if not r.successful:
+        raise ParameterRejected(r.reason)
+
+
+def test_injected_sample_loss_and_late_commands_equal_the_pure_link(ros_process, repo_root,
+                                                                    config_dir, namespace):
+    """Lockstep with 20 % lost samples and 20 % late commands: the node publishes exactly
+    what the offline Rig + CommandLink give for the same seed and answers (gaps, held
+    commands, late flags)."""
+    n = 600
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "seed:=7", "command_timeout:=5.0",
+                    "startup_timeout:=30.0", "sample_loss_fraction:=0.2", "late_command_fraction:=0.2")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: peer.count() and peer.samples[-1][1].seq >= n, 120), sim.output()
+        rec = peer.records()
+    finally:
+        peer.close()
+        assert sim.stop() == 0, sim.output()
+    rec = rec[rec[:, 0] <= n]
+    from maglev_model.params import default_params
+    from maglev_sim.command_link import CommandLink, LinkConfig
+    from maglev_sim.options import option_fields, options_from_dict
+    from maglev_sim.reference import Command
+    from maglev_sim.rig import Rig
+    import yaml
+    values = yaml.safe_load((config_dir / "sim.yaml").read_text())["/**"]["ros__parameters"]
+    opts = options_from_dict({k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()
+                              if k in option_fields()})
+    rig = Rig(default_params(), opts, seed=7)
+    link = CommandLink(LinkConfig(sample_loss_fraction=0.2, late_command_fraction=0.2), 7)
+    offline, published, flags = [], True, 0
+    for _ in range(n + 1):
+        s = rig.sample()
+        c = None
+        if published:
+            offline.append([s.seq, s.current, *s.hall, *s.slider_position, *s.slider_velocity,
+                            s.coil_voltage, *s.slider_command, s.flags | flags])
+            e, sv, en = answer(s.seq, s.current, s.hall[0])
+            c = Command(e, sv, en)
+        st = link.step(c, 1e-3)
+        rig.step(st.command, 1e-3)
+        published, flags = st.publish, st.flags
+    offline = np.array(offline)
+    np.testing.assert_array_equal(rec, offline)
+    lost = n + 1 - len(rec)
+    assert abs(lost - 0.2 * (n + 1)) < 5 * np.sqrt(n * 0.16)                  # ~20 % not published
+    late = (rec[:, -1].astype(int) & FLAG_LATE_COMMAND) > 0
+    assert 0.25 < late.mean() < 0.55     # after a lost sample (20 %) or a late command (20 % of the rest)
+    assert link.counters.trips == 0
+
+
+def test_watchdog_safe_output_latched_until_reenable(ros_process, repo_root, config_dir, namespace):
+    """The peer stops answering: N = 20 periods hold the last command, then 0 V, power stage
+    off, FLAG_LINK_LOSS, /diagnostics ERROR; the coil current decays and the ball ends on the
+    support. Answers again: still the safe output (no automatic recovery, as the board);
+    sim/reenable: the next answer is applied. Bad watchdog/injection values are refused."""
+    from std_srvs.srv import Trigger
+    nwd = 20
+    # lockstep: a wall-clock stall of the peer longer than N * command_timeout is N missed
+    # periods too; 0.1 s per period while the peer answers keeps a loaded machine from tripping
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "command_timeout:=0.1",
+                    "startup_timeout:=30.0", f"command_watchdog_periods:={nwd}",
+                    "diagnostics_period:=0.05")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: peer.count() >= 300, 60), sim.output()
+        r = peer.call(Trigger, "sim/reenable", Trigger.Request())
+        assert not r.success and "not tripped" in r.message, r.message
+        peer.respond = False
+        set_or_raise(peer, "command_timeout", 0.005)       # the dead peer's periods pass quickly
+        n0 = peer.count()
+        assert peer.wait(lambda: peer.count() >= n0 + nwd + 300, 60), sim.output()
+        rec, en = peer.records(), peer.enabled()
+        seq, flags = rec[:, 0].astype(int), rec[:, -1].astype(int)
+        at = {q: i for i, q in enumerate(seq)}
+        t = int(np.argmax(flags & FLAG_LINK_LOSS))
+        trip = seq[t]
+        assert t > n0 and not np.any(flags[:t] & FLAG_LINK_LOSS)
+        # exactly N held periods: late-flagged, the last fresh command repeated
+        window = [at[q] for q in range(trip - nwd - 1, trip)]              # KeyError: sample lost
+        fresh, held = window[0], window[1:]
+        assert not flags[fresh] & FLAG_LATE_COMMAND and np.all(flags[held] & FLAG_LATE_COMMAND)
+        np.testing.assert_array_equal(rec[held, 10:13], np.tile(rec[fresh, 10:13], (nwd, 1)))
+        assert np.all(en[window])
+        # from the trip on: the safe output
+        assert np.all(flags[t:] & FLAG_LINK_LOSS) and not np.any(en[t:])
+        assert np.all(rec[t:, 10:13] == 0.0)
+        # physics: the coil current decays (L/R) and the ball rests on the support
+        assert rec[t, 1] > 0.3 and np.all(np.abs(rec[seq >= trip + 250, 1]) < 0.02)
+        with peer.lock:
+            truth = list(peer.truth)
+        after = [g for g in truth if g.seq >= trip + 250]
+        assert after and after[-1].on_support and not after[-1].pole_contact
+        assert abs(after[-1].state[6]) < 1e-3 and abs(after[-1].state[0] - 1.5e-3) < 1e-6
+        assert peer.wait(lambda: peer.diagnostics and peer.diagnostics[-1]["watchdog_state"] == "tripped", 10)
+        d = peer.diagnostics[-1]
+        assert d["_level"] == b"\x02" and "command watchdog tripped" in d["_message"]
+        assert int(d["watchdog_trips"]) == 1 and d["command_watchdog_periods"] == str(nwd)
+        # answers again: still tripped
+        set_or_raise(peer, "command_timeout", 0.1)
+        peer.respond = True
+        n1 = peer.count()
+        assert peer.wait(lambda: peer.count() >= n1 + 50, 30), sim.output()
+        rec = peer.records()
+        assert np.all(rec[n1 + 1:, -1].astype(int) & FLAG_LINK_LOSS) and np.all(rec[n1 + 1:, 10] == 0.0)
+        # explicit re-enable: the next answer is applied again
+        r = peer.call(Trigger, "sim/reenable", Trigger.Request())
+        assert r.success, r.message
+        n2 = peer.count()
+        assert peer.wait(lambda: peer.count() >= n2 + 50, 30), sim.output()
+        rec, en = peer.records(), peer.enabled()
+        flags = rec[:, -1].astype(int)
+        back = n2 + int(np.argmin(flags[n2:] & FLAG_LINK_LOSS))
+        assert back < n2 + 5 and np.all(en[back:]) and not np.any(flags[back:] & FLAG_LINK_LOSS)
+        for k in range(back + 1, len(rec)):     # each sample applies the answer to the previous one
+            if not flags[k] & FLAG_LATE_COMMAND and rec[k - 1, 0] == rec[k, 0] - 1:
+                assert rec[k, 10] == pytest.approx(answer(rec[k - 1, 0], rec[k - 1, 1], rec[k - 1, 2])[0],
+                                                   abs=1e-12)
+        assert peer.wait(lambda: peer.diagnostics[-1]["watchdog_state"] == "run", 10)
+        assert int(peer.diagnostics[-1]["watchdog_reenables"]) == 1
+        # bad values: refused with the reason (rclpy checks the declared range first, then the
+        # node's own rule; the type by rclpy)
+        rng = r"^Parameter {} out of range\.? Min: {}, Max: {}, value: {}$"
+        with pytest.raises(ParameterRejected, match=rng.format("sample_loss_fraction", r"0\.0", r"1\.0", r"1\.5")):
+            set_or_raise(peer, "sample_loss_fraction", 1.5)
+        with pytest.raises(ParameterRejected, match=rng.format("late_command_fraction", r"0\.0", r"1\.0", r"-0\.1")):
+            set_or_raise(peer, "late_command_fraction", -0.1)
+        with pytest.raises(ParameterRejected, match=rng.format("command_watchdog_periods", "1", "1000000", "0")):
+            set_or_raise(peer, "command_watchdog_periods", 0)
+        with pytest.raises(ParameterRejected, match=r"sample_loss_fraction.*nan"):
+            set_or_raise(peer, "sample_loss_fraction", float("nan"))
+        with pytest.raises(ParameterRejected, match=r"(?i)type"):
+            set_or_raise(peer, "late_command_fraction", "often")
+        # a good value takes effect at run time: samples go missing
+        set_or_raise(peer, "sample_loss_fraction", 0.5)
+        n3 = peer.count()
+        assert peer.wait(lambda: peer.count() >= n3 + 100, 30), sim.output()
+        seqs = peer.records()[n3:, 0]
+        assert 0.3 < 1.0 - len(seqs) / (seqs[-1] - seqs[0] + 1) < 0.7
+        assert peer.wait(lambda: int(peer.diagnostics[-1]["lost_samples"]) > 0, 10)
+        assert "fault injection: sample loss 50 %" in peer.diagnostics[-1]["_message"]
+    finally:
+        peer.close()
+    assert sim.stop() == 0, sim.output()
+    assert "command watchdog tripped" in sim.output()
+
+
+def test_bad_injection_parameter_at_start_is_refused(ros_process, repo_root, config_dir, namespace):
+    sim = ros_process([exe(repo_root), "--ros-args", "--params-file", config_dir / "sim.yaml",
+                       "-r", f"__ns:=/{namespace}", "-p", "sample_loss_fraction:=2.0"])
+    assert sim.popen.wait(timeout=60) == 1
+    assert re.search(r"^error: .*Parameter sample_loss_fraction out of range Min: 0\.0, Max: 1\.0, value: 2\.0",
+                     sim.output(), re.M), sim.output()

@@ -226,6 +226,13 @@ EMULATOR_LOCKSTEP_DRIVER = {"link_timeout": 10.0, "stale_age": 10.0, "late_toler
 EMULATOR_LOCKSTEP_CONTROLLER = {"watchdog.periods": 100000, "watchdog.cut_periods": 1000000}
 
 
+#: 1/s: lockstep periods per wall second at most while the recorder runs. Measured on the
+#: loaded 2-core machine: the composed graph alone goes at ~1900/s; the recorder (Python,
+#: 4 topics per period) lost 1.5 % of the samples upstream at ~1900/s and 0.5 % at 1000/s,
+#: none at ~500/s (the separate-process graph's speed).
+RECORDING_MAX_RATE = 500.0
+
+
 def _sim_clock_parameter() -> str:
     """Name of the sim node's lockstep/realtime parameter (maglev_sim.node_config)."""
     try:
@@ -272,6 +279,8 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
     specs: list[NodeSpec] = []
     if board == "sim":
         params = {_sim_clock_parameter(): mode}
+        if record and mode == "lockstep":
+            params["lockstep_max_rate"] = RECORDING_MAX_RATE
         params.update(sim_parameters or {})
         specs.append(NodeSpec("sim", "maglev_sim", "sim", _params_file(root, config_dir, "sim"),
                               parameters=params))
@@ -987,10 +996,15 @@ class RigClient:
         for name, values in list(self.diagnostics.items()):
             if name.endswith(": simulator"):
                 try:
-                    return {k: int(values[k]) for k in ("seq", "missing_commands", "late_commands",
-                                                         "overruns")}
+                    out = {k: int(values[k]) for k in ("seq", "missing_commands", "late_commands",
+                                                        "overruns")}
                 except (KeyError, ValueError):
                     return None
+                for k in ("latency_samples", "latency_p50_us", "latency_p99_us", "latency_max_us",
+                          "late_answers", "held_commands", "lost_samples"):
+                    if k in values:
+                        out[k] = float(values[k])
+                return out
         return None
 
     def _on_progress(self, msg) -> None:

@@ -57,7 +57,7 @@ def _make_node_class():
     from maglev_model.params import default_params_path, load_params
     from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, StateEstimate
     from maglev_msgs.srv import Move, SetMode
-    from maglev_ros.qos import CONTROL, STATUS
+    from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
@@ -72,7 +72,7 @@ def _make_node_class():
             self._last_move_state: tuple | None = None
             self._count = 0
             self._last_rx = None  # node-clock time of the last estimate
-            self.cmd_pub = self.create_publisher(ActuatorCommand, "actuator_command", CONTROL)
+            self.cmd_pub = self.create_publisher(ActuatorCommand, "actuator_command", CONTROL_PUB)
             self.status_pub = self.create_publisher(ControllerStatus, "controller_status", STATUS)
             self.progress_pub = self.create_publisher(MoveProgress, "move_progress", STATUS)
             self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL)

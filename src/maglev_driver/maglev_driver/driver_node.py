@@ -25,7 +25,7 @@ from std_srvs.srv import Trigger
 
 from maglev_msgs.msg import ActuatorCommand, RawSample
 from maglev_ros.params import ParamSpec, declare_parameters
-from maglev_ros.qos import CONTROL, STATUS
+from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 
 from . import protocol as pr
@@ -67,7 +67,7 @@ class DriverNode(Node):
             raise ValueError(f"bind_address:bind_port = {self.cfg.bind_address}:{self.cfg.bind_port}: "
                              f"expected a free local UDP endpoint ({exc.strerror or exc})") from None
         self.sock.setblocking(False)
-        self.pub = self.create_publisher(RawSample, "raw_sample", CONTROL)
+        self.pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
         self.create_service(Trigger, "~/reenable", self._on_reenable)

@@ -30,7 +30,7 @@ from maglev_model.params import default_params_path, load_params, params_from_di
 from maglev_msgs.msg import ActuatorCommand, ControllerStatus, RawSample, StateEstimate
 from maglev_msgs.srv import Calibrate
 from maglev_ros.params import declare_parameters
-from maglev_ros.qos import CONTROL, STATUS
+from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 
 from . import calibration as cal
@@ -76,7 +76,7 @@ class EstimatorNode(Node):
         self._lock = threading.Lock()
         self._init_state()
         sample_group = MutuallyExclusiveCallbackGroup()
-        self.pub = self.create_publisher(StateEstimate, "state_estimate", CONTROL)
+        self.pub = self.create_publisher(StateEstimate, "state_estimate", CONTROL_PUB)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         self.create_subscription(RawSample, "raw_sample", self._on_sample, CONTROL, callback_group=sample_group)
         self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL,

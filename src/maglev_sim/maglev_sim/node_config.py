@@ -3,7 +3,10 @@
 The node declares two groups of ROS parameters, both with description, unit
 and range (``maglev_ros.params.ParamSpec``):
 
-- :data:`NODE_PARAMS`: the node's own (clock mode, period, seed, time-outs, ...);
+- :data:`NODE_PARAMS`: the node's own (clock mode, period, seed, time-outs, ...),
+  among them :data:`LINK_PARAMS`, the fields of
+  :class:`maglev_sim.command_link.LinkConfig` (command watchdog, sample loss,
+  late commands);
 - every field of :class:`maglev_sim.options.SimOptions` under its own name.
 
 ``config/sim.yaml`` mirrors both (``/**: ros__parameters:``); a test checks
@@ -15,9 +18,10 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Any
 
+from .command_link import FRACTION_RANGE, WATCHDOG_PERIODS_RANGE, LinkConfig
 from .options import SimOptions
 
-__all__ = ["CLOCK_MODES", "NodeParam", "NODE_PARAMS", "all_param_rows", "node_defaults"]
+__all__ = ["CLOCK_MODES", "LINK_PARAMS", "NodeParam", "NODE_PARAMS", "all_param_rows", "node_defaults"]
 
 CLOCK_MODES = ("lockstep", "realtime")
 
@@ -56,9 +60,33 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("spin_margin", 2.0e-4, "realtime: sleep until this long before each deadline, then "
               "spin to it", "s", 0.0, 0.01),
     NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
+    NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
+              "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",
+              "1/s", 0.0, 1.0e6),
     NodeParam("diagnostics_period", 1.0, "period of /diagnostics in sim time", "s", 0.01, 60.0),
     NodeParam("frame_id", "magnet", "frame_id of the sample headers", read_only=True),
+    # --- the command link (maglev_sim.command_link): the board's watchdog, link faults ---
+    NodeParam("command_watchdog_periods", LinkConfig.command_watchdog_periods,
+              "command watchdog, as the board's command time-out (docs/board_protocol.md 5): a "
+              "held command covers at most this many consecutive periods without a command "
+              "(controller dead or late, sample lost; in lockstep each command_timeout step); at "
+              "the next such tick the coil goes to the safe output (0 V: the ball drops onto the "
+              "support) and the sliders stop, latched until sim/reenable or sim/reset "
+              "(FLAG_LINK_LOSS, enabled false)", "periods", *WATCHDOG_PERIODS_RANGE),
+    NodeParam("sample_loss_fraction", LinkConfig.sample_loss_fraction,
+              "fault injection: probability that a raw sample is not published (seeded by seed, "
+              "its own stream); no one answers it, so the command is held over that period "
+              "(FLAG_LATE_COMMAND on the next sample), as a board does with a lost packet",
+              "", *FRACTION_RANGE),
+    NodeParam("late_command_fraction", LinkConfig.late_command_fraction,
+              "fault injection: probability that an arriving command misses its tick: the "
+              "previous command is held over that period (FLAG_LATE_COMMAND) and the late one is "
+              "latched one period late, unless a newer one arrived (seeded by seed)",
+              "", *FRACTION_RANGE),
 )
+
+#: Node parameters that configure :class:`maglev_sim.command_link.LinkConfig` (same names).
+LINK_PARAMS = tuple(f.name for f in fields(LinkConfig))
 
 
 def node_defaults() -> dict[str, Any]:

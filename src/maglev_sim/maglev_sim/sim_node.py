@@ -9,20 +9,37 @@ the pure core):
 - subscribes ``actuator_command`` (maglev_msgs/ActuatorCommand): the command
   with ``seq = k`` answers sample k and is latched at the next tick
   (docs/architecture.md);
-- services ``sim/inject_disturbance`` (maglev_msgs/InjectDisturbance) and
-  ``sim/reset`` (std_srvs/Trigger); sensor faults are the parameters
-  ``fault_current``, ``fault_h1`` .. ``fault_h4`` (none|stuck|saturated|open),
-  settable at run time through the parameter services
-  (``ros2 param set /sim fault_h1 open``).
+- services ``sim/inject_disturbance`` (maglev_msgs/InjectDisturbance),
+  ``sim/reset`` and ``sim/reenable`` (std_srvs/Trigger); sensor faults are the
+  parameters ``fault_current``, ``fault_h1`` .. ``fault_h4``
+  (none|stuck|saturated|open), settable at run time through the parameter
+  services (``ros2 param set /sim fault_h1 open``).
+
+Between the command subscription and the rig stands the board's command
+input, :class:`maglev_sim.command_link.CommandLink` (pure):
+
+- **command watchdog** (``command_watchdog_periods``, N): a held command
+  covers at most N consecutive periods without a command; at the next such
+  tick the coil goes to the safe output (0 V: the ball drops onto the
+  support) and the slider commands to 0. Latched as on the board: the
+  samples carry ``FLAG_LINK_LOSS`` with ``enabled`` false and
+  ``/diagnostics`` is ERROR until ``sim/reenable`` (then the next command is
+  applied) or ``sim/reset``. Armed by the first command after start/reset.
+- **link-fault injection**, seeded by ``seed``, settable at run time:
+  ``sample_loss_fraction`` (a sample is not published; the command is held
+  over that period, as a board does with a lost packet) and
+  ``late_command_fraction`` (an arriving command misses its tick and is
+  latched one period late unless a newer one came).
 
 Clock modes (parameter ``mode``):
 
 ``lockstep``
     Sample k is published, then the stepping thread waits for the command
     with ``seq = k``; when it arrives (or after ``command_timeout`` wall
-    seconds: the last command is held and a missing command counted) the rig
-    advances one period and publishes ``/clock`` and sample k+1. Deterministic
-    for a given seed. Sample 0 waits (up to ``startup_timeout``) for a
+    seconds: the last command is held and a missing command counted, one
+    period for the watchdog; at once when sample k was lost, since no one can
+    answer it) the rig advances one period and publishes ``/clock`` and
+    sample k+1. Deterministic for a given seed. Sample 0 waits (up to ``startup_timeout``) for a
     ``raw_sample`` subscriber and an ``actuator_command`` publisher.
 ``realtime``
     A dedicated timing thread ticks on absolute deadlines ``t0 + k dt``
@@ -42,6 +59,7 @@ import threading
 import time
 from typing import Any
 
+import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from maglev_msgs.msg import ActuatorCommand, GroundTruth, RawSample
@@ -54,10 +72,11 @@ from maglev_model.dynamics import equilibrium_state
 from maglev_model.params import load_params
 from maglev_model.validation import ParameterError
 from maglev_ros.params import ParamSpec, declare_parameters
-from maglev_ros.qos import CLOCK, CONTROL, STATUS
+from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 
-from .node_config import all_param_rows
+from .command_link import TRIPPED, CommandLink, LinkConfig, LinkStep
+from .node_config import LINK_PARAMS, all_param_rows
 from .options import SimOptions, option_fields, options_from_dict
 from .reference import Command
 from .rig import Rig
@@ -70,11 +89,20 @@ TOPICS = (
     "publishes raw_sample (maglev_msgs/RawSample), ground_truth (maglev_msgs/GroundTruth)",
     "publishes /clock (rosgraph_msgs/Clock, lockstep), /diagnostics",
     "subscribes actuator_command (maglev_msgs/ActuatorCommand)",
-    "services sim/inject_disturbance (maglev_msgs/InjectDisturbance), sim/reset (std_srvs/Trigger)",
+    "services sim/inject_disturbance (maglev_msgs/InjectDisturbance), sim/reset, sim/reenable "
+    "(std_srvs/Trigger)",
     "sensor faults: parameters fault_current, fault_h1..fault_h4 (ros2 param set)",
+    "command watchdog: command_watchdog_periods; link faults: sample_loss_fraction, "
+    "late_command_fraction (ros2 param set)",
 )
 
 _OPTION_NAMES = frozenset(option_fields())
+_LINK_NAMES = frozenset(LINK_PARAMS)
+
+
+#: realtime latency histogram: bin width (ns) and number of bins (10 µs .. 20 ms)
+LATENCY_BIN_NS = 10_000
+LATENCY_BINS = 2000
 
 
 def _to_time_msg(t: float) -> TimeMsg:
@@ -85,8 +113,9 @@ def _to_time_msg(t: float) -> TimeMsg:
 class SimNode(Node):
     """The ``sim`` node (see the module docstring)."""
 
-    def __init__(self) -> None:
-        super().__init__("sim")
+    def __init__(self, **kwargs: Any) -> None:
+        # kwargs: rclpy Node options (``cli_args`` for node-local arguments when composed)
+        super().__init__("sim", **kwargs)
         self._lock = threading.RLock()           # guards the rig and the command slot
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -99,6 +128,9 @@ class SimNode(Node):
         options = options_from_dict({k: (tuple(x) if isinstance(x, list) else x)
                                      for k, x in v.items() if k in _OPTION_NAMES})
         self.rig = Rig(self.params, options, int(v["seed"]))
+        self.link = CommandLink(LinkConfig(**{k: v[k] for k in LINK_PARAMS}), int(v["seed"]))
+        self._sample_lost = False       # the awaited sample was not published (injected loss)
+        self._tripped_seq = -1          # first sample at the safe output of the last watchdog trip
         self._t_offset = 0.0            # published sim time = offset + rig.t (monotonic over resets)
         self._answer: Command | None = None
         self._awaiting = 0              # seq of the published sample awaiting its answer
@@ -106,18 +138,26 @@ class SimNode(Node):
         self._reset_request: threading.Event | None = None
         self._lockstep_running = False  # lockstep: answers step the rig in the callback
         self.late_commands = 0          # answers that arrived after their tick
+        # realtime: sample tick (its scheduled time) -> arrival of the command answering it,
+        # in LATENCY_BIN_NS bins (the last one: everything beyond), and the scheduled time
+        # of the awaited sample's tick
+        self.latency_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
+        self._tick_ns = 0
+        self._ls_wall0 = 0.0            # lockstep: wall time of sample 0 (lockstep_max_rate)
+        self._ls_seq0 = 0
         self.stray_commands = 0         # commands for a sample not yet published
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
         self._wall0 = time.monotonic()
         self._next_diag = 0.0
 
-        self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL)
+        self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK) if self.mode == "lockstep" else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
         self.create_service(InjectDisturbance, "sim/inject_disturbance", self._on_disturbance)
         self.create_service(Trigger, "sim/reset", self._on_reset)
+        self.create_service(Trigger, "sim/reenable", self._on_reenable)
 
         self._reset_rig()
         target = self._run_lockstep if self.mode == "lockstep" else self._run_realtime
@@ -125,13 +165,15 @@ class SimNode(Node):
         self._thread.start()
         self.get_logger().info(
             f"sim: {self.mode}, dt = {self.dt:g} s, internal step {options.internal_step:g} s "
-            f"({self.rig.engine.binding}), seed {v['seed']}, initial {v['initial']}")
+            f"({self.rig.engine.binding}), seed {v['seed']}, initial {v['initial']}, command "
+            f"watchdog {self.link.config.command_watchdog_periods} periods")
 
     # --- parameters -----------------------------------------------------------------
     def _specs(self) -> list[ParamSpec]:
         specs = []
         for row in all_param_rows():
-            check = self._option_check(row.name) if row.name in _OPTION_NAMES else None
+            check = (self._option_check(row.name) if row.name in _OPTION_NAMES else
+                     self._link_check(row.name) if row.name in _LINK_NAMES else None)
             specs.append(ParamSpec(row.name, row.default, row.description, row.unit, row.low,
                                    row.high, row.choices, row.read_only, check))
         return specs
@@ -146,8 +188,25 @@ class SimNode(Node):
             return None
         return check
 
+    def _link_check(self, name: str):
+        def check(value: Any) -> str | None:
+            base = getattr(self, "link", None)
+            try:
+                (base.config if base is not None else LinkConfig()).replace(**{name: value})
+            except (ParameterError, TypeError) as exc:
+                return str(exc)
+            return None
+        return check
+
     def _on_param(self, name: str, value: Any) -> None:
-        if self.rig is None or name not in _OPTION_NAMES:
+        if self.rig is None:
+            return
+        if name in _LINK_NAMES:
+            with self._lock:
+                self.link.configure(self.link.config.replace(**{name: value}))
+            self.get_logger().warning(f"sim: {name} = {value!r}")
+            return
+        if name not in _OPTION_NAMES:
             return
         with self._lock:
             if name.startswith("fault_"):
@@ -166,14 +225,23 @@ class SimNode(Node):
         with self._wake:
             if seq == self._awaiting and not self._answered:
                 if self._lockstep_running:
+                    rate = self.values["lockstep_max_rate"]
+                    if rate > 0.0:
+                        self._pace_lockstep(rate)
                     # lockstep: advance right here (no thread hand-off), publish in order
                     self._publish(*self._advance(cmd))
                     self._wake.notify_all()
                 else:
+                    k = (time.monotonic_ns() - self._tick_ns) // LATENCY_BIN_NS
+                    self.latency_hist[min(max(k, 0), LATENCY_BINS)] += 1
                     self._answer = cmd
                     self._answered = True
             elif seq < self._awaiting or (seq == self._awaiting and self._answered):
                 self.late_commands += 1
+                if not self._lockstep_running and seq < self._awaiting:
+                    late_ns = (time.monotonic_ns() - self._tick_ns
+                               + (self._awaiting - seq) * int(self.dt * 1e9))
+                    self.latency_hist[min(late_ns // LATENCY_BIN_NS, LATENCY_BINS)] += 1
             else:
                 self.stray_commands += 1
 
@@ -200,6 +268,20 @@ class SimNode(Node):
             response.success, response.message = False, "reset not done within 2 s (stepping thread busy?)"
         return response
 
+    def _on_reenable(self, _request, response):
+        with self._lock:
+            armed = self.link.request_reenable()
+            state = self.link.state
+        if armed:
+            response.success = True
+            response.message = ("re-enable armed: the next command leaves the safe output "
+                                "(command watchdog tripped -> run)")
+            self.get_logger().warning("sim: re-enable requested")
+        else:
+            response.success = False
+            response.message = f"command watchdog is {state}, not tripped: nothing to re-enable"
+        return response
+
     # --- stepping ------------------------------------------------------------------------
     def _reset_rig(self) -> None:
         """Reset the rig to the configured initial condition (caller holds the lock)."""
@@ -210,9 +292,36 @@ class SimNode(Node):
                            command=Command(self.params.plant.E1, (0.0, 0.0), True))
         else:
             self.rig.reset(seed=int(v["seed"]))
+        self.link.reset(int(v["seed"]))
+        self._sample_lost = False
         self._awaiting = 0
         self._answer = None
         self._answered = False
+
+    def _pace_lockstep(self, rate: float) -> None:
+        """Hold the lockstep sample ``seq`` until ``seq / rate`` wall seconds after the start
+        (``lockstep_max_rate``); caller holds the lock."""
+        seq = self.rig.seq - self._ls_seq0
+        ahead = self._ls_wall0 + seq / rate - time.monotonic()
+        if ahead > 0.0:
+            time.sleep(ahead)
+
+    def latency_percentiles(self, qs=(50.0, 99.0)) -> dict[str, float]:
+        """Realtime: percentiles and max (µs, bin upper edges) of the sample-to-command latency,
+        from the sample's scheduled tick to the command's arrival in the sim."""
+        h = self.latency_hist
+        n = int(h.sum())
+        out = {"latency_samples": float(n)}
+        if n == 0:
+            return out
+        c = np.cumsum(h)
+        for q in qs:
+            k = int(np.searchsorted(c, q / 100.0 * n))
+            out[f"latency_p{q:g}_us"] = (k + 1) * LATENCY_BIN_NS * 1e-3
+        out["latency_max_us"] = (int(np.nonzero(h)[0][-1]) + 1) * LATENCY_BIN_NS * 1e-3
+        # answered after the next sample's tick: too late for the period they answer
+        out["late_answers"] = float(h[int(self.dt * 1e9) // LATENCY_BIN_NS:].sum())
+        return out
 
     def _take_answer(self) -> Command | None:
         """The command answering the awaited sample, or None (missing); caller holds the lock."""
@@ -221,22 +330,59 @@ class SimNode(Node):
         return cmd
 
     def _advance(self, cmd: Command | None) -> tuple:
-        """Step the rig one period with ``cmd``; returns what to publish (caller holds the lock)."""
+        """Step the rig one period with what the command link makes of ``cmd`` (the answer to
+        the awaited sample, or None); returns what to publish (caller holds the lock)."""
         rig = self.rig
-        rig.step(cmd, self.dt)
+        step = self.link.step(cmd, self.dt)
+        rig.step(step.command, self.dt)
         self._awaiting = rig.seq
         self._answered = False
-        return self._snapshot()
+        self._sample_lost = not step.publish
+        if step.event:
+            self._on_link_event(step)
+        return self._snapshot(step.flags, step.publish)
 
-    def _snapshot(self) -> tuple:
+    def _on_link_event(self, step: LinkStep) -> None:
+        """Log a watchdog trip or re-enable and publish /diagnostics with the next sample."""
+        self._next_diag = -1.0
+        if step.event == "tripped":
+            self._tripped_seq = self.rig.seq
+            self.get_logger().error(f"sim: seq {self.rig.seq}: {self.link.describe()}")
+        else:
+            self.get_logger().warning(f"sim: seq {self.rig.seq}: command watchdog re-enabled: "
+                                      "commands applied again")
+
+    def _snapshot(self, flags: int = 0, publish: bool = True) -> tuple:
+        """(sample, truth or None, sim time, extra flags, publish the sample) at the present tick."""
         rig = self.rig
         truth = rig.truth(False) if rig.seq % int(self.values["truth_decimation"]) == 0 else None
-        return rig.sample(), truth, self._t_offset + rig.t
+        return rig.sample(), truth, self._t_offset + rig.t, flags, publish
 
-    def _publish(self, sample, truth, t: float, stamp=None) -> None:
+    def _publish(self, sample, truth, t: float, flags: int = 0, publish: bool = True,
+                 stamp=None) -> None:
+        """/clock (lockstep), raw_sample (unless lost), ground_truth, due /diagnostics."""
         if self.clock_pub is not None:
             self.clock_pub.publish(Clock(clock=_to_time_msg(t)))
         stamp = _to_time_msg(t) if stamp is None else stamp
+        if publish:
+            self._publish_sample(sample, flags, stamp)
+        if truth is not None:
+            g = GroundTruth()
+            g.header.stamp = stamp
+            g.header.frame_id = self.values["frame_id"]
+            g.seq = truth.seq
+            g.state = truth.state
+            g.disturbance_force = truth.force
+            g.hall_drift = truth.hall_drift
+            g.resistance = truth.resistance
+            g.pole_contact = truth.pole_contact
+            g.on_support = truth.on_support
+            self.truth_pub.publish(g)
+        if t >= self._next_diag:
+            self._next_diag = t + float(self.values["diagnostics_period"])
+            self._publish_diagnostics(stamp, t)
+
+    def _publish_sample(self, sample, flags: int, stamp) -> None:
         msg = RawSample()
         msg.header.stamp = stamp
         msg.header.frame_id = self.values["frame_id"]
@@ -249,23 +395,8 @@ class SimNode(Node):
         msg.coil_voltage = sample.coil_voltage
         msg.slider_command = sample.slider_command
         msg.enabled = sample.enabled
-        msg.flags = sample.flags
+        msg.flags = sample.flags | flags
         self.sample_pub.publish(msg)
-        if truth is not None:
-            g = GroundTruth()
-            g.header.stamp = stamp
-            g.header.frame_id = msg.header.frame_id
-            g.seq = truth.seq
-            g.state = truth.state
-            g.disturbance_force = truth.force
-            g.hall_drift = truth.hall_drift
-            g.resistance = truth.resistance
-            g.pole_contact = truth.pole_contact
-            g.on_support = truth.on_support
-            self.truth_pub.publish(g)
-        if t >= self._next_diag:
-            self._next_diag = t + float(self.values["diagnostics_period"])
-            self._publish_diagnostics(stamp, t)
 
     def _handle_reset_request(self) -> bool:
         """Serve a pending sim/reset (caller holds the lock); True if one was served."""
@@ -297,26 +428,32 @@ class SimNode(Node):
     def _run_lockstep(self) -> None:
         """Lockstep watchdog: sample 0 after the start gate, then a step with the held command
         whenever no answer arrived within ``command_timeout`` (the answers themselves step the
-        rig in :meth:`_on_command`), and the sim/reset requests."""
+        rig in :meth:`_on_command`) or at once when the awaited sample was lost (no one can
+        answer it), and the sim/reset requests."""
         self._wait_for_peers()
         with self._wake:
+            self._ls_wall0, self._ls_seq0 = time.monotonic(), self.rig.seq
             self._publish(*self._snapshot())
             self._lockstep_running = True
         while not self._stop.is_set():
             with self._wake:
                 if self._handle_reset_request():
                     continue
+                if self._sample_lost:
+                    self._publish(*self._advance(None))   # lost sample: hold over its period
+                    continue
                 seq0 = self._awaiting
                 deadline = time.monotonic() + float(self.values["command_timeout"])
                 while (self._awaiting == seq0 and not self._stop.is_set()
-                       and self._reset_request is None):
+                       and self._reset_request is None and not self._sample_lost):
                     left = deadline - time.monotonic()
                     if left <= 0.0:
                         break
                     self._wake.wait(left)
                 if self._stop.is_set():
                     break
-                if self._reset_request is None and self._awaiting == seq0:
+                if (self._reset_request is None and self._awaiting == seq0
+                        and not self._sample_lost):
                     self._publish(*self._advance(None))   # time-out: hold, count a miss
 
     def _run_realtime(self) -> None:
@@ -343,6 +480,7 @@ class SimNode(Node):
                     t0, k = time.monotonic_ns(), 0
                     continue
                 snap = self._advance(self._take_answer())
+                self._tick_ns = deadline
             self._publish(*snap, stamp=stamp)
             behind = time.monotonic_ns() - (deadline + period_ns)
             if behind > 0:
@@ -361,24 +499,59 @@ class SimNode(Node):
 
     # --- diagnostics -----------------------------------------------------------------------
     def _publish_diagnostics(self, stamp, t: float) -> None:
-        rig = self.rig
+        """The simulator's status: ERROR while the command watchdog holds the safe output or the
+        ball sticks to the pole face; WARN for late/missing commands, injected link faults and
+        sensor faults (every applicable text, joined by '; ')."""
+        rig, link = self.rig, self.link
+        lc, cfg = link.counters, link.config
         faults = rig.faults()
-        missing = rig.missing_commands
-        level = DiagnosticStatus.OK
-        message = "running"
+        # ticks without a command in time (held, or at the safe output once tripped)
+        missing = lc.missed_periods
+        severity, texts = 0, []               # 0 OK, 1 WARN, 2 ERROR
+        if link.state == TRIPPED:
+            severity = 2
+            texts.append(f"{link.describe()} (safe output from sample {self._tripped_seq} on)")
         if missing or self.late_commands or self.overruns:
-            level, message = DiagnosticStatus.WARN, "late or missing commands"
+            severity = max(severity, 1)
+            texts.append(f"late or missing commands ({missing} periods without a command, "
+                         f"{rig.missing_commands} held, {self.late_commands + lc.late_injected} late)")
+        injected = []
+        if cfg.sample_loss_fraction > 0.0 or lc.lost_samples:
+            injected.append(f"sample loss {100.0 * cfg.sample_loss_fraction:g} % "
+                            f"({lc.lost_samples} samples not published)")
+        if cfg.late_command_fraction > 0.0 or lc.late_injected:
+            injected.append(f"late commands {100.0 * cfg.late_command_fraction:g} % "
+                            f"({lc.late_injected} delayed, {lc.late_applied} latched one period late, "
+                            f"{lc.superseded} superseded)")
+        if injected:
+            severity = max(severity, 1)
+            texts.append("fault injection: " + ", ".join(injected))
         if faults:
-            level, message = DiagnosticStatus.WARN, "; ".join(faults)
+            severity = max(severity, 1)
+            texts.extend(faults)
         if rig.engine.pole_contact:
-            level = DiagnosticStatus.ERROR
+            severity = 2
+        level = (DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR)[severity]
+        message = "; ".join(texts) if texts else "running"
         wall = time.monotonic() - self._wall0
         values = [
             ("mode", self.mode), ("seq", str(rig.seq)), ("sim_time", f"{t:.6f}"),
             ("missing_commands", str(missing)), ("late_commands", str(self.late_commands)),
             ("stray_commands", str(self.stray_commands)), ("invalid_commands", str(rig.invalid_commands)),
             ("overruns", str(self.overruns)), ("real_time_factor", f"{t / wall:.3f}" if wall > 0 else "0"),
+            *((k, f"{v:.0f}") for k, v in self.latency_percentiles().items()),
             ("faults", "; ".join(faults)), ("binding", rig.engine.binding),
+            ("watchdog_state", link.state), ("command_watchdog_periods", str(cfg.command_watchdog_periods)),
+            ("periods_without_command_in_a_row", str(link.missed_in_a_row)),
+            ("held_commands", str(rig.missing_commands)),
+            ("watchdog_trips", str(lc.trips)), ("watchdog_reenables", str(lc.reenables)),
+            ("safe_output_periods", str(lc.safe_periods)),
+            ("sample_loss_fraction", f"{cfg.sample_loss_fraction:g}"),
+            ("lost_samples", str(lc.lost_samples)),
+            ("late_command_fraction", f"{cfg.late_command_fraction:g}"),
+            ("injected_late_commands", str(lc.late_injected)),
+            ("late_commands_applied", str(lc.late_applied)),
+            ("late_commands_superseded", str(lc.superseded)),
         ]
         status = DiagnosticStatus(level=bytes([level]) if isinstance(level, int) else level,
                                   name=f"{self.get_fully_qualified_name()}: simulator", message=message,

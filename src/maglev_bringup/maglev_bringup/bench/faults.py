@@ -3,26 +3,40 @@
 Every graph case runs the simulated rig in **lockstep** (deterministic: the
 outcome does not depend on the machine's load) with the recorder on, lifts
 the ball off (``controller/set_mode``), lets it settle, injects the fault and
-follows the rig for ``after`` simulated seconds. Then the graph is stopped
-(SIGINT: the recorder closes its bag) and four things are judged:
+follows the rig for ``after`` simulated seconds. The graph under test is the
+real graph: faults are injected by killing a node or through the ``sim``
+node's own parameters (sensor faults ``fault_*``; link faults
+``sample_loss_fraction``, ``late_command_fraction``, see
+:mod:`maglev_sim.command_link`), never by a process standing between nodes.
+Then the graph is stopped (SIGINT: the recorder closes its bag) and every
+check of the case is computed from the data, none set by hand:
 
+``injected``    the fault was applied (the parameter update was accepted);
 ``pole``        the ball never touched the pole face (``ground_truth.pole_contact``);
-``outcome``     levitation went on (|x| <= 1 mm, mode LEVITATE), or, where it
-                cannot go on, a controlled landing: the controller passed
-                through LANDING and the ball ends on the support;
+``outcome``     levitation went on (|x| <= 1 mm after the fault, mode
+                LEVITATE, ball off the support), or, where it cannot go on, a
+                controlled landing (the controller passed through LANDING and
+                the ball ends on the support), or the rig's safe output (the
+                ball ends on the support with the coil current gone);
 ``data``        nothing recorded before the fault is lost: the bag's
-                ``raw_sample`` seqs are contiguous from its first one to at
-                least the seq at the fault (for the killed recorder: up to
+                ``raw_sample`` seqs are contiguous from its first one to the
+                seq at the fault (for the killed recorder: it loses at most
                 ``flush_period`` before the kill);
-``diagnostic``  a clear diagnostic: the controller's fault text, a WARN/ERROR
-                on ``/diagnostics`` or the process' own message.
+``effect``      the fault shows in the recorded samples: the lost fraction of
+                seqs, the fraction of ``FLAG_LATE_COMMAND`` samples, the command
+                watchdog's safe output (0 V, power stage off, ``FLAG_LINK_LOSS``
+                exactly ``command_watchdog_periods`` + 1 periods after the last
+                command);
+``diagnostic``  the diagnostic the case expects (the controller's fault text, a
+                WARN/ERROR on ``/diagnostics`` or the entry script's report) is seen.
 
-Non-graph cases: malformed board packets (:mod:`maglev_driver.fuzz`, plus
-junk datagrams sent to a live driver), bad service inputs (refused with a
-reason, the graph keeps running), bad YAML (a node refuses to start with a
-message naming the parameter).
+Non-graph cases: malformed board packets (:mod:`maglev_driver.fuzz`), bad
+service inputs (refused with a reason, the graph keeps running), bad YAML (a
+node refuses to start with a message naming the parameter), board link loss
+(board emulator + driver in real time).
 
-Each case is a dict ``name``, ``expected``, ``observed``, ``passed`` (+ details).
+Each case is a dict ``name``, ``expected``, ``observed``, ``passed`` (+ details,
+``checks``: name -> passed).
 """
 
 from __future__ import annotations
@@ -40,13 +54,20 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .common import Proc, dds_env, last_json_line, python_module, unique_ns
+from .common import dds_env, unique_ns
 from .graphrun import GraphConfig, GraphRun, levitate
 from .probe import Probe
 
 MODE_IDLE, MODE_LIFTOFF, MODE_LEVITATE, MODE_LANDING, MODE_ESTOP, MODE_FAULT = range(6)
 MODE_NAMES = {0: "IDLE", 1: "LIFTOFF", 2: "LEVITATE", 3: "LANDING", 4: "ESTOP", 5: "FAULT"}
-X_BOUND = 1.0e-3   # m, |x| bound of "levitation went on"
+X_BOUND = 1.0e-3        # m, |x| bound of "levitation went on"
+GAP0 = 5.0e-3           # m, nominal gap X1 (pole face at x = -GAP0)
+CURRENT_OFF = 0.05      # A, |i| below this: the coil is off
+FLAG_POLE_CONTACT, FLAG_ON_SUPPORT, FLAG_LINK_LOSS, FLAG_LATE_COMMAND = 2, 4, 8, 16
+#: s (wall), lockstep wait for a command once no node answers any more (the sim's
+#: command_timeout): each such period is a missed period whatever the wait, so a short one
+#: only makes the dead-node phase take less wall time
+DEAD_NODE_COMMAND_TIMEOUT = 0.01
 
 
 # ----------------------------------------------------------------------------
@@ -57,10 +78,11 @@ X_BOUND = 1.0e-3   # m, |x| bound of "levitation went on"
 class Case:
     name: str
     expected: str
-    inject: Callable[["Context"], str]        # does the fault, returns what it did
-    outcome: str = "continue_or_land"          # continue | land | continue_or_land | none
-    after: float = 3.0                         # s sim time followed after the fault
-    relay: dict = field(default_factory=dict)  # {"drop": F} / {"late": F}
+    inject: Callable[["Context"], tuple[str, bool]]   # does the fault: (what it did, accepted)
+    outcome: str = "continue_or_land"   # continue | land | continue_or_land | safe_output
+    after: float = 3.0                  # s sim time followed after the fault
+    diagnostic: tuple[str, ...] = ()    # lower-case texts; the diagnostics must contain one
+    effect: dict = field(default_factory=dict)   # {"sample_loss": F} | {"late": F} | {"watchdog": True}
     sim_parameters: dict = field(default_factory=dict)
     check_data: bool = True
     wall_budget: float = 150.0
@@ -77,64 +99,144 @@ class Context:
         gt = self.probe.truth()
         return float(gt[-1, 1]) if gt.size else math.nan
 
-    def kill(self, name: str) -> str:
+    def kill(self, name: str) -> tuple[str, bool]:
         child = self.run.graph.child(name)
         child.signal_group(signal.SIGKILL)
         self.notes["killed_at_wall"] = time.time()
-        return f"SIGKILL to {name} (pid {child.pid})"
+        return f"SIGKILL to {name} (pid {child.pid})", True
 
-    def sim_param(self, name: str, value) -> str:
+    def sim_param(self, name: str, value) -> tuple[str, bool]:
         r = self.probe.set_sim_parameter(name, value)
         if r is None:
-            return f"sim/set_parameters {name} = {value!r}: no answer"
+            return f"sim parameter {name} = {value!r}: no answer", False
         ok, reason = r
-        return f"sim parameter {name} = {value!r}: " + ("set" if ok else f"refused ({reason})")
+        return f"sim parameter {name} = {value!r}: " + ("set" if ok else f"refused ({reason})"), ok
 
 
-def _bag_seqs(bag: Path, ns: str) -> tuple[list[int], list[int], str | None]:
+def _bag_samples(bag: Path, ns: str) -> tuple[dict[str, np.ndarray] | None, str | None]:
+    """The bag's raw_sample stream: seq, receive stamp (ns), flags, coil_voltage, enabled."""
     try:
         from maglev_analysis import bagio
 
-        seqs, stamps = [], []
-        for _topic, stamp, msg in bagio.read_messages(bag, [f"/{ns}/raw_sample"]):
-            seqs.append(int(msg.seq))
-            stamps.append(int(stamp))
-        return seqs, stamps, None
+        rows = [(int(m.seq), int(stamp), int(m.flags), float(m.coil_voltage), bool(m.enabled))
+                for _topic, stamp, m in bagio.read_messages(bag, [f"/{ns}/raw_sample"])]
     except Exception as exc:  # noqa: BLE001
-        return [], [], f"{type(exc).__name__}: {exc}"
+        return None, f"{type(exc).__name__}: {exc}"
+    if not rows:
+        return None, "no raw_sample"
+    a = np.array(rows, dtype=float)
+    order = np.argsort(a[:, 0], kind="stable")
+    a = a[order]
+    return {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "flags": a[:, 2].astype(np.int64),
+            "coil_voltage": a[:, 3], "enabled": a[:, 4].astype(bool)}, None
 
 
-def _diagnostic_text(probe: Probe, skip: tuple = ()) -> str:
-    texts = []
+def _diagnostic_text(probe: Probe, dead=(), skip: tuple = ()) -> str:
+    texts = [f"entry script: {c.name} exited with status {c.returncode}" for c in dead]
     st = probe.last_status
     if st is not None and list(st.faults):
         texts.append("controller: " + "; ".join(st.faults[-3:]))
     for name, (level, message) in probe.diag_messages.items():
         if level >= 1 and message and not any(s in name for s in skip):
-            texts.append(f"{name}: {message}")
+            texts.append(f"{name.split('/')[-1]}: {message}")
     return " | ".join(texts)
+
+
+def _recorder_topic(values: dict, topic: str) -> dict[str, int]:
+    """The recorder's per-topic counters ``received``, ``dropped``, ``gaps`` from its diagnostics."""
+    out = {}
+    for item in str(values.get(f"topic {topic}", "")).split():
+        key, _, val = item.partition("=")
+        try:
+            out[key] = int(val)
+        except ValueError:
+            pass
+    return out
+
+
+def _binomial_ok(k: int, n: int, p: float, sigmas: float = 5.0) -> bool:
+    """``k`` events in ``n`` trials is consistent with probability ``p`` (within ``sigmas``)."""
+    return n > 0 and abs(k - p * n) <= sigmas * math.sqrt(max(n * p * (1.0 - p), 1.0)) + 1.0
+
+
+def _effect(case: Case, bag: dict | None, seq_fault: int, probe: Probe) -> tuple[bool | None, str]:
+    """Check that the fault shows in the recorded samples; (ok or None when not applicable, text)."""
+    if not case.effect:
+        return None, ""
+    if bag is None:
+        return False, "bag not readable"
+    seq, flags = bag["seq"], bag["flags"]
+    after = seq > seq_fault
+    sim = probe.diag("simulator")
+    if "sample_loss" in case.effect:
+        # a sample the sim did not publish was answered by no one: the next one carries
+        # FLAG_LATE_COMMAND. A sample published but not recorded (the recorder's reader fell
+        # behind the publisher's history) does not: those are counted apart.
+        p = case.effect["sample_loss"]
+        s = np.unique(seq[after])
+        if s.size < 2:
+            return False, "no samples recorded after the fault"
+        present = np.isin(np.arange(s[0], s[-1] + 1), s)
+        missing = np.flatnonzero(~present) + s[0]
+        if missing.size == 0:
+            return False, f"no raw_sample seq missing in {s[-1] - s[0] + 1} after the fault"
+        late_of = dict(zip(seq.tolist(), ((flags & FLAG_LATE_COMMAND) != 0).tolist()))
+        at_sim = 0
+        run_start = 0
+        for j in range(1, missing.size + 1):       # runs of consecutive missing seqs
+            if j == missing.size or missing[j] != missing[j - 1] + 1:
+                nxt = int(missing[j - 1]) + 1
+                if late_of.get(nxt, True):
+                    at_sim += j - run_start
+                run_start = j
+        span = int(s[-1] - missing[0] + 1)           # from the first loss on
+        ok = _binomial_ok(at_sim, span, p)
+        return ok, (f"{missing.size} of {span} raw_sample seqs missing in the bag after the fault, "
+                    f"{at_sim} of them lost at the sim (the next sample flagged late: "
+                    f"{100 * at_sim / span:.1f} %, injected {100 * p:g} %), {missing.size - at_sim} "
+                    f"lost on the way to the recorder; sim lost_samples {sim.get('lost_samples', '?')}")
+    if "late" in case.effect:
+        # injected late commands flag the next sample FLAG_LATE_COMMAND; so do the sim's own
+        # lockstep time-outs (a command arriving after command_timeout: the sim's late_commands)
+        p = case.effect["late"]
+        f = flags[after]
+        late = int(np.count_nonzero(f & FLAG_LATE_COMMAND))
+        first = int(np.argmax(f & FLAG_LATE_COMMAND)) if late else len(f)
+        n = len(f) - first
+        genuine = int(sim.get("late_commands", "0") or 0)
+        tol = 5.0 * math.sqrt(max(n * p * (1.0 - p), 1.0)) + 1.0
+        ok = late > 0 and p * n - tol <= late <= p * n + tol + genuine
+        return ok, (f"{late} of {n} samples after the fault flagged FLAG_LATE_COMMAND "
+                    f"({100 * late / max(n, 1):.1f} %, injected {100 * p:g} %, plus up to {genuine} "
+                    f"commands the sim saw arrive after its command_timeout); sim "
+                    f"injected_late_commands {sim.get('injected_late_commands', '?')}")
+    if case.effect.get("watchdog"):
+        link = np.flatnonzero(after & ((flags & FLAG_LINK_LOSS) != 0))
+        if link.size == 0:
+            return False, "no FLAG_LINK_LOSS sample after the fault: the command watchdog did not trip"
+        i_trip = int(link[0])
+        fresh = np.flatnonzero((seq < seq[i_trip]) & ((flags & FLAG_LATE_COMMAND) == 0))
+        n_wd = int(sim.get("command_watchdog_periods", "0") or 0)
+        periods = int(seq[i_trip] - seq[fresh[-1]]) if fresh.size else -1
+        safe = bag["coil_voltage"][i_trip:]
+        en = bag["enabled"][i_trip:]
+        latched = bool(np.all(flags[i_trip:] & FLAG_LINK_LOSS))
+        ok = (periods == n_wd + 1 and bool(np.all(safe == 0.0)) and not bool(en.any()) and latched)
+        return ok, (f"command watchdog: last fresh command applied at seq {seq[fresh[-1]] if fresh.size else '?'}, "
+                    f"held {periods - 1} periods (command_watchdog_periods {n_wd}), safe output from seq "
+                    f"{seq[i_trip]} on: {len(safe)} samples at {np.abs(safe).max():g} V, power stage "
+                    f"{'on in some' if en.any() else 'off in all'}, FLAG_LINK_LOSS "
+                    f"{'latched' if latched else 'NOT latched'}")
+    return False, f"unknown effect {case.effect}"
 
 
 def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
     ns = unique_ns("fault")
-    bag = workdir / ns
-    cfg = GraphConfig(mode="lockstep", record=True, bag_dir=str(bag),
+    bag_path = workdir / ns
+    cfg = GraphConfig(mode="lockstep", record=True, bag_dir=str(bag_path),
                       sim_parameters=dict(case.sim_parameters))
     res: dict = {"name": case.name, "expected": case.expected}
     run = GraphRun(cfg, ns, log_dir=workdir / f"{ns}-logs")
-    relay = None
-    if case.relay:
-        # remap the consumer's topic onto the relay's output
-        for spec in run.graph.specs:
-            if "drop" in case.relay and spec.name in ("estimator", "estimator_controller"):
-                spec.args = list(spec.args) + ["--ros-args", "-r", "raw_sample:=raw_sample_relay"]
-            if "late" in case.relay and spec.name == "sim":
-                spec.args = list(spec.args) + ["--ros-args", "-r", "actuator_command:=actuator_command_relay"]
-        argv = python_module("maglev_bringup.bench.relay", "--ns", ns)
-        for k, v in case.relay.items():
-            argv += [f"--{k}", str(v)]
-        relay = Proc(argv, dds_env())
-        relay.wait_for_line("relay: ready", 30.0)
     probe = None
     deadline = time.monotonic() + case.wall_budget
     try:
@@ -142,7 +244,8 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
         probe = Probe(ns, use_sim_time=True, commands=False, truth=True, status=True, diagnostics=True)
         err = levitate(probe, timeout=90.0, settle_wall=0.0)
         if err:
-            res.update(observed=f"could not levitate before the fault: {err}", passed=False)
+            res.update(observed=f"could not levitate before the fault: {err}", passed=False,
+                       checks={"levitated_before": False})
             return res
         ctx = Context(run, probe, workdir)
         t_lev = ctx.sim_time()
@@ -150,9 +253,10 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
         t_fault = ctx.sim_time()
         seq_fault = probe.last_gt_seq()
         modes_before = len(probe.modes)
-        res["injected"] = case.inject(ctx)
+        injected, injected_ok = case.inject(ctx)
+        res["injected"] = injected
         res["t_fault"] = round(t_fault, 3)
-        progress(f"faults: {case.name}: {res['injected']}")
+        progress(f"faults: {case.name}: {injected}")
         # follow the rig for `after` s of sim time (or until it stops advancing)
         last_t, stalled_since = ctx.sim_time(), time.monotonic()
         while time.monotonic() < deadline:
@@ -169,65 +273,102 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
         gt = probe.truth()
         modes = [MODE_NAMES.get(m, str(m)) for _, m in probe.modes[modes_before:]]
         after = gt[gt[:, 1] >= t_fault] if gt.size else gt
+        followed = round(float(after[-1, 1]) - t_fault, 3) if after.size else 0.0
         touched = bool(gt.size and gt[:, 5].any())
         final_mode = probe.mode()
         on_support = bool(after.size and after[-1, 6])
+        i_end = float(after[-1, 7]) if after.size else math.nan
         max_x = float(np.abs(after[:, 2]).max()) if after.size else math.nan
-        min_gap = float((5.0e-3 + after[:, 2]).min()) if after.size else math.nan
-        levitating = final_mode == MODE_LEVITATE and max_x <= X_BOUND and not on_support
-        landed = "LANDING" in modes and on_support
-        diag = _diagnostic_text(probe)
+        min_gap = float((GAP0 + after[:, 2]).min()) if after.size else math.nan
         dead = run.graph.check()
-        if dead:
-            # what the entry script (sim_rig) reports for a process that died
-            diag = " | ".join([f"entry script: {run.graph.describe_exit(c, tail=0)}" for c in dead]
-                              + ([diag] if diag else []))
+        diag = _diagnostic_text(probe, dead)
         res.update({"modes_after_fault": modes, "final_mode": MODE_NAMES.get(final_mode, final_mode),
                     "touched_pole_face": touched, "ball_on_support_at_end": on_support,
-                    "max_abs_x_after_fault_m": max_x, "min_gap_m": min_gap,
-                    "sim_time_followed_s": round(float(after[-1, 1]) - t_fault, 3) if after.size else 0.0,
-                    "diagnostic": diag[:600]})
+                    "coil_current_at_end_a": i_end, "max_abs_x_after_fault_m": max_x, "min_gap_m": min_gap,
+                    "sim_time_followed_s": followed, "diagnostic": diag[:800],
+                    "sim_diagnostics": probe.diag("simulator")})
+        rec_diag = probe.diag(": recorder")
     finally:
         if probe is not None:
             probe.close()
-        codes = run.stop()
-        res["exit_codes"] = codes
-        if relay is not None:
-            relay.stop()
-            res["relay"] = last_json_line(relay.output())
-    # data: contiguous raw_sample in the bag up to the fault
-    if case.check_data:
-        seqs, stamps, err = _bag_seqs(bag, ns)
-        if err or not seqs:
-            res["data"] = f"bag not readable: {err or 'no raw_sample'}"
-            data_ok = False
-        else:
-            gaps = int(np.sum(np.diff(np.asarray(seqs)) != 1)) if len(seqs) > 1 else 0
-            if case.name == "kill_recorder":
-                # what the recorder may lose: the last flush_period (1 s on its clock, sim time
-                # in lockstep) before the kill (+ 0.5 s for the close), judged on the bag's
-                # receive stamps (sim time in lockstep)
-                lost = t_fault - stamps[-1] / 1e9
-                data_ok = gaps == 0 and lost <= 1.5
-                res["data"] = (f"bag raw_sample seq {seqs[0]}..{seqs[-1]}, {gaps} gaps; the last "
-                               f"{lost:.2f} s (sim) before the kill lost (flush_period 1 s)")
-            else:
-                data_ok = gaps == 0 and seqs[-1] >= seq_fault
-                res["data"] = f"bag raw_sample seq {seqs[0]}..{seqs[-1]}, {gaps} gaps; seq at fault {seq_fault}"
+        res["exit_codes"] = run.stop()
+    # the recorded data
+    bag, bag_err = _bag_samples(bag_path, ns) if (case.check_data or case.effect) else (None, None)
+    if not case.check_data:
+        data_ok, res["data"] = True, "not checked"
+    elif bag is None:
+        data_ok, res["data"] = False, f"bag not readable: {bag_err}"
     else:
-        data_ok = True
-    res["data_kept"] = data_ok
-    # the verdict
+        seqs = bag["seq"]
+        pre = seqs[seqs <= seq_fault]
+        missing_pre = int(pre[-1] - pre[0] + 1 - np.unique(pre).size) if pre.size else 0
+        gaps_post = int(np.count_nonzero(np.diff(seqs[seqs >= seq_fault]) != 1))
+        # what the recorder itself counted for raw_sample (its last /diagnostics): messages it
+        # took but lost (dropped) and seqs that never reached it (gaps: the publisher's
+        # KEEP_LAST history overwritten while the recorder's reader lagged behind)
+        rec_topic = _recorder_topic(rec_diag, f"/{ns}/raw_sample")
+        rec_dropped = rec_topic.get("dropped")
+        accounted = rec_dropped == 0 and missing_pre <= rec_topic.get("gaps", -1)
+        upstream = (f"{missing_pre} seqs before the fault never reached the recorder (it counted "
+                    f"{rec_topic.get('gaps', '?')} upstream gaps, dropped {rec_dropped}: not a loss of "
+                    f"recorded data)" if missing_pre and accounted else
+                    f"{missing_pre} seqs before the fault missing, NOT accounted for by the recorder "
+                    f"(dropped {rec_dropped}, upstream gaps {rec_topic.get('gaps', '?')})" if missing_pre
+                    else "contiguous up to the fault")
+        res["missing_before_fault"] = missing_pre
+        if case.name == "kill_recorder":
+            # what the recorder may lose: the last flush_period (1 s on its clock, sim time in
+            # lockstep) before the kill (+ 0.5 s for the close), judged on the bag's receive
+            # stamps (sim time in lockstep)
+            lost = max(0.0, t_fault - bag["stamp"][-1] / 1e9)
+            data_ok = (missing_pre == 0 or accounted) and lost <= 1.5
+            res["data"] = (f"bag {'intact' if data_ok else 'NOT intact'}: readable, raw_sample seq "
+                           f"{seqs[0]}..{seqs[-1]}, {upstream}; the last {lost:.2f} s (sim) before the "
+                           f"kill lost (allowed: flush_period 1 s)")
+        else:
+            data_ok = (missing_pre == 0 or accounted) and bool(pre.size) and int(seqs[-1]) >= seq_fault
+            res["data"] = (f"bag {'intact' if data_ok else 'NOT intact'}: readable, raw_sample seq "
+                           f"{seqs[0]}..{seqs[-1]}, {upstream} (seq {seq_fault}), {gaps_post} gaps after")
+    effect_ok, res["effect"] = _effect(case, bag, seq_fault, probe)
+    # the verdict: each check computed from the data above
+    levitating = final_mode == MODE_LEVITATE and max_x <= X_BOUND and not on_support
+    landed = "LANDING" in modes and on_support
+    safe = on_support and abs(i_end) < CURRENT_OFF
     outcome_ok = {"continue": levitating, "land": landed, "continue_or_land": levitating or landed,
-                  "none": True}[case.outcome]
-    diag_ok = bool(res.get("diagnostic")) or case.outcome == "continue"
-    res["passed"] = bool(not touched and outcome_ok and data_ok and diag_ok)
-    what = ("levitation went on" if levitating else "controlled landing" if landed else
-            f"neither levitating nor landed (final mode {res.get('final_mode')}, ball on support "
-            f"{on_support}, max |x| {max_x * 1e3:.2f} mm)")
-    res["observed"] = (f"{what}; pole face {'TOUCHED' if touched else 'never touched'} "
-                       f"(min gap {min_gap * 1e3:.2f} mm); data {'kept' if data_ok else 'LOST'}; "
-                       f"diagnostic: {res.get('diagnostic') or 'none'}")
+                  "safe_output": safe}[case.outcome]
+    low = diag.lower()
+    diag_seen = next((d for d in case.diagnostic if d in low), None)
+    checks = {"injected": bool(injected_ok), "pole_never_touched": not touched, "outcome": bool(outcome_ok),
+              "data_kept": bool(data_ok), "diagnostic": diag_seen is not None or not case.diagnostic,
+              "followed": followed >= 0.9 * case.after}
+    if effect_ok is not None:
+        checks["effect"] = bool(effect_ok)
+    res["checks"] = checks
+    res["data_kept"] = bool(data_ok)
+    res["passed"] = all(checks.values())
+    what = ("levitation went on" if levitating else
+            "controlled landing" if landed else
+            "safe output: ball on the support, coil off" if safe else
+            f"neither levitating nor landed (final mode {res.get('final_mode')}, ball on support {on_support})")
+    if levitating and case.outcome == "safe_output":
+        what += " (the rig did NOT go to its safe output)"
+    parts = [what + f" (modes after the fault: {' > '.join(modes) or 'unchanged'}, "
+                    f"coil current at the end {i_end:.3f} A)",
+             f"|x| max {max_x * 1e3:.2f} mm after the fault (min gap {min_gap * 1e3:.2f} mm, "
+             f"{followed:.2f} s sim followed)",
+             f"pole face {'TOUCHED' if touched else 'never touched'}",
+             res["data"]]
+    if res.get("effect"):
+        parts.append(res["effect"])
+    if not injected_ok:
+        parts.append(f"injection FAILED: {res.get('injected')}")
+    if case.diagnostic:
+        parts.append(f"diagnostic '{diag_seen}' seen" if diag_seen else
+                     f"expected diagnostic ({' / '.join(case.diagnostic)}) NOT seen")
+    parts.append(f"diagnostics: {diag[:400] or 'none'}")
+    if res.get("stalled"):
+        parts.append(res["stalled"])
+    res["observed"] = "; ".join(parts)
     return res
 
 
@@ -235,8 +376,16 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
 # the graph cases
 
 
-def _kill(name):
-    return lambda ctx: ctx.kill(name)
+def _kill(name, on_command_path: bool = True):
+    """Kill ``name``. On the command path (estimator, controller) no one answers the sim's
+    samples any more: the lockstep wait per period is shortened (DEAD_NODE_COMMAND_TIMEOUT)."""
+    def inject(ctx: Context) -> tuple[str, bool]:
+        text, ok = ctx.kill(name)
+        if not on_command_path:
+            return text, ok
+        t2, ok2 = ctx.sim_param("command_timeout", DEAD_NODE_COMMAND_TIMEOUT)
+        return f"{text}; {t2} (wall wait per unanswered lockstep period)", ok and ok2
+    return inject
 
 
 def _param(name, value):
@@ -245,32 +394,48 @@ def _param(name, value):
 
 def graph_cases() -> list[Case]:
     return [
-        Case("kill_estimator", "controller watchdog: controlled landing (no estimates: levitation cannot "
-             "go on); pole never touched; bag intact; diagnostic 'no state_estimate'",
-             _kill("estimator"), outcome="land", after=4.0, sim_parameters={"command_timeout": 0.05}),
-        Case("kill_controller", "no one computes commands: the rig must end in its safe output (coil off, "
-             "ball drops onto the support) without touching the pole; bag intact; the rig reports "
-             "missing commands", _kill("controller"), outcome="none", after=2.0,
+        Case("kill_estimator", "no estimates, so no commands: the controller's watchdog reports it "
+             "and lands / cuts the coil, the rig's command watchdog goes to the safe output; the ball "
+             "ends on the support; pole never touched; bag intact; diagnostic 'no state_estimate'",
+             _kill("estimator"), outcome="land", after=3.0, diagnostic=("no state_estimate",),
+             sim_parameters={"command_timeout": 0.05}),
+        Case("kill_controller", "no one computes commands: the rig's command watchdog (50 periods, as "
+             "the board's 50 ms) puts the coil to its safe output (0 V, power stage off, sliders "
+             "stopped, FLAG_LINK_LOSS): the ball drops onto the support without touching the pole; "
+             "bag intact; the sim reports the trip", _kill("controller"), outcome="safe_output",
+             after=2.0, diagnostic=("command watchdog tripped",), effect={"watchdog": True},
              sim_parameters={"command_timeout": 0.05}),
         Case("kill_recorder", "levitation goes on; the bag stays readable and loses at most the last "
-             "flush_period (1 s) before the kill", _kill("recorder"), outcome="continue", after=2.0),
+             "flush_period (1 s) before the kill; the entry script reports the exit",
+             _kill("recorder", on_command_path=False), outcome="continue", after=2.0, diagnostic=("recorder exited",)),
         Case("hall_stuck", "estimator flags h1 stuck; levitation goes on without it or lands in a "
-             "controlled way; pole never touched", _param("fault_h1", "stuck"), after=4.0),
+             "controlled way; pole never touched", _param("fault_h1", "stuck"), after=4.0,
+             diagnostic=("h1 stuck",)),
         Case("hall_saturated", "estimator flags h1 saturated; continue or controlled landing; pole "
-             "never touched", _param("fault_h1", "saturated"), after=4.0),
+             "never touched", _param("fault_h1", "saturated"), after=4.0, diagnostic=("h1 saturated",)),
         Case("hall_open", "estimator flags h1 open (disconnected); continue or controlled landing; "
-             "pole never touched", _param("fault_h1", "open"), after=4.0),
+             "pole never touched", _param("fault_h1", "open"), after=4.0,
+             diagnostic=("h1 disconnected", "h1 open")),
         Case("current_open", "estimator flags the current sensor open; controlled landing (or continue "
-             "on the Hall sensors); pole never touched", _param("fault_current", "open"), after=4.0),
-        Case("sample_loss_5pct", "5 % of raw samples lost before the estimator: levitation goes on "
-             "(|x| <= 1 mm), commands held for the lost periods", lambda ctx: "5 % drop relay active",
-             outcome="continue", after=3.0, relay={"drop": 0.05}, sim_parameters={"command_timeout": 0.05}),
-        Case("sample_loss_30pct", "30 % of raw samples lost: levitation goes on or a controlled landing; "
-             "pole never touched; diagnostic (seq gaps / missing commands)", lambda ctx: "30 % drop relay active",
-             after=3.0, relay={"drop": 0.30}, sim_parameters={"command_timeout": 0.05}),
-        Case("late_commands", "10 % of commands arrive after their tick (held one period): levitation "
-             "goes on; the sim counts late commands", lambda ctx: "10 % late relay active",
-             outcome="continue", after=3.0, relay={"late": 0.10}, sim_parameters={"command_timeout": 0.05}),
+             "on the Hall sensors); pole never touched", _param("fault_current", "open"), after=4.0,
+             diagnostic=("current disconnected", "current open")),
+        Case("sample_loss_5pct", "the sim publishes 95 % of its raw samples (sample_loss_fraction "
+             "0.05; each lost period holds the last command): levitation goes on (|x| <= 1 mm); ~5 % "
+             "of the seqs missing in the bag; the loss is diagnosed",
+             _param("sample_loss_fraction", 0.05), outcome="continue", after=3.0,
+             diagnostic=("seq gap", "lost upstream", "late or missing commands"),
+             effect={"sample_loss": 0.05}, sim_parameters={"command_timeout": 0.05}),
+        Case("sample_loss_30pct", "30 % of raw samples lost (sample_loss_fraction 0.30): levitation "
+             "goes on or a controlled landing; pole never touched; ~30 % of the seqs missing in the "
+             "bag; diagnostic (seq gaps / missing commands)", _param("sample_loss_fraction", 0.30),
+             after=3.0, diagnostic=("seq gap", "lost upstream", "late or missing commands"),
+             effect={"sample_loss": 0.30}, sim_parameters={"command_timeout": 0.05}),
+        Case("late_commands", "10 % of commands miss their tick (late_command_fraction 0.10: the "
+             "previous command is held over that period): levitation goes on; ~10 % of the samples "
+             "flagged FLAG_LATE_COMMAND; the sim reports late commands",
+             _param("late_command_fraction", 0.10), outcome="continue", after=3.0,
+             diagnostic=("late or missing commands",), effect={"late": 0.10},
+             sim_parameters={"command_timeout": 0.05}),
     ]
 
 
@@ -278,7 +443,12 @@ def graph_cases() -> list[Case]:
 # non-graph cases
 
 
-def case_malformed_packets() -> dict:
+def case_malformed_packets(count: int = 20000) -> dict:
+    """The board-link parser and the driver's state machine under ``count`` fuzzed datagrams
+    (:func:`maglev_driver.fuzz.run`: it raises on the first datagram not counted exactly once,
+    a non-finite value escaping, a seq moving back without a resync). Passed is computed from
+    its counts: every datagram accounted for, every foreign one and every command (wrong
+    type) rejected, and the valid stream accepted again afterwards."""
     res = {"name": "malformed_packets",
            "expected": "every malformed/mutated/foreign datagram is rejected and counted by the board-link "
                        "parser and the driver state machine; nothing escapes; a valid stream is still "
@@ -286,14 +456,31 @@ def case_malformed_packets() -> dict:
     try:
         from maglev_driver import fuzz
 
-        counts = fuzz.run(count=20000, seed=0)
-        res["observed"] = "fuzz: " + ", ".join(f"{k} {v}" for k, v in sorted(counts.items())[:12])
-        res["passed"] = True
-        res["counts"] = dict(counts)
+        counts = dict(fuzz.run(count=count, seed=0))
     except AssertionError as exc:
         res.update(observed=f"fuzz check failed: {exc}", passed=False)
-    except Exception as exc:  # noqa: BLE001
+        return res
+    except Exception as exc:  # noqa: BLE001 - FuzzFailure and anything else: a failed case
         res.update(observed=f"{type(exc).__name__}: {exc}", passed=False)
+        return res
+    rejected = {k[len("rejected_"):]: v for k, v in counts.items() if k.startswith("rejected_")}
+    dropped = sum(counts.get(k, 0) for k in ("stale", "duplicates", "out_of_order"))
+    accounted = sum(rejected.values()) + counts.get("accepted", 0) + dropped
+    checks = {
+        "every datagram accounted (count + 2 valid after)": accounted == count + 2,
+        "every foreign-source datagram rejected": rejected.get("foreign_source", 0) == counts.get("foreign", 0),
+        "every command datagram rejected (bad_type)": rejected.get("bad_type", 0) >= counts.get("command", 0),
+        "malformed ones rejected": sum(rejected.values()) > counts.get("mutated", 0) // 2,
+        "valid samples accepted": counts.get("accepted", 0) >= 2,
+    }
+    res["counts"] = counts
+    res["checks"] = checks
+    res["passed"] = all(checks.values())
+    res["observed"] = (f"fuzz, {count} datagrams: {accounted} accounted, {sum(rejected.values())} rejected ("
+                       + ", ".join(f"{k} {v}" for k, v in sorted(rejected.items())) + f"), "
+                       f"{counts.get('accepted', 0)} accepted, {dropped} dropped by sequencing "
+                       f"(stale/duplicate/out of order), {counts.get('resyncs', 0)} resyncs; "
+                       + "; ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in checks.items()))
     return res
 
 
@@ -302,7 +489,8 @@ def case_bad_service_inputs(workdir: Path) -> dict:
     res = {"name": "bad_service_inputs",
            "expected": "each bad request refused with a reason naming the value (set_mode request 99, "
                        "move with NaN/negative speed, inject_disturbance NaN force or unknown kind, "
-                       "sim parameter out of range); the graph keeps running"}
+                       "sim parameters out of range: seed, fault_h1, sample_loss_fraction, "
+                       "late_command_fraction, command_watchdog_periods); the graph keeps running"}
     ns = unique_ns("badsrv")
     run = GraphRun(GraphConfig(mode="lockstep"), ns, log_dir=workdir / f"{ns}-logs")
     probe = None
@@ -338,6 +526,10 @@ def case_bad_service_inputs(workdir: Path) -> dict:
         checks.append(("sim seed=-5", r is not None and not r[0], r[1] if r else None))
         r = probe.set_sim_parameter("fault_h1", "melted")
         checks.append(("sim fault_h1=melted", r is not None and not r[0], r[1] if r else None))
+        for name, value in (("sample_loss_fraction", 1.5), ("late_command_fraction", -0.1),
+                            ("command_watchdog_periods", 0)):
+            r = probe.set_sim_parameter(name, value)
+            checks.append((f"sim {name}={value}", r is not None and not r[0], r[1] if r else None))
         alive = not run.dead()
         ok = all(refused and reason for _, refused, reason in checks) and alive
         answers = [{"request": n, "refused": bool(rf), "reason": rs} for n, rf, rs in checks]
@@ -345,7 +537,8 @@ def case_bad_service_inputs(workdir: Path) -> dict:
         res["answers"] = answers
         res["observed"] = (f"{sum(1 for a in answers if a['refused'] and a['reason'])} of {len(answers)} "
                            f"refused with a reason" + (f"; NOT refused/explained: {bad}" if bad else "")
-                           + ("; graph still running" if alive else f"; nodes died: {run.dead()}"))
+                           + ("; graph still running" if alive else f"; nodes died: {run.dead()}")
+                           + "; " + "; ".join(f"{a['request']}: {str(a['reason'])[:90]!r}" for a in answers))
         res["passed"] = ok
         return res
     except Exception as exc:  # noqa: BLE001

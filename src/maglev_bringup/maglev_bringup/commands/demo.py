@@ -469,11 +469,21 @@ def deadline_statistics(start: dict | None, end: dict | None) -> dict | None:
     if end is None:
         return None
     start = start or {k: 0 for k in end}
-    d = {k: end[k] - start.get(k, 0) for k in end}
+    counters = ("seq", "missing_commands", "late_commands", "overruns")
+    d = {k: end[k] - start.get(k, 0) for k in counters}
     ticks = max(d["seq"], 1)
-    return {"ticks": d["seq"], "missing_commands": d["missing_commands"],
-            "late_commands": d["late_commands"], "overruns": d["overruns"],
-            "on_time_fraction": 1.0 - d["missing_commands"] / ticks}
+    out = {"ticks": d["seq"], "missing_commands": d["missing_commands"],
+           "late_commands": d["late_commands"], "overruns": d["overruns"],
+           "on_time_fraction": 1.0 - d["missing_commands"] / ticks}
+    # real time: the sim's own latency histogram (scheduled tick -> command arrival), whole run:
+    # on time = answered before the next tick (a command held over is never on time; one that
+    # came after its period, also when the chain ran in the sim's own thread, neither)
+    for k in ("latency_p50_us", "latency_p99_us", "latency_max_us", "late_answers"):
+        if k in end:
+            out[k] = end[k]
+    if end.get("latency_samples"):
+        out["on_time_fraction"] = (end["latency_samples"] - end["late_answers"]) / max(end["seq"], 1)
+    return out
 
 
 def summarise(gt, client, requests, events, moves, steps: int, wall: float) -> dict:
@@ -577,7 +587,9 @@ def print_summary(s: dict) -> None:
     if dl:
         print(f"  deadlines (sim)            {100 * dl['on_time_fraction']:.2f} % of {dl['ticks']} "
               f"commands on time; {dl['missing_commands']} held over, {dl['late_commands']} late, "
-              f"{dl['overruns']} sim overruns")
+              f"{dl['overruns']} sim overruns"
+              + (f"; latency p50 {dl['latency_p50_us']:.0f} us, p99 {dl['latency_p99_us']:.0f} us, "
+                 f"max {dl['latency_max_us']:.0f} us" if "latency_p99_us" in dl else ""))
     if s.get("bag"):
         print(f"  bag                        {s['bag']}")
     for c in s["checks"]:
