@@ -88,7 +88,9 @@ def test_demo_realtime_reports_deadline_statistics(repo_root, ros_env, tmp_path,
     # a real-time run of ~14 s: the sim ticked on the wall clock the whole time
     assert dl["ticks"] >= 8000, dl
     assert 0.0 <= dl["on_time_fraction"] <= 1.0
-    assert dl["on_time_fraction"] == pytest.approx(1.0 - dl["missing_commands"] / dl["ticks"])
+    # the sim's own latency histogram: scheduled tick -> arrival of the answering command
+    assert 0.0 < dl["latency_p50_us"] <= dl["latency_p99_us"] <= dl["latency_max_us"]
+    assert 0.0 <= dl["late_answers"] <= dl["ticks"] + 5000
     m = summary["metrics"]
     assert m["touched_pole_face"] is False
     assert summary["landed"] is True

@@ -57,6 +57,20 @@ def add_graph_arguments(parser: argparse.ArgumentParser, simulated: bool = True)
 #: the controller in one process with a direct hand-off, the EventsExecutor, and in real
 #: time SCHED_FIFO 50 for the control path once the nodes are built.
 DEFAULT_COMPOSE = "all"
+#: ... while the recorder runs in lockstep: measured, the recorder lost 14 of 16 860 samples
+#: upstream behind ``all`` even at 500 periods/s, none behind ``direct`` (docs/performance.md)
+RECORDING_COMPOSE = "direct"
+
+
+def compose_for(requested: str | None, mode: str, record: bool, board: str = "sim") -> str:
+    """``--compose``, or the default of the run: :data:`DEFAULT_COMPOSE`, or
+    :data:`RECORDING_COMPOSE` when recording in lockstep or when there is no sim node to
+    host (``--board emulator``: the driver stays its own process)."""
+    if requested:
+        return requested
+    if board != "sim" or (record and mode == "lockstep"):
+        return RECORDING_COMPOSE
+    return DEFAULT_COMPOSE
 DEFAULT_EXECUTOR = "events"
 REALTIME_PRIORITY = 50
 
@@ -64,8 +78,9 @@ REALTIME_PRIORITY = 50
 def add_performance_arguments(parser: argparse.ArgumentParser, simulated: bool = True) -> None:
     """``--compose``, ``--executor``, ``--rt-priority`` (``sim_rig``, ``rig``, ``./maglev demo``)."""
     choices = COMPOSE if simulated else tuple(c for c in COMPOSE if c != "all")
-    default = DEFAULT_COMPOSE if simulated else "direct"
-    parser.add_argument("--compose", choices=choices, default=default,
+    default = (f"{DEFAULT_COMPOSE}; {RECORDING_COMPOSE} when recording in lockstep" if simulated
+               else "direct")
+    parser.add_argument("--compose", choices=choices, default=None if simulated else "direct",
                         help="separate processes, estimator+controller composed (DDS between them), "
                              "composed with a direct hand-off" + (", or sim+estimator+controller in "
                              "one process with the control path by calls" if simulated else "")
@@ -184,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"sim_rig: {note}", file=sys.stderr)
         specs = sim_graph(args.mode, args.board, record=args.record or bool(args.bag), bag_dir=args.bag,
                           root=root, config_dir=args.config_dir, sim_parameters=extra,
-                          board_port=ports[0], driver_port=ports[1], compose=args.compose,
+                          board_port=ports[0], driver_port=ports[1],
+                          compose=compose_for(args.compose, args.mode, args.record or bool(args.bag),
+                                              args.board),
                           executor=args.executor, rt_priority=priority)
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)

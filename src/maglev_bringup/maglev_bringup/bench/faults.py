@@ -358,6 +358,10 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
              f"{followed:.2f} s sim followed)",
              f"pole face {'TOUCHED' if touched else 'never touched'}",
              res["data"]]
+    sim = res.get("sim_diagnostics") or {}
+    if sim.get("watchdog_state"):
+        parts.append(f"rig command watchdog {sim['watchdog_state']} ({sim.get('watchdog_trips', '?')} trips, "
+                     f"{sim.get('safe_output_periods', '?')} periods at the safe output)")
     if res.get("effect"):
         parts.append(res["effect"])
     if not injected_ok:
