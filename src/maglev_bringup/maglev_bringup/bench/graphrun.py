@@ -100,8 +100,11 @@ def specs_for(cfg: GraphConfig, namespace: str, root: Path):
     from maglev_bringup import graph as G
 
     compose = {"none": "separate"}.get(cfg.compose, cfg.compose)
+    # rt_priority: each process takes SCHED_FIFO itself once its node is built (as the entry
+    # scripts ship it); GraphRun.promote() after lift-off then only catches late threads
     return G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
-                       sim_parameters=cfg.sim_parameters, compose=compose, executor=cfg.executor)
+                       sim_parameters=cfg.sim_parameters, compose=compose, executor=cfg.executor,
+                       rt_priority=cfg.rt_priority)
 
 
 class GraphRun:

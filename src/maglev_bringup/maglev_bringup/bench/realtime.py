@@ -58,9 +58,13 @@ def _sim_counters(probe) -> dict | None:
         return None
     _, v = series[-1]
     try:
-        return {k: int(v[k]) for k in ("seq", "missing_commands", "late_commands", "overruns")}
+        out = {k: int(v[k]) for k in ("seq", "missing_commands", "late_commands", "overruns")}
     except (KeyError, ValueError):
         return None
+    for k in ("latency_samples", "late_answers", "latency_p50_us", "latency_p99_us", "latency_max_us"):
+        if k in v:
+            out[k] = float(v[k])
+    return out
 
 
 def _est_counters(probe) -> dict:
@@ -129,6 +133,16 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
             out["late_commands"] = late
             out["overruns"] = c1["overruns"] - c0["overruns"]
             out["on_time_fraction"] = 1.0 - missing / ticks if ticks > 0 else None
+            if "late_answers" in c1 and "late_answers" in c0:
+                # the sim's own clock: answered before the next tick (also when the chain
+                # ran in the sim's thread, where no command is ever "missing")
+                answered = c1["latency_samples"] - c0["latency_samples"]
+                late_answers = c1["late_answers"] - c0["late_answers"]
+                out["sim_on_time_fraction"] = (answered - late_answers) / ticks if ticks > 0 else None
+                out["on_time_fraction"] = min(out["on_time_fraction"], out["sim_on_time_fraction"])
+                # since the sim started (start-up included): tick -> command arrival in the sim
+                for k in ("latency_p50_us", "latency_p99_us", "latency_max_us"):
+                    out["sim_" + k] = c1[k]
             # a missing command that never arrived late either: its sample was lost
             out["lost_samples"] = max(0, missing - late)
         if e0 and e1:
@@ -148,7 +162,8 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
 
 KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p90_ms", "latency_p99_ms", "latency_max_ms",
         "lost_samples", "late_commands", "missing_commands", "overruns", "samples",
-        "estimator_seq_gaps", "probe_missing_commands", "cpu_total", "arrived_within_period")
+        "estimator_seq_gaps", "probe_missing_commands", "cpu_total", "arrived_within_period",
+        "sim_on_time_fraction", "sim_latency_p50_us", "sim_latency_p99_us", "sim_latency_max_us")
 
 
 def summarize(runs: list[dict]) -> dict:
