@@ -78,8 +78,12 @@ def test_analysis_residual_swing_rms_final():
 
 def test_analysis_sequence_and_latency():
     g = M.sequence_gaps([0, 1, 2, 4, 5, 5, 3, 7])
-    assert g == {"received": 8, "first": 0, "last": 7, "missing": 1, "duplicates": 1, "out_of_order": 1}
+    assert g == {"received": 8, "first": 0, "last": 7, "missing": 1, "duplicates": 1, "out_of_order": 1,
+                 "stride": 1}
     assert M.sequence_gaps([])["received"] == 0
+    # a stream published every 10th sample (ground truth, truth_decimation 10): two lost
+    d = M.sequence_gaps([0, 10, 20, 50, 60])
+    assert d["stride"] == 10 and d["missing"] == 2
     lat = M.latency_stats([1e-4, 2e-4, 3e-4, 2e-3], deadline=1e-3)
     assert lat["count"] == 4 and lat["deadline_misses"] == 1 and lat["max"] == 2e-3
     d = M.deadline_stats([0, 1, 2, 3], [0.0, 0.001, 0.002, 0.003], [0, 1, 3], [0.0002, 0.0012, 0.0041], 1e-3)

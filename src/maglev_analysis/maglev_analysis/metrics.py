@@ -533,15 +533,19 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
 def sequence_gaps(seq: Any) -> dict[str, int]:
     """Count missing, duplicated and out-of-order sequence numbers of one stream.
 
-    ``seq`` in arrival order. ``missing`` counts the indices absent between
-    the first and the largest seq received.
+    ``seq`` in arrival order. ``stride``: the stream's step, the greatest common
+    divisor of the steps between received seqs (1 for every sample; 10 for a
+    ground truth published every 10th sample: losses only make multiples of it).
+    ``missing`` counts the seqs of that stride absent between the first and the
+    largest seq received.
     """
     q = np.asarray(seq, dtype=np.int64).reshape(-1)
     if q.size == 0:
         return {"received": 0, "first": -1, "last": -1, "missing": 0,
-                "duplicates": 0, "out_of_order": 0}
+                "duplicates": 0, "out_of_order": 0, "stride": 1}
     unique = np.unique(q)
-    span = int(unique[-1] - unique[0] + 1)
+    stride = int(np.gcd.reduce(np.diff(unique))) if unique.size > 1 else 1
+    span = int((unique[-1] - unique[0]) // stride + 1)
     return {
         "received": int(q.size),
         "first": int(unique[0]),
@@ -549,6 +553,7 @@ def sequence_gaps(seq: Any) -> dict[str, int]:
         "missing": span - int(unique.size),
         "duplicates": int(q.size - unique.size),
         "out_of_order": int(np.count_nonzero(np.diff(q) < 0)),
+        "stride": stride,
     }
 
 

@@ -160,7 +160,7 @@ def _message_class(msgtype: str):
 
 class _TopicState:
     __slots__ = ("name", "msgtype", "handle", "received", "dropped", "last_pub_seq", "gaps", "sub",
-                 "track_gaps")
+                 "track_gaps", "stride")
 
     def __init__(self, name: str, msgtype: str, handle: int) -> None:
         self.name = name
@@ -170,6 +170,7 @@ class _TopicState:
         self.dropped = 0
         self.last_pub_seq = None
         self.gaps = 0
+        self.stride: int | None = None  # step of the message seq (peek path), learnt
         self.sub = None
         # DDS publication sequence numbers are per publisher: gaps only mean
         # lost messages on single-publisher topics (not /diagnostics, /rosout)
@@ -309,8 +310,13 @@ class Recorder(Node):
                     q = header_seq(data)
                     last = state.last_pub_seq
                     if q is not None:
-                        if last is not None and q > last + 1:
-                            state.gaps += q - last - 1
+                        if last is not None and q > last:
+                            # the stream's step (a decimated ground truth steps by n): the
+                            # smallest step seen; a larger one is a gap of whole steps
+                            step = q - last
+                            if state.stride is None or step < state.stride:
+                                state.stride = step
+                            state.gaps += step // state.stride - 1
                         state.last_pub_seq = q
                 try:
                     put((state.handle, clock.now().nanoseconds if use_sim else now_ns(), data))
