@@ -169,18 +169,22 @@ def test_bad_namespace_and_mode_are_refused():
 
 def test_stop_escalates_and_reaps_everything(stub_env, tmp_path):
     root, env, pidfile = stub_env({"estimator": "stubborn", "controller": "hard"})
-    # 3 s for the polite one's SIGINT: a Python interpreter's exit can take over 1 s on a
-    # loaded 2-core machine (seen once in a full run: it was then SIGTERMed)
     graph = G.Graph(G.sim_graph("lockstep", "sim", root=root), env=env, root=root,
-                    log_dir=tmp_path / "logs", sigint_timeout=3.0, sigterm_timeout=1.0,
+                    log_dir=tmp_path / "logs", sigint_timeout=1.0, sigterm_timeout=1.0,
                     clean_shm=False)
-    graph.start()
+    # started from a background job (``cmd &`` without job control, nohup), the entry script
+    # ignores SIGINT; its children must not inherit that, or SIGINT never stops them
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        graph.start()
+    finally:
+        signal.signal(signal.SIGINT, old)
     pids = _wait_pids(pidfile, 4)
     assert len(pids) == 4, pids
     assert all(_alive(p) for p, _ in pids)
     t0 = time.monotonic()
     codes = graph.stop()
-    assert time.monotonic() - t0 < 10.0
+    assert time.monotonic() - t0 < 8.0
     assert not [p for p, _ in pids if _alive(p)]
     assert codes["sim"] in (-signal.SIGINT, 1)
     assert codes["estimator"] == -signal.SIGTERM

@@ -484,6 +484,15 @@ _libc = None
 def _set_pdeathsig() -> None:  # runs in the child between fork and exec
     global _libc
     try:
+        # a clean signal state: started from a background job (``cmd &`` without job
+        # control, nohup) this process ignores SIGINT, and an ignored signal is inherited
+        # across exec: the child would then never see the SIGINT of Graph.stop
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_DFL)
+        signal.pthread_sigmask(signal.SIG_SETMASK, [])
+    except Exception:  # noqa: BLE001 - best effort, never block the exec
+        pass
+    try:
         if _libc is None:
             _libc = ctypes.CDLL(None, use_errno=True)
         _libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG
