@@ -55,6 +55,8 @@ def wants_help(argv: Sequence[str]) -> bool:
 EXECUTORS = ("single", "multi", "events")
 #: environment variable: SCHED_FIFO priority a node process takes once it is built
 RT_PRIORITY_ENV = "MAGLEV_RT_PRIORITY"
+#: s: Python's GIL switch interval in a real-time process (default 5 ms)
+REALTIME_SWITCH_INTERVAL = 2.0e-4
 
 
 def freeze_heap() -> None:
@@ -96,7 +98,11 @@ def promote_self(priority: int | None = None) -> tuple[int, str]:
             error = exc.strerror or str(exc)
     if error and not changed:
         return 0, f"SCHED_FIFO {priority} refused ({error}): normal scheduling"
-    return changed, f"SCHED_FIFO {priority} on {changed} threads"
+    # a thread waiting for the GIL asks its holder to let go after the switch interval
+    # (5 ms by default): at real-time priority the control path must not wait that long
+    sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
+    return changed, (f"SCHED_FIFO {priority} on {changed} threads, GIL switch interval "
+                     f"{REALTIME_SWITCH_INTERVAL * 1e6:.0f} us")
 
 
 def make_executor(kind: str):
