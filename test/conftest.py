@@ -27,6 +27,7 @@ Fixtures:
     can also be run as ``[sys.executable, '-m', 'maglev_sim.sim_node']``.
 """
 
+import itertools
 import os
 import signal
 import subprocess
@@ -166,6 +167,31 @@ def graph_nodes(repo_root):
             missing.append(f"{pkg}/{exe}")
     if missing:
         pytest.skip("node executables not installed yet: " + ", ".join(missing))
+
+
+_SESSIONS = itertools.count()
+
+
+@pytest.fixture
+def lockstep_session(repo_root, ros_env, tmp_path, graph_nodes):
+    """A lockstep graph (one process per node) in a namespace of its own, a RigClient and a
+    demo ``Session`` on it, as ``(graph, client, session)``; the client is closed and the
+    graph stopped after the test (``graph.stop()`` is idempotent: a test may call it)."""
+    from maglev_bringup import graph as G
+    from maglev_bringup.commands.demo import Session
+
+    graph = G.Graph(G.sim_graph("lockstep", "sim", root=repo_root),
+                    namespace=f"lockstep_{os.getpid()}_{next(_SESSIONS)}",
+                    env=ros_env, root=repo_root, log_dir=tmp_path / "logs")
+    client = None
+    try:
+        graph.start()
+        client = G.RigClient(graph.namespace, use_sim_time=True)
+        yield graph, client, Session(client, graph, timeout=850.0)
+    finally:
+        if client is not None:
+            client.close()
+        graph.stop()
 
 
 @pytest.fixture

@@ -29,25 +29,14 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.timeout(900)  # lockstep speed is the machine's: generous under load
-def test_lockstep_graph_levitates_and_damps_the_impulses(repo_root, ros_env, tmp_path, graph_nodes):
-    from maglev_bringup.commands.demo import Session
-
-    ns = f"lockstep_{os.getpid()}"
-    graph = G.Graph(G.sim_graph("lockstep", "sim", root=repo_root), namespace=ns, env=ros_env,
-                    root=repo_root, log_dir=tmp_path / "logs")
-    client = None
-    try:
-        graph.start()
-        client = G.RigClient(ns, use_sim_time=True)
-        ses = Session(client, graph, timeout=850.0)
-        ses.connect()
-        t0 = ses.levitate(settle=0.5)
-        ses.impulses(t0, after=2.5)
-        summary = ses.summary()
-    finally:
-        if client is not None:
-            client.close()
-        codes = graph.stop()
+def test_lockstep_graph_levitates_and_damps_the_impulses(lockstep_session):
+    graph, client, ses = lockstep_session
+    ses.connect()
+    t0 = ses.levitate(settle=0.5)
+    ses.impulses(t0, after=2.5)
+    summary = ses.summary()
+    client.close()
+    codes = graph.stop()
     pids = [c.pid for c in graph.children]
     assert not [p for p in pids if _alive(p)]
     m = summary["metrics"]

@@ -6,11 +6,8 @@ and the slider stays put; a valid move executes and reports DONE on
 """
 
 import math
-import os
 
 import pytest
-
-from maglev_bringup import graph as G
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
@@ -30,50 +27,35 @@ BAD_MOVES = [
 
 
 @pytest.mark.timeout(900)
-def test_move_service_refuses_bad_input_and_executes_a_valid_move(repo_root, ros_env, tmp_path):
-    for pkg, exe in (("maglev_sim", "sim"), ("maglev_estimator", "estimator"),
-                     ("maglev_control", "controller")):
-        G.find_executable(pkg, exe, repo_root)
-    from maglev_bringup.commands.demo import Session
+def test_move_service_refuses_bad_input_and_executes_a_valid_move(lockstep_session):
+    _graph, client, ses = lockstep_session
+    ses.connect(services=("set_mode", "move"))
+    # not levitating yet: refused, with the reason
+    r = client.move(0.05, 0.0, 0.2)
+    assert r is not None and not r.accepted and "levitat" in r.reason.lower(), r
+    t0 = ses.levitate(settle=0.5)
+    before = client.truth()[-1, 2 + 7], client.truth()[-1, 2 + 9]
+    for (dy, dz, v, period), word in BAD_MOVES:
+        r = client.move(dy, dz, v, period)
+        assert r is not None, "no answer from controller/move"
+        assert not r.accepted, (dy, dz, v, period)
+        assert word in r.reason, (word, r.reason)
+    ses.wait_sim(ses.sim_time() + 0.5)
+    gt = client.truth()
+    after = gt[-1, 2 + 7], gt[-1, 2 + 9]
+    # nothing moved: the slider is where it was (within the levitation controller's
+    # own horizontal regulation, far below a refused move's distance)
+    assert abs(after[0] - before[0]) < 0.5e-3 and abs(after[1] - before[1]) < 0.5e-3
+    # a valid move: 100 mm at 200 mm/s, then DONE and the slider at the target
+    start = after
+    mv = ses.move(0.100, 0.200, settle=2.8)
+    assert mv is not None and mv["accepted"]
+    p = client.last_progress
+    assert p is not None and int(p.state) == 1, (p.state, p.message)  # STATE_DONE
+    gt = client.truth()
+    travel = gt[-1, 2 + 7] - start[0]
+    assert abs(travel - 0.100) < 0.1e-3, travel
+    assert abs(gt[-1, 2 + 9] - start[1]) < 0.1e-3
+    assert not gt[:, 16].any(), "pole face touched"
+    assert t0 > 0.0
 
-    ns = f"move_{os.getpid()}"
-    graph = G.Graph(G.sim_graph("lockstep", "sim", root=repo_root), namespace=ns, env=ros_env,
-                    root=repo_root, log_dir=tmp_path / "logs")
-    client = None
-    try:
-        graph.start()
-        client = G.RigClient(ns, use_sim_time=True)
-        ses = Session(client, graph, timeout=850.0)
-        ses.connect(services=("set_mode", "move"))
-        # not levitating yet: refused, with the reason
-        r = client.move(0.05, 0.0, 0.2)
-        assert r is not None and not r.accepted and "levitat" in r.reason.lower(), r
-        t0 = ses.levitate(settle=0.5)
-        before = client.truth()[-1, 2 + 7], client.truth()[-1, 2 + 9]
-        for (dy, dz, v, period), word in BAD_MOVES:
-            r = client.move(dy, dz, v, period)
-            assert r is not None, "no answer from controller/move"
-            assert not r.accepted, (dy, dz, v, period)
-            assert word in r.reason, (word, r.reason)
-        ses.wait_sim(ses.sim_time() + 0.5)
-        gt = client.truth()
-        after = gt[-1, 2 + 7], gt[-1, 2 + 9]
-        # nothing moved: the slider is where it was (within the levitation controller's
-        # own horizontal regulation, far below a refused move's distance)
-        assert abs(after[0] - before[0]) < 0.5e-3 and abs(after[1] - before[1]) < 0.5e-3
-        # a valid move: 100 mm at 200 mm/s, then DONE and the slider at the target
-        start = after
-        mv = ses.move(0.100, 0.200, settle=2.8)
-        assert mv is not None and mv["accepted"]
-        p = client.last_progress
-        assert p is not None and int(p.state) == 1, (p.state, p.message)  # STATE_DONE
-        gt = client.truth()
-        travel = gt[-1, 2 + 7] - start[0]
-        assert abs(travel - 0.100) < 0.1e-3, travel
-        assert abs(gt[-1, 2 + 9] - start[1]) < 0.1e-3
-        assert not gt[:, 16].any(), "pole face touched"
-        assert t0 > 0.0
-    finally:
-        if client is not None:
-            client.close()
-        graph.stop()

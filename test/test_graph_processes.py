@@ -8,6 +8,7 @@ no ROS graph, so they run before the nodes exist; the real graph is in
 ``test_graph_lockstep.py``.
 """
 
+import math
 import os
 import signal
 import subprocess
@@ -370,3 +371,16 @@ def test_rig_entry_script_real_board(stub_env, tmp_path):
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
+
+
+def test_sim_deadline_counters_and_on_time_fraction():
+    d = {"seq": "2000", "missing_commands": "20", "late_commands": "5", "overruns": "3"}
+    c = G.sim_counters(d)
+    assert c == {"seq": 2000, "missing_commands": 20, "late_commands": 5, "overruns": 3}
+    assert G.on_time_fraction(None, c) == pytest.approx(0.99)  # no histogram: 1 - missing/ticks
+    assert G.sim_counters({**d, "seq": "n/a"}) is None and G.sim_counters({"seq": "1"}) is None
+    # real time: answered before the next tick, between two readings
+    a = G.sim_counters({**d, "latency_samples": "1990", "late_answers": "10"})
+    b = G.sim_counters({**d, "seq": "3000", "latency_samples": "2985", "late_answers": "25"})
+    assert G.on_time_fraction(a, b) == pytest.approx((995 - 15) / 1000)
+    assert math.isnan(G.on_time_fraction(b, b))

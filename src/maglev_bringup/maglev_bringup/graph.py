@@ -85,8 +85,10 @@ __all__ = [
     "COMPOSE",
     "EXECUTORS",
     "compose_specs",
+    "on_time_fraction",
     "realtime_allowed",
     "set_realtime",
+    "sim_counters",
     "clean_stale_shm",
     "find_executable",
     "free_udp_ports",
@@ -441,6 +443,46 @@ def free_udp_ports(n: int = 2) -> list:
         for sk in socks:
             sk.close()
     return ports
+
+
+# ----------------------------------------------------------------------------
+# the simulator's deadline counters
+
+
+#: integer counters of the sim's ``/diagnostics`` (maglev_sim.sim_node)
+SIM_COUNTERS = ("seq", "missing_commands", "late_commands", "overruns")
+#: real time: its latency histogram's figures (µs) and counts
+SIM_LATENCY = ("latency_samples", "late_answers", "latency_p50_us", "latency_p99_us", "latency_max_us")
+
+
+def sim_counters(values: Mapping[str, str]) -> dict[str, float] | None:
+    """The deadline counters of one sim ``/diagnostics`` status (its key/value strings):
+    :data:`SIM_COUNTERS` as ints, :data:`SIM_LATENCY` as floats when present; None when a
+    counter is missing or not a number."""
+    try:
+        out: dict[str, float] = {k: int(values[k]) for k in SIM_COUNTERS}
+    except (KeyError, ValueError):
+        return None
+    for k in SIM_LATENCY:
+        if k in values:
+            out[k] = float(values[k])
+    return out
+
+
+def on_time_fraction(start: Mapping[str, float] | None, end: Mapping[str, float]) -> float:
+    """Commands on time between two :func:`sim_counters` readings: answered before the next
+    tick by the sim's latency histogram when it has one (real time; a command held over is
+    never on time, one that came after its period neither, also when the chain ran in the
+    sim's own thread), else ``1 - missing / ticks``."""
+    start = start or {}
+    ticks = end["seq"] - start.get("seq", 0)
+    if ticks <= 0:
+        return math.nan
+    if "late_answers" in end and "latency_samples" in end:
+        answered = end["latency_samples"] - start.get("latency_samples", 0.0)
+        late = end["late_answers"] - start.get("late_answers", 0.0)
+        return (answered - late) / ticks
+    return 1.0 - (end["missing_commands"] - start.get("missing_commands", 0)) / ticks
 
 
 # ----------------------------------------------------------------------------
@@ -1004,16 +1046,7 @@ class RigClient:
         ``missing_commands``, ``late_commands``, ``overruns``; None before the first report."""
         for name, values in list(self.diagnostics.items()):
             if name.endswith(": simulator"):
-                try:
-                    out = {k: int(values[k]) for k in ("seq", "missing_commands", "late_commands",
-                                                        "overruns")}
-                except (KeyError, ValueError):
-                    return None
-                for k in ("latency_samples", "latency_p50_us", "latency_p99_us", "latency_max_us",
-                          "late_answers", "held_commands", "lost_samples"):
-                    if k in values:
-                        out[k] = float(values[k])
-                return out
+                return sim_counters(values)
         return None
 
     def _on_progress(self, msg) -> None:

@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 
 
+from maglev_bringup.graph import on_time_fraction
+
 from .common import Proc, dds_env, finite, last_json_line, load_average, median, python_module, unique_ns
 from .graphrun import GraphConfig, GraphRun, levitate
 from .probe import Probe
@@ -53,18 +55,10 @@ DEFAULT = ["naive", "direct_events_fifo", "all_events", "all_events_fifo"]
 
 
 def _sim_counters(probe) -> dict | None:
+    from maglev_bringup.graph import sim_counters
+
     series = probe.diag_series("simulator")
-    if not series:
-        return None
-    _, v = series[-1]
-    try:
-        out = {k: int(v[k]) for k in ("seq", "missing_commands", "late_commands", "overruns")}
-    except (KeyError, ValueError):
-        return None
-    for k in ("latency_samples", "late_answers", "latency_p50_us", "latency_p99_us", "latency_max_us"):
-        if k in v:
-            out[k] = float(v[k])
-    return out
+    return sim_counters(series[-1][1]) if series else None
 
 
 def _est_counters(probe) -> dict:
@@ -134,11 +128,9 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
             out["overruns"] = c1["overruns"] - c0["overruns"]
             out["on_time_fraction"] = 1.0 - missing / ticks if ticks > 0 else None
             if "late_answers" in c1 and "late_answers" in c0:
-                # the sim's own clock: answered before the next tick (also when the chain
-                # ran in the sim's thread, where no command is ever "missing")
-                answered = c1["latency_samples"] - c0["latency_samples"]
-                late_answers = c1["late_answers"] - c0["late_answers"]
-                out["sim_on_time_fraction"] = (answered - late_answers) / ticks if ticks > 0 else None
+                # the sim's own clock (also when the chain ran in the sim's thread, where no
+                # command is ever "missing")
+                out["sim_on_time_fraction"] = on_time_fraction(c0, c1) if ticks > 0 else None
                 out["on_time_fraction"] = min(out["on_time_fraction"], out["sim_on_time_fraction"])
                 # since the sim started (start-up included): tick -> command arrival in the sim
                 for k in ("latency_p50_us", "latency_p99_us", "latency_max_us"):

@@ -469,21 +469,20 @@ def deadline_statistics(start: dict | None, end: dict | None) -> dict | None:
     before the next sample tick; a missing one was held over (the board's behaviour)."""
     if end is None:
         return None
+    from maglev_bringup.graph import SIM_COUNTERS, on_time_fraction
+
     start = start or {k: 0 for k in end}
-    counters = ("seq", "missing_commands", "late_commands", "overruns")
-    d = {k: end[k] - start.get(k, 0) for k in counters}
+    d = {k: end[k] - start.get(k, 0) for k in SIM_COUNTERS}
     ticks = max(d["seq"], 1)
     out = {"ticks": d["seq"], "missing_commands": d["missing_commands"],
            "late_commands": d["late_commands"], "overruns": d["overruns"],
            "on_time_fraction": 1.0 - d["missing_commands"] / ticks}
-    # real time: the sim's own latency histogram (scheduled tick -> command arrival), whole run:
-    # on time = answered before the next tick (a command held over is never on time; one that
-    # came after its period, also when the chain ran in the sim's own thread, neither)
+    # real time: the sim's own latency histogram (scheduled tick -> command arrival), whole run
     for k in ("latency_p50_us", "latency_p99_us", "latency_max_us", "late_answers"):
         if k in end:
             out[k] = end[k]
     if end.get("latency_samples"):
-        out["on_time_fraction"] = (end["latency_samples"] - end["late_answers"]) / max(end["seq"], 1)
+        out["on_time_fraction"] = on_time_fraction(None, end)
     return out
 
 
