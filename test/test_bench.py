@@ -70,9 +70,15 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
     res = json.loads(capsys.readouterr().out)
     rt = res["realtime_1khz"]
     for key in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
-                "cpu"):
+                "cpu", "wake_p99_us", "probe_latency_p99_ms"):
         assert key in rt, (key, rt)
     assert rt["configs"]["direct_events"]["ok"], rt
+    # the window's latency comes from the sim's own histogram, reset at the window's start
+    assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
+    floor = rt["floor"]
+    assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
+    assert floor["work_us"] == pytest.approx(1e3 * rt["latency_p50_ms"], abs=0.1)
+    assert "timer floor" in md.read_text()
     assert res["lockstep"]["steps_per_second"] > 0, res["lockstep"]
     assert "lockstep" in md.read_text()
 
@@ -116,6 +122,50 @@ def test_composed_hosts_estimator_and_controller(ros_process, repo_root):
     while p.popen.poll() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert p.popen.poll() == 0, p.output()
+
+
+def test_timer_floor_counts_a_tick_late_when_its_work_ends_after_the_next():
+    from maglev_bringup.bench import timer_floor
+
+    res = timer_floor.run(0.05, 1e-3, 100.0)
+    assert res["ticks"] == 50 and 0.0 <= res["on_time_fraction"] <= 1.0
+    assert res["wake_p50_us"] <= res["wake_p99_us"] <= res["wake_p999_us"] <= res["wake_max_us"]
+    with pytest.raises(ValueError, match=r"work_us = 1000\.0.*0 <= work < period"):
+        timer_floor.run(0.05, 1e-3, 1000.0)
+
+
+def test_connect_direct_hands_estimates_and_status_over_by_calls():
+    """``--direct``: the estimate reaches the controller and the controller's status the
+    estimator inside the publish call, and their own subscriptions are gone (real rclpy
+    nodes with the graph's topics and types)."""
+    import rclpy
+    from maglev_msgs.msg import ControllerStatus, StateEstimate
+
+    from maglev_bringup import composed
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        est = rclpy.create_node("estimator", namespace="/direct_test", context=ctx)
+        ctl = rclpy.create_node("controller", namespace="/direct_test", context=ctx)
+        got = {"estimate": [], "status": []}
+        est_pub = est.create_publisher(StateEstimate, "state_estimate", 10)
+        est.create_subscription(ControllerStatus, "controller_status", got["status"].append, 10)
+        status_pub = ctl.create_publisher(ControllerStatus, "controller_status", 10)
+
+        def on_estimate(msg):
+            got["estimate"].append(msg)
+            status_pub.publish(ControllerStatus(seq=msg.seq))
+
+        ctl.create_subscription(StateEstimate, "state_estimate", on_estimate, 10)
+        composed.connect_direct(est, ctl)
+        assert not list(est.subscriptions) and not list(ctl.subscriptions)
+        est_pub.publish(StateEstimate(seq=7))
+        assert [m.seq for m in got["estimate"]] == [7] and [m.seq for m in got["status"]] == [7]
+        with pytest.raises(ValueError, match="controller does not subscribe to state_estimate"):
+            composed.connect_direct(est, ctl)
+    finally:
+        rclpy.try_shutdown(context=ctx)
 
 
 def test_composed_rejects_bad_arguments(capsys):

@@ -280,6 +280,21 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         assert peer.wait(lambda: peer.diagnostics and peer.diagnostics[-1]["mode"] == "realtime", 10)
         d = peer.diagnostics[-1]
         assert "missing_commands" in d and "late_commands" in d and "overruns" in d
+        # the answers' latency and the ticking thread's wake-up, as histograms (no value is
+        # asserted: the machine is shared); every tick is a wake-up, every answer a latency
+        wake = [float(d[k]) for k in ("wake_p50_us", "wake_p99_us", "wake_max_us")]
+        lat = [float(d[k]) for k in ("latency_p50_us", "latency_p99_us", "latency_max_us")]
+        assert wake == sorted(wake) and lat == sorted(lat) and min(wake + lat) > 0.0
+        assert float(d["wake_samples"]) >= float(d["latency_samples"]) > 0
+        # a measurement window: the histograms start afresh, the counters stay
+        from std_srvs.srv import Trigger
+        res = peer.call(Trigger, "sim/reset_statistics", Trigger.Request())
+        assert res.success and "reset" in res.message, res.message
+        n_before, seq_before = float(d["wake_samples"]), int(d["seq"])
+        assert peer.wait(lambda: int(peer.diagnostics[-1]["seq"]) > seq_before + 50, 10)
+        d2 = peer.diagnostics[-1]
+        # counted since the reset (after seq_before), not since the start (n_before ticks)
+        assert float(d2["wake_samples"]) <= int(d2["seq"]) - seq_before + 1 < n_before + int(d2["seq"]) - seq_before
     finally:
         peer.close()
     t0 = time.monotonic()

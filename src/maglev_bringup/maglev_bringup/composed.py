@@ -103,8 +103,12 @@ def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct")
 
 
 def connect_direct(estimator, controller) -> None:
-    """Feed the estimator's ``state_estimate`` publications to the controller's callback directly."""
+    """Feed the estimator's ``state_estimate`` publications to the controller's callback
+    directly, and the controller's ``controller_status`` to the estimator's (composed with
+    the sim, a status delivered by DDS woke the executor thread inside the control path,
+    every 10th period, and took the GIL from it)."""
     _hand_off(estimator, "state_estimate", controller)
+    _hand_off(controller, "controller_status", estimator)
 
 
 def serialize_callbacks(node, lock) -> int:

@@ -10,7 +10,8 @@ the pure core):
   with ``seq = k`` answers sample k and is latched at the next tick
   (docs/architecture.md);
 - services ``sim/inject_disturbance`` (maglev_msgs/InjectDisturbance),
-  ``sim/reset`` and ``sim/reenable`` (std_srvs/Trigger); sensor faults are the
+  ``sim/reset``, ``sim/reenable`` and ``sim/reset_statistics`` (std_srvs/Trigger:
+  the real-time latency histograms start afresh); sensor faults are the
   parameters ``fault_current``, ``fault_h1`` .. ``fault_h4``
   (none|stuck|saturated|open), settable at run time through the parameter
   services (``ros2 param set /sim fault_h1 open``).
@@ -89,8 +90,8 @@ TOPICS = (
     "publishes raw_sample (maglev_msgs/RawSample), ground_truth (maglev_msgs/GroundTruth)",
     "publishes /clock (rosgraph_msgs/Clock, lockstep), /diagnostics",
     "subscribes actuator_command (maglev_msgs/ActuatorCommand)",
-    "services sim/inject_disturbance (maglev_msgs/InjectDisturbance), sim/reset, sim/reenable "
-    "(std_srvs/Trigger)",
+    "services sim/inject_disturbance (maglev_msgs/InjectDisturbance), sim/reset, sim/reenable, "
+    "sim/reset_statistics (std_srvs/Trigger)",
     "sensor faults: parameters fault_current, fault_h1..fault_h4 (ros2 param set)",
     "command watchdog: command_watchdog_periods; link faults: sample_loss_fraction, "
     "late_command_fraction (ros2 param set)",
@@ -103,6 +104,26 @@ _LINK_NAMES = frozenset(LINK_PARAMS)
 #: realtime latency histogram: bin width (ns) and number of bins (10 µs .. 20 ms)
 LATENCY_BIN_NS = 10_000
 LATENCY_BINS = 2000
+
+
+def _hist_stats(h: np.ndarray, name: str, qs) -> dict[str, float]:
+    """``{name}_samples``, ``{name}_p<q>_us`` and ``{name}_max_us`` of a LATENCY_BIN_NS histogram
+    (bin upper edges; the samples only when it is empty)."""
+    n = int(h.sum())
+    out = {f"{name}_samples": float(n)}
+    if n == 0:
+        return out
+    c = np.cumsum(h)
+    for q in qs:
+        out[f"{name}_p{q:g}_us"] = (int(np.searchsorted(c, q / 100.0 * n)) + 1) * LATENCY_BIN_NS * 1e-3
+    out[f"{name}_max_us"] = (int(np.nonzero(h)[0][-1]) + 1) * LATENCY_BIN_NS * 1e-3
+    return out
+
+
+def _wall_stamp() -> TimeMsg:
+    """The present CLOCK_REALTIME as a stamp."""
+    ns = time.time_ns()
+    return TimeMsg(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
 def _to_time_msg(t: float) -> TimeMsg:
@@ -142,6 +163,9 @@ class SimNode(Node):
         # in LATENCY_BIN_NS bins (the last one: everything beyond), and the scheduled time
         # of the awaited sample's tick
         self.latency_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
+        # realtime: deadline -> the ticking thread running (the OS's and the GIL's share of
+        # the latency: what no work of ours can shorten), same bins
+        self.wake_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
         self._tick_ns = 0
         self._ls_wall0 = 0.0            # lockstep: wall time of sample 0 (lockstep_max_rate)
         self._ls_seq0 = 0
@@ -158,6 +182,7 @@ class SimNode(Node):
         self.create_service(InjectDisturbance, "sim/inject_disturbance", self._on_disturbance)
         self.create_service(Trigger, "sim/reset", self._on_reset)
         self.create_service(Trigger, "sim/reenable", self._on_reenable)
+        self.create_service(Trigger, "sim/reset_statistics", self._on_reset_statistics)
 
         self._reset_rig()
         target = self._run_lockstep if self.mode == "lockstep" else self._run_realtime
@@ -268,6 +293,17 @@ class SimNode(Node):
             response.success, response.message = False, "reset not done within 2 s (stepping thread busy?)"
         return response
 
+    def _on_reset_statistics(self, _request, response):
+        """Start the latency and wake-up histograms afresh (a measurement window); the
+        counters (seq, missing, late, overruns) stay cumulative."""
+        with self._wake:
+            n = int(self.latency_hist.sum())
+            self.latency_hist[:] = 0
+            self.wake_hist[:] = 0
+        response.success = True
+        response.message = f"latency statistics reset ({n} answers dropped from the histogram)"
+        return response
+
     def _on_reenable(self, _request, response):
         with self._lock:
             armed = self.link.request_reenable()
@@ -308,19 +344,14 @@ class SimNode(Node):
 
     def latency_percentiles(self, qs=(50.0, 99.0)) -> dict[str, float]:
         """Realtime: percentiles and max (µs, bin upper edges) of the sample-to-command latency,
-        from the sample's scheduled tick to the command's arrival in the sim."""
-        h = self.latency_hist
-        n = int(h.sum())
-        out = {"latency_samples": float(n)}
-        if n == 0:
-            return out
-        c = np.cumsum(h)
-        for q in qs:
-            k = int(np.searchsorted(c, q / 100.0 * n))
-            out[f"latency_p{q:g}_us"] = (k + 1) * LATENCY_BIN_NS * 1e-3
-        out["latency_max_us"] = (int(np.nonzero(h)[0][-1]) + 1) * LATENCY_BIN_NS * 1e-3
-        # answered after the next sample's tick: too late for the period they answer
-        out["late_answers"] = float(h[int(self.dt * 1e9) // LATENCY_BIN_NS:].sum())
+        from the sample's scheduled tick to the command's arrival in the sim (``latency_*``),
+        and of the ticking thread's wake-up, from the deadline to it running (``wake_*``);
+        both since the start or the last ``sim/reset_statistics``."""
+        out = _hist_stats(self.latency_hist, "latency", qs)
+        if "latency_max_us" in out:
+            # answered after the next sample's tick: too late for the period they answer
+            out["late_answers"] = float(self.latency_hist[int(self.dt * 1e9) // LATENCY_BIN_NS:].sum())
+        out.update(_hist_stats(self.wake_hist, "wake", qs))
         return out
 
     def _take_answer(self) -> Command | None:
@@ -460,7 +491,8 @@ class SimNode(Node):
         period_ns = int(round(self.dt * 1e9))
         with self._lock:
             snap = self._snapshot()
-        self._publish(*snap, stamp=self.get_clock().now().to_msg())
+        self._publish(*snap, stamp=_wall_stamp())
+        ready = None      # the next tick's snapshot, stepped as soon as this tick's answer came
         t0 = time.monotonic_ns()
         k = 0
         while not self._stop.is_set():
@@ -474,19 +506,29 @@ class SimNode(Node):
                 time.sleep(0)            # short spin; releases the GIL
             if self._stop.is_set():
                 break
-            stamp = self.get_clock().now().to_msg()
+            # the wall-clock stamp (CLOCK_REALTIME: the node's clock in real time, without
+            # rclpy's Clock.now() on the sample -> command path)
+            stamp = _wall_stamp()
             with self._lock:
+                self.wake_hist[min((time.monotonic_ns() - deadline) // LATENCY_BIN_NS, LATENCY_BINS)] += 1
                 if self._handle_reset_request():
-                    t0, k = time.monotonic_ns(), 0
+                    t0, k, ready = time.monotonic_ns(), 0, None
                     continue
-                snap = self._advance(self._take_answer())
+                snap = ready if ready is not None else self._advance(self._take_answer())
+                ready = None
                 self._tick_ns = deadline
             self._publish(*snap, stamp=stamp)
+            # the answer is in (the control path ran in this thread, or was quick): step the
+            # rig now, off the next tick's sample -> command path; the physics is the same
+            # (the answer to sample k is applied over [t_k, t_k+1] either way)
+            with self._lock:
+                if self._answered and self._reset_request is None:
+                    ready = self._advance(self._take_answer())
             behind = time.monotonic_ns() - (deadline + period_ns)
             if behind > 0:
                 self.overruns += 1
                 if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
-                    t0, k = time.monotonic_ns(), 0
+                    t0, k, ready = time.monotonic_ns(), 0, None
 
     def _guarded(self, target):
         def run():

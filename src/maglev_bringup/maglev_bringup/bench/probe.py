@@ -56,6 +56,7 @@ class Probe:
         from maglev_msgs.msg import ActuatorCommand, ControllerStatus, GroundTruth, StateEstimate
         from maglev_msgs.srv import InjectDisturbance, SetMode
         from maglev_ros.qos import CONTROL, STATUS
+        from std_srvs.srv import Trigger
         from rcl_interfaces.srv import GetParameters, SetParameters
 
         global _COUNT
@@ -92,12 +93,13 @@ class Probe:
             from diagnostic_msgs.msg import DiagnosticArray
             self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS)
         self.types = {"SetMode": SetMode, "InjectDisturbance": InjectDisturbance,
-                      "SetParameters": SetParameters}
+                      "SetParameters": SetParameters, "Trigger": Trigger}
         self.clients = {
             "set_mode": self.node.create_client(SetMode, "controller/set_mode"),
             "inject_disturbance": self.node.create_client(InjectDisturbance, "sim/inject_disturbance"),
             "sim_set_parameters": self.node.create_client(SetParameters, "sim/set_parameters"),
             "sim_get_parameters": self.node.create_client(GetParameters, "sim/get_parameters"),
+            "sim_reset_statistics": self.node.create_client(Trigger, "sim/reset_statistics"),
         }
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -216,6 +218,11 @@ class Probe:
         codes = {"levitate": SetMode.Request.REQUEST_LEVITATE, "land": SetMode.Request.REQUEST_LAND,
                  "estop": SetMode.Request.REQUEST_ESTOP, "reset": SetMode.Request.REQUEST_RESET}
         return self.call("set_mode", SetMode.Request(request=codes[request], levitation_law=law), timeout)
+
+    def trigger(self, name: str, timeout: float = 10.0):
+        """Call one std_srvs/Trigger client; returns (success, message) or None on time-out."""
+        res = self.call(name, self.types["Trigger"].Request(), timeout)
+        return None if res is None else (bool(res.success), str(res.message))
 
     def set_sim_parameter(self, name: str, value: Any, timeout: float = 10.0):
         """Set one parameter of the ``sim`` node; returns (successful, reason) or None on time-out."""

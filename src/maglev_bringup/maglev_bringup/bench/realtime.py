@@ -1,21 +1,34 @@
 """(b) The real-time graph at 1 kHz.
 
 The graph (``sim`` in ``mode: realtime``, estimator, controller) is started,
-the ball lifted off (``controller/set_mode``), and for ``duration`` wall
-seconds of levitation:
+the ball lifted off (``controller/set_mode``), the sim's latency histograms
+started afresh (``sim/reset_statistics``), and for ``duration`` wall seconds
+of levitation:
 
-- ``on_time_fraction``: 1 - (commands missing at their tick) / (ticks), from
-  the sim's own ``/diagnostics`` (``missing_commands``, ``seq``): a command
-  is on time when it is in the sim before the next sample tick;
-- ``latency_p50/p99/max_ms``: sample tick (the RawSample stamp, wall clock)
-  to the arrival of the command answering it, measured by a probe process
-  (:mod:`.latency_probe`, EventsExecutor, at the graph's priority)
-  subscribed to ``actuator_command`` (a parallel subscriber of the sim);
+- ``on_time_fraction``: commands in the sim before the next sample tick, over
+  the ticks of the window, from the sim's own ``/diagnostics`` (its latency
+  histogram: a command held over or answered after its period is not on
+  time; without one, ``1 - missing / ticks``);
+- ``latency_p50/p99/max_ms``: the sample's scheduled tick to the arrival in the
+  sim of the command answering it (the plant's view, where the deadline
+  applies), over the window;
+- ``wake_p50/p99/max_us``: the tick's deadline to the sim's ticking thread
+  running: the machine's and the GIL's share of that latency;
+- ``probe_latency_*``: the sample's stamp to the arrival of the command's DDS copy
+  at a probe process (:mod:`.latency_probe`, EventsExecutor, SCHED_FIFO 10 below
+  the graph) subscribed to ``actuator_command``, a cross-check that the
+  commands also go out on the graph;
 - ``lost_samples``: samples that got no command at all (seqs missing at the
   probe within the measured window), plus the estimator's ``seq_gaps``;
 - ``late_commands``: answers that arrived after their tick (sim);
 - ``overruns``: periods whose own work ended after the next deadline (sim);
 - ``cpu``: CPU of each process (``/proc/<pid>/stat``, 1.0 = one core).
+
+After each round, side by side: the machine's timer floor (:mod:`.timer_floor`),
+the same ticking loop with no ROS and no model, burning the graph's median
+tick -> command time per tick at the graph's priority: ``floor`` in the
+result, the best on-time fraction any implementation of that length could
+reach on this machine in that round.
 
 Several configurations (``configs``) are measured in turn, ``rounds`` times
 interleaved; every figure is the median over the rounds.
@@ -54,6 +67,12 @@ CONFIGS = {
 DEFAULT = ["naive", "direct_events_fifo", "all_events", "all_events_fifo"]
 
 
+def probe_priority(graph_priority: int) -> int:
+    """The measuring processes run below the graph (SCHED_FIFO 10 lower): at the graph's own
+    priority they took the CPU from it, on 2 cores, at the moments it was due."""
+    return max(0, int(graph_priority) - 10) if graph_priority else 0
+
+
 def _sim_counters(probe) -> dict | None:
     from maglev_bringup.graph import sim_counters
 
@@ -79,7 +98,7 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
     try:
         run.start()
         probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True,
-                      rt_priority=cfg.rt_priority)
+                      rt_priority=probe_priority(cfg.rt_priority))
         err = levitate(probe, timeout=30.0)
         out["levitated"] = err is None
         out["fifo_threads"] = run.promote()
@@ -95,10 +114,11 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
                 return out
         # wait for a fresh sim diagnostics message, then count from there
         probe.wait_for(lambda: _sim_counters(probe) is not None, 5.0)
+        out["statistics_reset"] = probe.trigger("sim_reset_statistics") is not None
         n0 = len(probe.diag_series("simulator"))
         probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, 3.0)
         lat = Proc(python_module("maglev_bringup.bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
-                                 "--rt-priority", str(cfg.rt_priority)), dds_env(transport=cfg.transport))
+                                 "--rt-priority", str(probe_priority(cfg.rt_priority))), dds_env(transport=cfg.transport))
         lat.wait_for_line("latency_probe: ready", 20.0)
         time.sleep(1.0)   # discovery
         c0, e0 = _sim_counters(probe), _est_counters(probe)
@@ -115,7 +135,8 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
         out["cpu"] = cpu
         out["cpu_total"] = round(sum(v for v in cpu.values() if v), 3)
         out["dead"] = run.dead()
-        out.update({k: v for k, v in lat_res.items() if k != "missing_commands"})
+        out.update({("probe_" + k if k.startswith(("latency_", "arrived_")) else k): v
+                    for k, v in lat_res.items() if k != "missing_commands"})
         if "missing_commands" in lat_res:
             out["probe_missing_commands"] = lat_res["missing_commands"]
         if c0 and c1:
@@ -132,9 +153,13 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
                 # command is ever "missing")
                 out["sim_on_time_fraction"] = on_time_fraction(c0, c1) if ticks > 0 else None
                 out["on_time_fraction"] = min(out["on_time_fraction"], out["sim_on_time_fraction"])
-                # since the sim started (start-up included): tick -> command arrival in the sim
-                for k in ("latency_p50_us", "latency_p99_us", "latency_max_us"):
-                    out["sim_" + k] = c1[k]
+                # tick -> command arrival in the sim, since the reset before the window (since
+                # the start, lift-off included, if the reset failed)
+                for k in ("p50", "p99", "max"):
+                    if f"latency_{k}_us" in c1:
+                        out[f"latency_{k}_ms"] = c1[f"latency_{k}_us"] * 1e-3
+                    if f"wake_{k}_us" in c1:
+                        out[f"wake_{k}_us"] = c1[f"wake_{k}_us"]
             # a missing command that never arrived late either: its sample was lost
             out["lost_samples"] = max(0, missing - late)
         if e0 and e1:
@@ -152,10 +177,14 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
         out["exit_codes"] = run.stop()
 
 
-KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p90_ms", "latency_p99_ms", "latency_max_ms",
+KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
+        "wake_p50_us", "wake_p99_us", "wake_max_us",
         "lost_samples", "late_commands", "missing_commands", "overruns", "samples",
-        "estimator_seq_gaps", "probe_missing_commands", "cpu_total", "arrived_within_period",
-        "sim_on_time_fraction", "sim_latency_p50_us", "sim_latency_p99_us", "sim_latency_max_us")
+        "estimator_seq_gaps", "probe_missing_commands", "cpu_total", "sim_on_time_fraction",
+        "probe_latency_p50_ms", "probe_latency_p90_ms", "probe_latency_p99_ms", "probe_latency_max_ms",
+        "probe_arrived_within_period")
+FLOOR_KEYS = ("on_time_fraction", "wake_p50_us", "wake_p99_us", "wake_p999_us", "wake_max_us",
+              "stalls_over_500us", "work_us")
 
 
 def summarize(runs: list[dict]) -> dict:
@@ -186,10 +215,15 @@ def run(options: dict | None = None) -> dict:
     duration = float(options.get("duration", 20.0))
     progress = options.get("progress") or (lambda _m: None)
     runs: dict[str, list[dict]] = {n: [] for n in names}
+    floors: list[dict] = []
     for r in range(rounds):
         for n in names:
             progress(f"realtime: round {r + 1}/{rounds} {n}")
             runs[n].append(measure(CONFIGS[n], duration))
+        last = runs[names[-1]][-1]
+        work_us = 1e3 * last["latency_p50_ms"] if finite_number(last.get("latency_p50_ms")) else 250.0
+        progress(f"realtime: round {r + 1}/{rounds} timer floor ({work_us:.0f} us of work per tick)")
+        floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority or 50))
     configs = {n: summarize(runs[n]) for n in names}
     ok = [n for n in names if configs[n].get("ok") and configs[n].get("on_time_fraction") is not None]
     # the winner: most commands on time, then the lowest p99
@@ -198,5 +232,38 @@ def run(options: dict | None = None) -> dict:
     best = configs[chosen]
     result = {k: best.get(k) for k in KEYS}
     result.update({"period_s": PERIOD, "duration_s": duration, "selected": chosen,
-                   "cpu": best.get("cpu"), "configs": configs})
+                   "cpu": best.get("cpu"), "configs": configs, "floor": summarize_floor(floors)})
     return finite(result)
+
+
+def finite_number(x) -> bool:
+    return isinstance(x, (int, float)) and x == x and abs(x) != float("inf")
+
+
+def timer_floor(duration: float, work_us: float, rt_priority: int) -> dict:
+    """One run of :mod:`.timer_floor` (``work_us`` per tick, SCHED_FIFO ``rt_priority``)."""
+    proc = Proc(python_module("maglev_bringup.bench.timer_floor", "--duration", str(duration),
+                              "--period", str(PERIOD), "--work-us", f"{work_us:.1f}",
+                              "--rt-priority", str(rt_priority)), dds_env())
+    code = proc.wait(duration + 30.0)
+    if code is None:
+        proc.stop()
+    proc.wait_for_line('"ticks"', 2.0)   # the reader thread has the last line
+    res = last_json_line(proc.output()) or {}
+    if code != 0 or not res:
+        return {"ok": False, "error": f"timer_floor exit {code}: {proc.output()[-300:]}"}
+    res["ok"] = True
+    return res
+
+
+def summarize_floor(floors: list[dict]) -> dict:
+    ok = [f for f in floors if f.get("ok")]
+    if not ok:
+        return {"ok": False, "error": "; ".join(str(f.get("error")) for f in floors)}
+    out: dict = {"ok": True, "rounds": len(ok)}
+    for key in FLOOR_KEYS:
+        vals = [f[key] for f in ok if isinstance(f.get(key), (int, float))]
+        if vals:
+            out[key] = median(vals)
+    out["runs"] = [f.get("on_time_fraction") for f in ok]
+    return out

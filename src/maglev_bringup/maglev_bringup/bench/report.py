@@ -54,6 +54,15 @@ def markdown(results: dict) -> str:
         row("real time: latency p50 / p99 / max (ms)", "realtime_1khz.latency_p99_ms",
             f"{_f(rt.get('latency_p50_ms'))} / {_f(rt.get('latency_p99_ms'))} / {_f(rt.get('latency_max_ms'))}",
             str)
+        row("real time: sim thread wake-up after its deadline p50 / p99 / max (µs)", "",
+            f"{_f(rt.get('wake_p50_us'))} / {_f(rt.get('wake_p99_us'))} / {_f(rt.get('wake_max_us'))}", str)
+        tf = rt.get("floor") or {}
+        if tf.get("ok"):
+            row(f"machine timer floor, same rounds: bare loop with {_f(tf.get('work_us'))} µs of work per tick, "
+                "on time", "", tf.get("on_time_fraction"), _pct)
+            row("machine timer floor: wake-up p50 / p99 / p99.9 / max (µs)", "",
+                f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_p999_us'))} / "
+                f"{_f(tf.get('wake_max_us'))}", str)
         row("real time: lost samples", "realtime_1khz.lost_samples", rt.get("lost_samples"))
         cpu = rt.get("cpu") or {}
         row("real time: CPU per process (1.0 = one core)", "",
@@ -90,8 +99,8 @@ def markdown(results: dict) -> str:
                          f"{_f(v.get('late'))} | {_f(v.get('cpu_ping'))} | {cpu} |")
     for title, block, cols in (
             ("Real-time configurations (1 kHz)", rt,
-             ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
-              "overruns", "cpu_total")),
+             ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "wake_p99_us",
+              "lost_samples", "overruns", "cpu_total")),
             ("Lockstep configurations", ls, ("steps_per_second", "cpu_total", "missing_commands"))):
         if block.get("configs"):
             lines += ["", f"## {title}", "", "| config | " + " | ".join(cols) + " |",
