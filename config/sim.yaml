@@ -35,6 +35,10 @@
     # realtime: sleep until this long before each deadline, then spin to it [s] (range 0.0 ..
     # 0.01)
     spin_margin: 0.0002
+    # realtime: Python's cyclic garbage collector runs only in the rest of a period whose work
+    # is done (false: automatic, at any allocation, also inside the sample -> command chain)
+    # (read-only)
+    gc_in_slack: true
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
     # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a

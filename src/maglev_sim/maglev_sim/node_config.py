@@ -59,6 +59,9 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               "and an actuator_command publisher before sample 0 (0 = do not wait)", "s", 0.0, 600.0),
     NodeParam("spin_margin", 2.0e-4, "realtime: sleep until this long before each deadline, then "
               "spin to it", "s", 0.0, 0.01),
+    NodeParam("gc_in_slack", True, "realtime: Python's cyclic garbage collector runs only in the rest "
+              "of a period whose work is done (false: automatic, at any allocation, also inside the "
+              "sample -> command chain)", read_only=True),
     NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
     NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
               "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",

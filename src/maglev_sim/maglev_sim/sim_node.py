@@ -47,7 +47,14 @@ Clock modes (parameter ``mode``):
     (``CLOCK_MONOTONIC``): ``time.sleep`` to ``spin_margin`` before the
     deadline, then a short spin. A command that has not arrived by the tick
     is missing (the last one is held, ``FLAG_LATE_COMMAND`` set); if it
-    arrives afterwards it is counted late and dropped.
+    arrives afterwards it is counted late and dropped. Once the answer to
+    sample k is in, the rig is stepped over [t_k, t_k+1] at once, so that the
+    next tick only publishes (the physics is the same as stepping at the
+    tick). While it ticks, the process' cyclic garbage collector runs only in
+    the rest of a period whose work is done (:mod:`maglev_ros.slack_gc`);
+    ``/diagnostics`` reports its collections, the latency (tick -> command) and
+    wake-up (deadline -> thread running) histograms' p50/p99/max, since the
+    start or the last ``sim/reset_statistics``.
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
@@ -75,6 +82,7 @@ from maglev_model.validation import ParameterError
 from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
+from maglev_ros.slack_gc import SlackCollector
 
 from .command_link import TRIPPED, CommandLink, LinkConfig, LinkStep
 from .node_config import LINK_PARAMS, all_param_rows
@@ -166,6 +174,8 @@ class SimNode(Node):
         # realtime: deadline -> the ticking thread running (the OS's and the GIL's share of
         # the latency: what no work of ours can shorten), same bins
         self.wake_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
+        # realtime: the process' cyclic collector runs at the end of a period's work
+        self.gc = SlackCollector()
         self._tick_ns = 0
         self._ls_wall0 = 0.0            # lockstep: wall time of sample 0 (lockstep_max_rate)
         self._ls_seq0 = 0
@@ -488,6 +498,16 @@ class SimNode(Node):
                     self._publish(*self._advance(None))   # time-out: hold, count a miss
 
     def _run_realtime(self) -> None:
+        if not self.values["gc_in_slack"]:
+            self._tick_realtime()
+            return
+        self.gc.start()
+        try:
+            self._tick_realtime()
+        finally:
+            self.gc.stop()
+
+    def _tick_realtime(self) -> None:
         period_ns = int(round(self.dt * 1e9))
         with self._lock:
             snap = self._snapshot()
@@ -529,6 +549,8 @@ class SimNode(Node):
                 self.overruns += 1
                 if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
                     t0, k, ready = time.monotonic_ns(), 0, None
+            elif self.gc.active:
+                self.gc.collect(-behind)       # in the rest of the period, if a collection is due
 
     def _guarded(self, target):
         def run():
@@ -581,6 +603,8 @@ class SimNode(Node):
             ("missing_commands", str(missing)), ("late_commands", str(self.late_commands)),
             ("stray_commands", str(self.stray_commands)), ("invalid_commands", str(rig.invalid_commands)),
             ("overruns", str(self.overruns)), ("real_time_factor", f"{t / wall:.3f}" if wall > 0 else "0"),
+            ("gc_collections", ",".join(str(n) for n in self.gc.stats.collections)),
+            ("gc_max_us", f"{self.gc.stats.max_us:.0f}"), ("gc_deferred", str(self.gc.stats.deferred)),
             *((k, f"{v:.0f}") for k, v in self.latency_percentiles().items()),
             ("faults", "; ".join(faults)), ("binding", rig.engine.binding),
             ("watchdog_state", link.state), ("command_watchdog_periods", str(cfg.command_watchdog_periods)),

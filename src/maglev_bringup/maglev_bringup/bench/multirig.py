@@ -3,19 +3,24 @@
 For N = 1, 2, ...: N real-time graphs (the configuration of the real-time
 benchmark, ``config``), each in its own namespace ``mrN_i``, all lifted off,
 then measured together for ``duration`` wall seconds from each sim's
-``/diagnostics`` (on-time fraction = 1 - missing commands / ticks; overruns).
-The probes subscribe to no per-sample topic. Stops at the first N whose worst
-rig is below ``threshold`` (0.999) or at ``max_rigs``.
+``/diagnostics`` (on-time fraction by :func:`maglev_bringup.graph.on_time_fraction`:
+commands in the sim before the next tick; overruns). The probes subscribe to
+no per-sample topic and run below the graph's priority. Stops after the first N
+(N >= 2: one rig alone is bounded by the machine's timer floor, see
+:mod:`.timer_floor`) whose worst rig is below ``threshold`` (0.999), or at
+``max_rigs``.
 """
 
 from __future__ import annotations
 
 import time
 
+from maglev_bringup.graph import on_time_fraction
+
 from .common import finite, load_average, unique_ns
 from .graphrun import GraphRun, levitate
 from .probe import Probe
-from .realtime import CONFIGS, _sim_counters
+from .realtime import CONFIGS, _sim_counters, probe_priority
 
 
 def measure_n(n: int, cfg, duration: float) -> dict:
@@ -29,7 +34,7 @@ def measure_n(n: int, cfg, duration: float) -> dict:
             run.start()
         for run in runs:
             probes.append(Probe(run.namespace, commands=False, status=True, diagnostics=True,
-                                rt_priority=cfg.rt_priority))
+                                rt_priority=probe_priority(cfg.rt_priority)))
         errors = [levitate(p, timeout=60.0, settle_wall=0.0) for p in probes]
         out["levitated"] = sum(e is None for e in errors)
         for run in runs:
@@ -49,7 +54,7 @@ def measure_n(n: int, cfg, duration: float) -> dict:
         fractions, overruns = [], []
         for a, b in zip(c0, c1):
             if a and b and b["seq"] > a["seq"]:
-                fractions.append(1.0 - (b["missing_commands"] - a["missing_commands"]) / (b["seq"] - a["seq"]))
+                fractions.append(on_time_fraction(a, b))
                 overruns.append(b["overruns"] - a["overruns"])
             else:
                 fractions.append(0.0)
@@ -69,7 +74,7 @@ def measure_n(n: int, cfg, duration: float) -> dict:
 
 def run(options: dict | None = None) -> dict:
     options = dict(options or {})
-    name = options.get("config") or "direct_events_fifo"
+    name = options.get("config") or "all_events_fifo"
     cfg = CONFIGS[name]
     max_rigs = int(options.get("max_rigs", 2 if options.get("quick") else 4))
     duration = float(options.get("duration", 10.0))
@@ -83,7 +88,7 @@ def run(options: dict | None = None) -> dict:
         results.append(r)
         if r.get("worst_on_time_fraction", 0.0) >= threshold:
             max_ok = n
-        else:
+        elif n >= 2:
             break
     return finite({"config": cfg.label(), "threshold": threshold, "max_rigs_on_time": max_ok,
                    "duration_s": duration, "runs": results})

@@ -60,11 +60,13 @@ CONFIGS = {
     "direct_events_nice": GraphConfig(mode="realtime", compose="direct", executor="events", nice=-10),
     "direct_events_fifo_truth10": GraphConfig(mode="realtime", compose="direct", executor="events",
                                               rt_priority=50, sim_parameters={"truth_decimation": 10}),
+    "all_events_fifo_autogc": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
+                                          sim_parameters={"gc_in_slack": False}),
     "all_events_fifo": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50),
     "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
 }
 #: the last is the shipped default (sim_rig / demo in real time), the one reported
-DEFAULT = ["naive", "direct_events_fifo", "all_events", "all_events_fifo"]
+DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo"]
 
 
 def probe_priority(graph_priority: int) -> int:
