@@ -623,8 +623,12 @@ def case_board_link_loss(workdir: Path) -> dict:
         for c in graph.children:
             for pid in c.members():
                 set_realtime(pid, 50)
+        # the probe (a Python callback per sample) below the graph: at its priority it
+        # took a core from the control path during lift-off (an estimate gap of 189 ms)
+        from .realtime import probe_priority
+
         probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True,
-                      rt_priority=50)
+                      rt_priority=probe_priority(50))
         from maglev_msgs.msg import RawSample
         from maglev_ros.qos import CONTROL
 
