@@ -235,19 +235,6 @@ EMULATOR_LOCKSTEP_CONTROLLER = {"watchdog.periods": 100000, "watchdog.cut_period
 RECORDING_MAX_RATE = 500.0
 
 
-def _sim_clock_parameter() -> str:
-    """Name of the sim node's lockstep/realtime parameter (maglev_sim.node_config)."""
-    try:
-        from maglev_sim.node_config import NODE_PARAMS
-    except ImportError:
-        return "mode"
-    names = {p.name for p in NODE_PARAMS}
-    for name in ("clock_mode", "mode"):
-        if name in names:
-            return name
-    return "mode"
-
-
 def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               bag_dir: str | None = None, root: Path | None = None,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
@@ -280,7 +267,7 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
     lockstep = mode == "lockstep" and board == "sim"
     specs: list[NodeSpec] = []
     if board == "sim":
-        params = {_sim_clock_parameter(): mode}
+        params = {"mode": mode}
         if record and mode == "lockstep":
             params["lockstep_max_rate"] = RECORDING_MAX_RATE
         params.update(sim_parameters or {})

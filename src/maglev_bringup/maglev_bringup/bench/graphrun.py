@@ -1,10 +1,11 @@
 """Start the real graph (``maglev_bringup.graph``) in one of the measured configurations.
 
 A :class:`GraphConfig` names the choices measured in docs/performance.md:
-timing ``mode``, ``compose`` (``none``: the three node processes of
+timing ``mode``, ``compose`` (``separate``: the three node processes of
 ``sim_graph``; ``composed``: estimator + controller in one ``composed``
 process; ``direct``: the same with the estimate handed to the controller by a
-direct call), ``rt_priority`` (SCHED_FIFO for every thread of the graph, set by
+direct call; ``all``: sim + estimator + controller in one process, the control
+path by calls), ``rt_priority`` (SCHED_FIFO for every thread of the graph, set by
 :meth:`GraphRun.promote` once it runs: 0 = normal scheduling), ``nice`` (the nice value of
 every process, inherited too), the Fast DDS ``transport``
 and ``publication_mode``, the nodes' ``executor`` (``MAGLEV_EXECUTOR``, read
@@ -22,13 +23,11 @@ from typing import Any
 
 from .common import CpuMeter, dds_env, rss_bytes
 
-COMPOSE = ("none", "composed", "direct", "all")
-
 
 @dataclass
 class GraphConfig:
     mode: str = "realtime"
-    compose: str = "none"
+    compose: str = "separate"          # maglev_bringup.graph.COMPOSE
     rt_priority: int = 0
     nice: int = 0                      # nice value of every process of the graph (< 0: favoured)
     transport: str = "default"
@@ -99,11 +98,10 @@ def specs_for(cfg: GraphConfig, namespace: str, root: Path):
     """The NodeSpecs of the configuration (:func:`maglev_bringup.graph.compose_specs`)."""
     from maglev_bringup import graph as G
 
-    compose = {"none": "separate"}.get(cfg.compose, cfg.compose)
     # rt_priority: each process takes SCHED_FIFO itself once its node is built (as the entry
     # scripts ship it); GraphRun.promote() after lift-off then only catches late threads
     return G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
-                       sim_parameters=cfg.sim_parameters, compose=compose, executor=cfg.executor,
+                       sim_parameters=cfg.sim_parameters, compose=cfg.compose, executor=cfg.executor,
                        rt_priority=cfg.rt_priority)
 
 
