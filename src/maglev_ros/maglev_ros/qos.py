@@ -13,7 +13,6 @@ CONTROL = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.VOLATILE)
 
-#: status, progress, diagnostics, ground truth
 #: Publishers of the control path: the same, with a deep writer history. A reliable
 #: KEEP_LAST writer overwrites what a slow reader (the recorder, a client) has not yet
 #: acknowledged once ``depth`` newer messages exist: 200 covers a 0.2 s stall at 1 kHz
@@ -24,6 +23,7 @@ CONTROL_PUB = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
 
+#: status, progress, diagnostics, ground truth
 STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.VOLATILE)

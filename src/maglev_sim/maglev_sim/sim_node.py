@@ -114,6 +114,11 @@ LATENCY_BIN_NS = 10_000
 LATENCY_BINS = 2000
 
 
+def _bin(ns: int) -> int:
+    """The histogram bin of a delay of ``ns`` (negative: the first; beyond 20 ms: the last)."""
+    return min(max(ns // LATENCY_BIN_NS, 0), LATENCY_BINS)
+
+
 def _hist_stats(h: np.ndarray, name: str, qs) -> dict[str, float]:
     """``{name}_samples``, ``{name}_p<q>_us`` and ``{name}_max_us`` of a LATENCY_BIN_NS histogram
     (bin upper edges; the samples only when it is empty)."""
@@ -176,7 +181,8 @@ class SimNode(Node):
         self.wake_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
         # realtime: the process' cyclic collector runs at the end of a period's work
         self.gc = SlackCollector()
-        self._tick_ns = 0
+        self._tick_ns = 0               # realtime: scheduled time of the last tick ...
+        self._tick_seq = 0              # ... and the seq of the sample it published
         self._ls_wall0 = 0.0            # lockstep: wall time of sample 0 (lockstep_max_rate)
         self._ls_seq0 = 0
         self.stray_commands = 0         # commands for a sample not yet published
@@ -267,16 +273,16 @@ class SimNode(Node):
                     self._publish(*self._advance(cmd))
                     self._wake.notify_all()
                 else:
-                    k = (time.monotonic_ns() - self._tick_ns) // LATENCY_BIN_NS
-                    self.latency_hist[min(max(k, 0), LATENCY_BINS)] += 1
+                    self.latency_hist[_bin(time.monotonic_ns() - self._tick_ns)] += 1
                     self._answer = cmd
                     self._answered = True
             elif seq < self._awaiting or (seq == self._awaiting and self._answered):
                 self.late_commands += 1
-                if not self._lockstep_running and seq < self._awaiting:
-                    late_ns = (time.monotonic_ns() - self._tick_ns
-                               + (self._awaiting - seq) * int(self.dt * 1e9))
-                    self.latency_hist[min(late_ns // LATENCY_BIN_NS, LATENCY_BINS)] += 1
+                if not self._lockstep_running and seq < self._tick_seq:
+                    # from its own sample's tick, ``tick_seq - seq`` periods before the last one
+                    # (a second answer to the last tick's sample is a duplicate: not a latency)
+                    self.latency_hist[_bin(time.monotonic_ns() - self._tick_ns
+                                           + (self._tick_seq - seq) * int(self.dt * 1e9))] += 1
             else:
                 self.stray_commands += 1
 
@@ -498,10 +504,8 @@ class SimNode(Node):
                     self._publish(*self._advance(None))   # time-out: hold, count a miss
 
     def _run_realtime(self) -> None:
-        if not self.values["gc_in_slack"]:
-            self._tick_realtime()
-            return
-        self.gc.start()
+        if self.values["gc_in_slack"]:
+            self.gc.start()
         try:
             self._tick_realtime()
         finally:
@@ -530,13 +534,13 @@ class SimNode(Node):
             # rclpy's Clock.now() on the sample -> command path)
             stamp = _wall_stamp()
             with self._lock:
-                self.wake_hist[min((time.monotonic_ns() - deadline) // LATENCY_BIN_NS, LATENCY_BINS)] += 1
+                self.wake_hist[_bin(time.monotonic_ns() - deadline)] += 1
                 if self._handle_reset_request():
                     t0, k, ready = time.monotonic_ns(), 0, None
                     continue
                 snap = ready if ready is not None else self._advance(self._take_answer())
                 ready = None
-                self._tick_ns = deadline
+                self._tick_ns, self._tick_seq = deadline, self._awaiting
             self._publish(*snap, stamp=stamp)
             # the answer is in (the control path ran in this thread, or was quick): step the
             # rig now, off the next tick's sample -> command path; the physics is the same

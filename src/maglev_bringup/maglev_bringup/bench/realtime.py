@@ -36,6 +36,7 @@ interleaved; every figure is the median over the rounds.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -189,15 +190,26 @@ FLOOR_KEYS = ("on_time_fraction", "wake_p50_us", "wake_p99_us", "wake_p999_us", 
               "stalls_over_500us", "work_us")
 
 
-def summarize(runs: list[dict]) -> dict:
+def _medians(runs: list[dict], keys) -> dict:
+    """``{"ok": True, "rounds": n}`` and the median over the runs that are ``ok`` of each of
+    ``keys`` that they report as a number; ``{"ok": False, "error": ...}`` without one."""
     ok = [r for r in runs if r.get("ok")]
     if not ok:
         return {"ok": False, "error": "; ".join(str(r.get("error")) for r in runs)}
-    out: dict = {"ok": True, "rounds": len(ok), "config": ok[0]["config"]}
-    for key in KEYS:
+    out: dict = {"ok": True, "rounds": len(ok)}
+    for key in keys:
         vals = [r[key] for r in ok if isinstance(r.get(key), (int, float))]
         if vals:
             out[key] = median(vals)
+    return out
+
+
+def summarize(runs: list[dict]) -> dict:
+    out = _medians(runs, KEYS)
+    if not out["ok"]:
+        return out
+    ok = [r for r in runs if r.get("ok")]
+    out["config"] = ok[0]["config"]
     names = set()
     for r in ok:
         names.update(r.get("cpu", {}))
@@ -223,9 +235,10 @@ def run(options: dict | None = None) -> dict:
             progress(f"realtime: round {r + 1}/{rounds} {n}")
             runs[n].append(measure(CONFIGS[n], duration))
         last = runs[names[-1]][-1]
-        work_us = 1e3 * last["latency_p50_ms"] if finite_number(last.get("latency_p50_ms")) else 250.0
+        p50 = last.get("latency_p50_ms")
+        work_us = 1e3 * p50 if isinstance(p50, (int, float)) and math.isfinite(p50) else 250.0
         progress(f"realtime: round {r + 1}/{rounds} timer floor ({work_us:.0f} us of work per tick)")
-        floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority or 50))
+        floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority))
     configs = {n: summarize(runs[n]) for n in names}
     ok = [n for n in names if configs[n].get("ok") and configs[n].get("on_time_fraction") is not None]
     # the winner: most commands on time, then the lowest p99
@@ -236,10 +249,6 @@ def run(options: dict | None = None) -> dict:
     result.update({"period_s": PERIOD, "duration_s": duration, "selected": chosen,
                    "cpu": best.get("cpu"), "configs": configs, "floor": summarize_floor(floors)})
     return finite(result)
-
-
-def finite_number(x) -> bool:
-    return isinstance(x, (int, float)) and x == x and abs(x) != float("inf")
 
 
 def timer_floor(duration: float, work_us: float, rt_priority: int) -> dict:
@@ -259,13 +268,7 @@ def timer_floor(duration: float, work_us: float, rt_priority: int) -> dict:
 
 
 def summarize_floor(floors: list[dict]) -> dict:
-    ok = [f for f in floors if f.get("ok")]
-    if not ok:
-        return {"ok": False, "error": "; ".join(str(f.get("error")) for f in floors)}
-    out: dict = {"ok": True, "rounds": len(ok)}
-    for key in FLOOR_KEYS:
-        vals = [f[key] for f in ok if isinstance(f.get(key), (int, float))]
-        if vals:
-            out[key] = median(vals)
-    out["runs"] = [f.get("on_time_fraction") for f in ok]
+    out = _medians(floors, FLOOR_KEYS)
+    if out["ok"]:
+        out["runs"] = [f.get("on_time_fraction") for f in floors if f.get("ok")]
     return out
