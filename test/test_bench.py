@@ -77,7 +77,9 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
     assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
     floor = rt["floor"]
     assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
-    assert floor["work_us"] == pytest.approx(1e3 * rt["latency_p50_ms"], abs=0.1)
+    from maglev_bringup.bench import realtime
+    assert floor["work_us"] == pytest.approx(min(1e3 * rt["latency_p50_ms"],
+                                                 1e6 * realtime.FLOOR_MAX_WORK * realtime.PERIOD), abs=0.1)
     assert "timer floor" in md.read_text()
     assert res["lockstep"]["steps_per_second"] > 0, res["lockstep"]
     assert "lockstep" in md.read_text()

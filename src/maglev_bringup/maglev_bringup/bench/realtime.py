@@ -26,7 +26,7 @@ of levitation:
 
 After each round, side by side: the machine's timer floor (:mod:`.timer_floor`),
 the same ticking loop with no ROS and no model, burning the graph's median
-tick -> command time per tick at the graph's priority: ``floor`` in the
+tick -> command time per tick (at most 90 % of the period) at the graph's priority: ``floor`` in the
 result, the best on-time fraction any implementation of that length could
 reach on this machine in that round.
 
@@ -48,6 +48,8 @@ from .graphrun import GraphConfig, GraphRun, levitate
 from .probe import Probe
 
 PERIOD = 1.0e-3
+#: the timer floor burns the graph's median latency per tick, at most this fraction of the period
+FLOOR_MAX_WORK = 0.9
 
 #: name -> configuration (the first is the shipped default; the best measured one is reported)
 CONFIGS = {
@@ -237,6 +239,9 @@ def run(options: dict | None = None) -> dict:
         last = runs[names[-1]][-1]
         p50 = last.get("latency_p50_ms")
         work_us = 1e3 * p50 if isinstance(p50, (int, float)) and math.isfinite(p50) else 250.0
+        # a graph slower than its period (median latency > 1 ms, e.g. unprivileged on a loaded
+        # machine) would make no floor at all: at most FLOOR_MAX_WORK of the period
+        work_us = min(work_us, FLOOR_MAX_WORK * PERIOD * 1e6)
         progress(f"realtime: round {r + 1}/{rounds} timer floor ({work_us:.0f} us of work per tick)")
         floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority))
     configs = {n: summarize(runs[n]) for n in names}
