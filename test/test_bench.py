@@ -78,8 +78,11 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
     floor = rt["floor"]
     assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
     from maglev_bringup.bench import realtime
-    assert floor["work_us"] == pytest.approx(min(1e3 * rt["latency_p50_ms"],
-                                                 1e6 * realtime.FLOOR_MAX_WORK * realtime.PERIOD), abs=0.1)
+    # the floor's work: the graph's median tick -> command time, then the rest of its tick
+    pre, rest = realtime.floor_work(rt["configs"]["direct_events"])   # one round: its median
+    assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
+    assert rt["work_p50_us"] <= rt["work_p99_us"] <= rt["work_max_us"]
+    assert floor["work_p50_us"] <= floor["work_p99_us"] <= floor["work_max_us"]
     assert "timer floor" in md.read_text()
     assert res["lockstep"]["steps_per_second"] > 0, res["lockstep"]
     assert "lockstep" in md.read_text()
@@ -129,11 +132,30 @@ def test_composed_hosts_estimator_and_controller(ros_process, repo_root):
 def test_timer_floor_counts_a_tick_late_when_its_work_ends_after_the_next():
     from maglev_bringup.bench import timer_floor
 
-    res = timer_floor.run(0.05, 1e-3, 100.0)
+    res = timer_floor.run(0.05, 1e-3, 100.0, rest_us=50.0)
     assert res["ticks"] == 50 and 0.0 <= res["on_time_fraction"] <= 1.0
     assert res["wake_p50_us"] <= res["wake_p99_us"] <= res["wake_p999_us"] <= res["wake_max_us"]
-    with pytest.raises(ValueError, match=r"work_us = 1000\.0.*0 <= work < period"):
-        timer_floor.run(0.05, 1e-3, 1000.0)
+    # calibrated at the best speed: the work never runs faster than its nominal length
+    # (within the calibration's own scatter on this VM)
+    assert res["work_p50_us"] >= 0.5 * 150.0 and res["slowdown_p99"] >= 0.5
+    # the work is counted in iterations, not in time: at a tenth of the calibrated speed
+    # 100 µs of work take ~2 ms, and every tick misses its deadline
+    slow = timer_floor.run(0.02, 1e-3, 100.0, per_us=20.0 * timer_floor.calibrate())
+    assert slow["on_time_fraction"] == 0.0 and slow["work_p50_us"] > 1000.0
+    with pytest.raises(ValueError, match=r"work_us = 800\.0, rest_us = 200\.0.*0 <= work \+ rest < period"):
+        timer_floor.run(0.05, 1e-3, 800.0, rest_us=200.0)
+
+
+def test_floor_work_splits_the_graphs_tick_at_its_command():
+    from maglev_bringup.bench import realtime
+
+    assert realtime.floor_work({"latency_p50_ms": 0.17, "wake_p50_us": 20.0, "work_p50_us": 340.0}) \
+        == pytest.approx((150.0, 190.0))
+    assert realtime.floor_work({}) == (250.0, 0.0)
+    # a graph slower than its period: at most 90 % of it, the rest cut first
+    assert realtime.floor_work({"latency_p50_ms": 0.8, "wake_p50_us": 0.0, "work_p50_us": 1500.0}) \
+        == pytest.approx((800.0, 100.0))
+    assert realtime.floor_work({"latency_p50_ms": 1.8, "work_p50_us": 2500.0}) == pytest.approx((900.0, 0.0))
 
 
 def test_connect_direct_hands_estimates_and_status_over_by_calls():
@@ -166,6 +188,40 @@ def test_connect_direct_hands_estimates_and_status_over_by_calls():
         assert [m.seq for m in got["estimate"]] == [7] and [m.seq for m in got["status"]] == [7]
         with pytest.raises(ValueError, match="controller does not subscribe to state_estimate"):
             composed.connect_direct(est, ctl)
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_direct_publish_goes_on_dds_only_to_matched_readers():
+    """The DDS copy after a direct hand-off is written only while a reader is matched (a
+    volatile topic: an unmatched reader would not get it either); a durable topic is refused."""
+    import rclpy
+    from maglev_msgs.msg import StateEstimate
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+
+    from maglev_bringup import composed
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = rclpy.create_node("producer", namespace="/direct_pub_test", context=ctx)
+        pub = node.create_publisher(StateEstimate, "state_estimate", 10)
+        written, handed = [], []
+        pub_publish = pub.publish
+        pub.publish = lambda msg: (written.append(msg.seq), pub_publish(msg))
+        composed._wrap_publish(node, "state_estimate", lambda m: handed.append(m.seq), "test")
+        pub.publish(StateEstimate(seq=1))
+        reader = rclpy.create_node("reader", namespace="/direct_pub_test", context=ctx)
+        reader.create_subscription(StateEstimate, "state_estimate", lambda m: None, 10)
+        deadline = time.monotonic() + 10.0
+        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        pub.publish(StateEstimate(seq=2))
+        assert handed == [1, 2] and written == [2]
+        durable = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_publisher(StateEstimate, "latched", durable)
+        with pytest.raises(ValueError, match="producer's latched is not volatile"):
+            composed._wrap_publish(node, "latched", lambda m: None, "test")
     finally:
         rclpy.try_shutdown(context=ctx)
 

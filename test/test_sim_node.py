@@ -286,6 +286,11 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         lat = [float(d[k]) for k in ("latency_p50_us", "latency_p99_us", "latency_max_us")]
         assert wake == sorted(wake) and lat == sorted(lat) and min(wake + lat) > 0.0
         assert float(d["wake_samples"]) >= float(d["latency_samples"]) > 0
+        # a tick's whole work: one per tick, counted once its work is done (the status itself
+        # is published in a period's slack, after that)
+        work = [float(d[k]) for k in ("work_p50_us", "work_p99_us", "work_max_us")]
+        assert work == sorted(work) and work[0] > 0.0
+        assert float(d["work_samples"]) == float(d["wake_samples"])
         # a measurement window: the histograms start afresh, the counters stay
         from std_srvs.srv import Trigger
         res = peer.call(Trigger, "sim/reset_statistics", Trigger.Request())
@@ -295,6 +300,7 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         d2 = peer.diagnostics[-1]
         # counted since the reset (after seq_before), not since the start (n_before ticks)
         assert float(d2["wake_samples"]) <= int(d2["seq"]) - seq_before + 1 < n_before + int(d2["seq"]) - seq_before
+        assert float(d2["work_samples"]) == float(d2["wake_samples"])
     finally:
         peer.close()
     t0 = time.monotonic()

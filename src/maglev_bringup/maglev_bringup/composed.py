@@ -261,15 +261,25 @@ def _take_callback(consumer, topic: str, what: str):
 
 
 def _wrap_publish(producer, topic: str, first, what: str) -> None:
-    """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS."""
+    """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS if any
+    reader is matched (the topics are volatile: a reader that is not matched yet would
+    not get the message either; a Fast DDS write costs ~6 µs even with no reader, ~1 µs
+    the count, and in the sim's ticking thread every µs counts)."""
     pub = next((p for p in producer.publishers if _topic_ends(p.topic_name, topic)), None)
     if pub is None:
         raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
+    from rclpy.qos import DurabilityPolicy
+
+    if pub.qos_profile.durability != DurabilityPolicy.VOLATILE:
+        raise ValueError(f"{what}: {producer.get_name()}'s {topic} is not volatile "
+                         "(late readers would miss what was not published)")
     publish = pub.publish
+    readers = pub.get_subscription_count
 
     def publish_after(msg):
         first(msg)
-        publish(msg)
+        if readers():
+            publish(msg)
 
     pub.publish = publish_after
 

@@ -440,7 +440,8 @@ def free_udp_ports(n: int = 2) -> list:
 SIM_COUNTERS = ("seq", "missing_commands", "late_commands", "overruns")
 #: real time: its latency histogram's figures (µs) and counts
 SIM_LATENCY = ("latency_samples", "late_answers", "latency_p50_us", "latency_p99_us", "latency_max_us",
-               "wake_samples", "wake_p50_us", "wake_p99_us", "wake_max_us")
+               "wake_samples", "wake_p50_us", "wake_p99_us", "wake_max_us",
+               "work_samples", "work_p50_us", "work_p99_us", "work_max_us")
 
 
 def sim_counters(values: Mapping[str, str]) -> dict[str, float] | None:

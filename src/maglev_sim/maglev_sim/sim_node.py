@@ -50,11 +50,14 @@ Clock modes (parameter ``mode``):
     arrives afterwards it is counted late and dropped. Once the answer to
     sample k is in, the rig is stepped over [t_k, t_k+1] at once, so that the
     next tick only publishes (the physics is the same as stepping at the
-    tick). While it ticks, the process' cyclic garbage collector runs only in
-    the rest of a period whose work is done (:mod:`maglev_ros.slack_gc`);
-    ``/diagnostics`` reports its collections, the latency (tick -> command) and
-    wake-up (deadline -> thread running) histograms' p50/p99/max, since the
-    start or the last ``sim/reset_statistics``.
+    tick). While it ticks, the process' cyclic garbage collector and the
+    due ``/diagnostics`` run only in the rest of a period whose work is done
+    (:mod:`maglev_ros.slack_gc`; a due status waits at most 100 periods);
+    ``/diagnostics`` reports the collections, the latency (tick -> command),
+    wake-up (deadline -> thread running) and work (a tick's whole work)
+    histograms' p50/p99/max, since the start or the last
+    ``sim/reset_statistics``. ``ground_truth`` is built and published only
+    while a reader is matched (a volatile topic).
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
@@ -112,6 +115,10 @@ _LINK_NAMES = frozenset(LINK_PARAMS)
 #: realtime latency histogram: bin width (ns) and number of bins (10 µs .. 20 ms)
 LATENCY_BIN_NS = 10_000
 LATENCY_BINS = 2000
+#: realtime: a due /diagnostics is published after a period's work with at least this much
+#: of the period left (ns), or after this many periods of deferral in a row
+DIAG_MIN_SLACK_NS = 500_000
+DIAG_MAX_DEFERRED = 100
 
 
 def _bin(ns: int) -> int:
@@ -179,6 +186,9 @@ class SimNode(Node):
         # realtime: deadline -> the ticking thread running (the OS's and the GIL's share of
         # the latency: what no work of ours can shorten), same bins
         self.wake_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
+        # realtime: a tick's whole work, from the thread running to the rig stepped for the
+        # next tick (before the slack work: diagnostics, collection), same bins
+        self.work_hist = np.zeros(LATENCY_BINS + 1, dtype=np.int64)
         # realtime: the process' cyclic collector runs at the end of a period's work
         self.gc = SlackCollector()
         self._tick_ns = 0               # realtime: scheduled time of the last tick ...
@@ -189,6 +199,10 @@ class SimNode(Node):
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
         self._wall0 = time.monotonic()
         self._next_diag = 0.0
+        # realtime: a due /diagnostics (stamp, sim time) waits for a period's slack: building
+        # and publishing it costs ~350 µs, a third of the period, once a second
+        self._diag_due: tuple | None = None
+        self._diag_deferred = 0
 
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
@@ -316,6 +330,7 @@ class SimNode(Node):
             n = int(self.latency_hist.sum())
             self.latency_hist[:] = 0
             self.wake_hist[:] = 0
+            self.work_hist[:] = 0
         response.success = True
         response.message = f"latency statistics reset ({n} answers dropped from the histogram)"
         return response
@@ -361,13 +376,15 @@ class SimNode(Node):
     def latency_percentiles(self, qs=(50.0, 99.0)) -> dict[str, float]:
         """Realtime: percentiles and max (µs, bin upper edges) of the sample-to-command latency,
         from the sample's scheduled tick to the command's arrival in the sim (``latency_*``),
-        and of the ticking thread's wake-up, from the deadline to it running (``wake_*``);
-        both since the start or the last ``sim/reset_statistics``."""
+        of the ticking thread's wake-up, from the deadline to it running (``wake_*``), and of
+        a tick's whole work, from the thread running to the rig stepped for the next tick
+        (``work_*``); all since the start or the last ``sim/reset_statistics``."""
         out = _hist_stats(self.latency_hist, "latency", qs)
         if "latency_max_us" in out:
             # answered after the next sample's tick: too late for the period they answer
             out["late_answers"] = float(self.latency_hist[int(self.dt * 1e9) // LATENCY_BIN_NS:].sum())
         out.update(_hist_stats(self.wake_hist, "wake", qs))
+        out.update(_hist_stats(self.work_hist, "work", qs))
         return out
 
     def _take_answer(self) -> Command | None:
@@ -400,9 +417,12 @@ class SimNode(Node):
                                       "commands applied again")
 
     def _snapshot(self, flags: int = 0, publish: bool = True) -> tuple:
-        """(sample, truth or None, sim time, extra flags, publish the sample) at the present tick."""
+        """(sample, truth or None, sim time, extra flags, publish the sample) at the present tick.
+        No truth when no reader is matched on ``ground_truth`` (volatile: a reader not matched
+        yet would not get it either; building and publishing it costs ~30 µs a period)."""
         rig = self.rig
-        truth = rig.truth(False) if rig.seq % int(self.values["truth_decimation"]) == 0 else None
+        truth = (rig.truth(False) if rig.seq % int(self.values["truth_decimation"]) == 0
+                 and self.truth_pub.get_subscription_count() > 0 else None)
         return rig.sample(), truth, self._t_offset + rig.t, flags, publish
 
     def _publish(self, sample, truth, t: float, flags: int = 0, publish: bool = True,
@@ -427,7 +447,32 @@ class SimNode(Node):
             self.truth_pub.publish(g)
         if t >= self._next_diag:
             self._next_diag = t + float(self.values["diagnostics_period"])
-            self._publish_diagnostics(stamp, t)
+            if self.mode == "realtime" and self._thread_is_ticking():
+                self._diag_due = (stamp, t)
+            else:
+                self._publish_diagnostics(stamp, t)
+
+    def _thread_is_ticking(self) -> bool:
+        """The caller is the real-time ticking thread (which publishes the due diagnostics
+        in its slack, :meth:`_slack_work`)."""
+        return threading.current_thread() is self._thread
+
+    def _slack_work(self, slack_ns: int) -> None:
+        """Realtime, after a period's work, with ``slack_ns`` left before the next deadline:
+        the due /diagnostics if at least :data:`DIAG_MIN_SLACK_NS` are left (or after
+        :data:`DIAG_MAX_DEFERRED` periods of deferral), then a due garbage collection in what
+        is left."""
+        if self._diag_due is not None:
+            if slack_ns >= DIAG_MIN_SLACK_NS or self._diag_deferred >= DIAG_MAX_DEFERRED:
+                stamp, t = self._diag_due
+                self._diag_due, self._diag_deferred = None, 0
+                t_ns = time.monotonic_ns()
+                self._publish_diagnostics(stamp, t)
+                slack_ns -= time.monotonic_ns() - t_ns
+            else:
+                self._diag_deferred += 1
+        if self.gc.active and slack_ns > 0:
+            self.gc.collect(slack_ns)
 
     def _publish_sample(self, sample, flags: int, stamp) -> None:
         msg = RawSample()
@@ -533,8 +578,9 @@ class SimNode(Node):
             # the wall-clock stamp (CLOCK_REALTIME: the node's clock in real time, without
             # rclpy's Clock.now() on the sample -> command path)
             stamp = _wall_stamp()
+            woke = time.monotonic_ns()
             with self._lock:
-                self.wake_hist[_bin(time.monotonic_ns() - deadline)] += 1
+                self.wake_hist[_bin(woke - deadline)] += 1
                 if self._handle_reset_request():
                     t0, k, ready = time.monotonic_ns(), 0, None
                     continue
@@ -548,13 +594,17 @@ class SimNode(Node):
             with self._lock:
                 if self._answered and self._reset_request is None:
                     ready = self._advance(self._take_answer())
-            behind = time.monotonic_ns() - (deadline + period_ns)
+            now = time.monotonic_ns()
+            self.work_hist[_bin(now - woke)] += 1
+            behind = now - (deadline + period_ns)
             if behind > 0:
                 self.overruns += 1
                 if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
                     t0, k, ready = time.monotonic_ns(), 0, None
-            elif self.gc.active:
-                self.gc.collect(-behind)       # in the rest of the period, if a collection is due
+                if self._diag_due is not None:
+                    self._diag_deferred += 1
+            else:
+                self._slack_work(-behind)      # diagnostics, a due collection: in the rest
 
     def _guarded(self, target):
         def run():

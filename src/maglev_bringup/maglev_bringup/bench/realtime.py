@@ -25,10 +25,13 @@ of levitation:
 - ``cpu``: CPU of each process (``/proc/<pid>/stat``, 1.0 = one core).
 
 After each round, side by side: the machine's timer floor (:mod:`.timer_floor`),
-the same ticking loop with no ROS and no model, burning the graph's median
-tick -> command time per tick (at most 90 % of the period) at the graph's priority: ``floor`` in the
-result, the best on-time fraction any implementation of that length could
-reach on this machine in that round.
+the same ticking loop with no ROS and no model, running calibrated Python work
+as long as the graph's median tick -> command time before its "command" and the
+rest of the graph's median tick after it (together at most 90 % of the period),
+at the graph's priority: ``floor`` in the result, the best on-time fraction any
+implementation of that length could reach on this machine in that round. Its
+``work_p99_us`` and ``slowdown_p99`` show how much slower the same work ran in
+the slow stretches of the machine.
 
 Several configurations (``configs``) are measured in turn, ``rounds`` times
 interleaved; every figure is the median over the rounds.
@@ -48,7 +51,7 @@ from .graphrun import GraphConfig, GraphRun, levitate
 from .probe import Probe
 
 PERIOD = 1.0e-3
-#: the timer floor burns the graph's median latency per tick, at most this fraction of the period
+#: the timer floor's work per tick (before and after its command) is at most this fraction of the period
 FLOOR_MAX_WORK = 0.9
 
 #: name -> configuration (the first is the shipped default; the best measured one is reported)
@@ -65,6 +68,8 @@ CONFIGS = {
                                               rt_priority=50, sim_parameters={"truth_decimation": 10}),
     "all_events_fifo_autogc": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
                                           sim_parameters={"gc_in_slack": False}),
+    "all_events_fifo_async": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
+                                         publication_mode="ASYNCHRONOUS"),
     "all_events_fifo": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50),
     "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
 }
@@ -163,8 +168,9 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
                 for k in ("p50", "p99", "max"):
                     if f"latency_{k}_us" in c1:
                         out[f"latency_{k}_ms"] = c1[f"latency_{k}_us"] * 1e-3
-                    if f"wake_{k}_us" in c1:
-                        out[f"wake_{k}_us"] = c1[f"wake_{k}_us"]
+                    for name in ("wake", "work"):
+                        if f"{name}_{k}_us" in c1:
+                            out[f"{name}_{k}_us"] = c1[f"{name}_{k}_us"]
             # a missing command that never arrived late either: its sample was lost
             out["lost_samples"] = max(0, missing - late)
         if e0 and e1:
@@ -183,13 +189,14 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
 
 
 KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
-        "wake_p50_us", "wake_p99_us", "wake_max_us",
+        "wake_p50_us", "wake_p99_us", "wake_max_us", "work_p50_us", "work_p99_us", "work_max_us",
         "lost_samples", "late_commands", "missing_commands", "overruns", "samples",
         "estimator_seq_gaps", "probe_missing_commands", "cpu_total", "sim_on_time_fraction",
         "probe_latency_p50_ms", "probe_latency_p90_ms", "probe_latency_p99_ms", "probe_latency_max_ms",
         "probe_arrived_within_period")
 FLOOR_KEYS = ("on_time_fraction", "wake_p50_us", "wake_p99_us", "wake_p999_us", "wake_max_us",
-              "stalls_over_500us", "work_us")
+              "stalls_over_500us", "work_us", "rest_us", "work_p50_us", "work_p99_us", "work_max_us",
+              "slowdown_p99")
 
 
 def _medians(runs: list[dict], keys) -> dict:
@@ -236,14 +243,10 @@ def run(options: dict | None = None) -> dict:
         for n in names:
             progress(f"realtime: round {r + 1}/{rounds} {n}")
             runs[n].append(measure(CONFIGS[n], duration))
-        last = runs[names[-1]][-1]
-        p50 = last.get("latency_p50_ms")
-        work_us = 1e3 * p50 if isinstance(p50, (int, float)) and math.isfinite(p50) else 250.0
-        # a graph slower than its period (median latency > 1 ms, e.g. unprivileged on a loaded
-        # machine) would make no floor at all: at most FLOOR_MAX_WORK of the period
-        work_us = min(work_us, FLOOR_MAX_WORK * PERIOD * 1e6)
-        progress(f"realtime: round {r + 1}/{rounds} timer floor ({work_us:.0f} us of work per tick)")
-        floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority))
+        work_us, rest_us = floor_work(runs[names[-1]][-1])
+        progress(f"realtime: round {r + 1}/{rounds} timer floor ({work_us:.0f} + {rest_us:.0f} us "
+                 "of work per tick)")
+        floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority, rest_us))
     configs = {n: summarize(runs[n]) for n in names}
     ok = [n for n in names if configs[n].get("ok") and configs[n].get("on_time_fraction") is not None]
     # the winner: most commands on time, then the lowest p99
@@ -256,10 +259,31 @@ def run(options: dict | None = None) -> dict:
     return finite(result)
 
 
-def timer_floor(duration: float, work_us: float, rt_priority: int) -> dict:
-    """One run of :mod:`.timer_floor` (``work_us`` per tick, SCHED_FIFO ``rt_priority``)."""
+def _finite(x) -> float | None:
+    return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else None
+
+
+def floor_work(measured: dict) -> tuple[float, float]:
+    """The timer floor's work per tick (µs) before and after its "command", from one graph
+    measurement: the graph's median tick -> command latency less its median wake-up, and
+    the rest of its median tick's work (250 + 0 µs without figures). A graph slower than its
+    period (e.g. unprivileged on a loaded machine) would make no floor at all: both together
+    at most :data:`FLOOR_MAX_WORK` of the period, the rest cut first."""
+    latency, wake = _finite(measured.get("latency_p50_ms")), _finite(measured.get("wake_p50_us"))
+    work = _finite(measured.get("work_p50_us"))
+    pre = 250.0 if latency is None else max(0.0, 1e3 * latency - (wake or 0.0))
+    rest = 0.0 if work is None else max(0.0, work - pre)
+    cap = FLOOR_MAX_WORK * PERIOD * 1e6
+    pre = min(pre, cap)
+    return pre, min(rest, cap - pre)
+
+
+def timer_floor(duration: float, work_us: float, rt_priority: int, rest_us: float = 0.0) -> dict:
+    """One run of :mod:`.timer_floor` (``work_us`` + ``rest_us`` per tick, SCHED_FIFO
+    ``rt_priority``)."""
     proc = Proc(python_module("maglev_bringup.bench.timer_floor", "--duration", str(duration),
                               "--period", str(PERIOD), "--work-us", f"{work_us:.1f}",
+                              "--rest-us", f"{rest_us:.1f}",
                               "--rt-priority", str(rt_priority)), dds_env())
     code = proc.wait(duration + 30.0)
     if code is None:

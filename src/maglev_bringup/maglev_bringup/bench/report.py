@@ -56,13 +56,19 @@ def markdown(results: dict) -> str:
             str)
         row("real time: sim thread wake-up after its deadline p50 / p99 / max (µs)", "",
             f"{_f(rt.get('wake_p50_us'))} / {_f(rt.get('wake_p99_us'))} / {_f(rt.get('wake_max_us'))}", str)
+        row("real time: sim thread's whole work per tick p50 / p99 / max (µs)", "",
+            f"{_f(rt.get('work_p50_us'))} / {_f(rt.get('work_p99_us'))} / {_f(rt.get('work_max_us'))}", str)
         tf = rt.get("floor") or {}
         if tf.get("ok"):
-            row(f"machine timer floor, same rounds: bare loop with {_f(tf.get('work_us'))} µs of work per tick, "
-                "on time", "", tf.get("on_time_fraction"), _pct)
+            row(f"machine timer floor, same rounds: bare loop with {_f(tf.get('work_us'))} + "
+                f"{_f(tf.get('rest_us'))} µs of work per tick (before + after its command), on time", "",
+                tf.get("on_time_fraction"), _pct)
             row("machine timer floor: wake-up p50 / p99 / p99.9 / max (µs)", "",
                 f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_p999_us'))} / "
                 f"{_f(tf.get('wake_max_us'))}", str)
+            row("machine timer floor: the same work's wall time p50 / p99 / max (µs), p99 slowdown", "",
+                f"{_f(tf.get('work_p50_us'))} / {_f(tf.get('work_p99_us'))} / {_f(tf.get('work_max_us'))}, "
+                f"{_f(tf.get('slowdown_p99'))}x", str)
         row("real time: lost samples", "realtime_1khz.lost_samples", rt.get("lost_samples"))
         cpu = rt.get("cpu") or {}
         row("real time: CPU per process (1.0 = one core)", "",
