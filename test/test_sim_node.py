@@ -309,6 +309,28 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
     assert time.monotonic() - t0 < 5.0
 
 
+def test_realtime_status_without_slack_still_goes_out(
+        ros_process, repo_root, config_dir, namespace):
+    # 10 kHz: a period (100 µs) never leaves the slack a status waits for, so it goes out
+    # only after DIAG_MAX_DEFERRED periods of deferral, as in an overloaded sim
+    from maglev_sim.sim_node import DIAG_MAX_DEFERRED, DIAG_MIN_SLACK_NS
+
+    assert 1e-4 * 1e9 < DIAG_MIN_SLACK_NS
+
+    sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
+                    "period:=0.0001", "diagnostics_period:=0.05")
+    peer = Peer(namespace)
+    try:
+        assert peer.wait(lambda: len(peer.diagnostics) >= 3, 30), sim.output()
+        d = peer.diagnostics[-1]
+        assert d["mode"] == "realtime" and int(d["seq"]) > 0, d
+        assert DIAG_MAX_DEFERRED * 1e-4 < 0.05       # a status is late by less than its period
+    finally:
+        peer.close()
+    os.killpg(sim.pgid, signal.SIGTERM)
+    assert sim.popen.wait(timeout=10) == 0, sim.output()
+
+
 def test_help_and_bad_start_parameters(ros_process, repo_root, config_dir, namespace):
     import subprocess
     out = subprocess.run([str(exe(repo_root)), "--help"], capture_output=True, text=True, timeout=60)

@@ -458,10 +458,10 @@ class SimNode(Node):
         return threading.current_thread() is self._thread
 
     def _slack_work(self, slack_ns: int) -> None:
-        """Realtime, after a period's work, with ``slack_ns`` left before the next deadline:
-        the due /diagnostics if at least :data:`DIAG_MIN_SLACK_NS` are left (or after
-        :data:`DIAG_MAX_DEFERRED` periods of deferral), then a due garbage collection in what
-        is left."""
+        """Realtime, after a period's work, with ``slack_ns`` left before the next deadline
+        (negative: behind): the due /diagnostics if at least :data:`DIAG_MIN_SLACK_NS` are
+        left or after :data:`DIAG_MAX_DEFERRED` periods of deferral (behind or not), then a
+        due garbage collection in what is left."""
         if self._diag_due is not None:
             if slack_ns >= DIAG_MIN_SLACK_NS or self._diag_deferred >= DIAG_MAX_DEFERRED:
                 stamp, t = self._diag_due
@@ -472,7 +472,7 @@ class SimNode(Node):
             else:
                 self._diag_deferred += 1
         if self.gc.active and slack_ns > 0:
-            self.gc.collect(slack_ns)
+            self.gc.collect(slack_ns)     # (behind: none, as before; see SlackCollector)
 
     def _publish_sample(self, sample, flags: int, stamp) -> None:
         msg = RawSample()
@@ -601,10 +601,9 @@ class SimNode(Node):
                 self.overruns += 1
                 if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
                     t0, k, ready = time.monotonic_ns(), 0, None
-                if self._diag_due is not None:
-                    self._diag_deferred += 1
-            else:
-                self._slack_work(-behind)      # diagnostics, a due collection: in the rest
+            # diagnostics, a due collection: in the rest of the period (a status deferred for
+            # DIAG_MAX_DEFERRED periods goes out even behind: an overloaded sim must report)
+            self._slack_work(-behind)
 
     def _guarded(self, target):
         def run():
