@@ -50,13 +50,14 @@
     frame_id: "magnet"
 
     # --- command link (maglev_sim/command_link.py): the board's command watchdog, link faults ---
-    # command watchdog, as the board's command time-out (docs/board_protocol.md 5): a held
+    # command watchdog, like the board's command time-out (docs/board_protocol.md 5): a held
     # command covers at most this many consecutive periods without a command (controller dead
     # or late, sample lost; in lockstep each command_timeout step); at the next such tick the
     # coil goes to the safe output (0 V: the ball drops onto the support) and the sliders stop,
     # latched until sim/reenable or sim/reset (FLAG_LINK_LOSS, enabled false) [periods] (range
-    # 1 .. 1000000); 50 periods at 1 kHz = the board's 50 ms
-    command_watchdog_periods: 50
+    # 1 .. 1000000); 20 periods at 1 kHz: held 50, a last command only 0.3 V above E1 reaches
+    # the pole face (test_sim_faults; the board emulator's 50 ms default is longer)
+    command_watchdog_periods: 20
     # fault injection: probability that a raw sample is not published (seeded by seed, its
     # own stream); no one answers it, so the command is held over that period
     # (FLAG_LATE_COMMAND on the next sample), as a board does with a lost packet (range 0.0 ..

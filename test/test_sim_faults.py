@@ -217,6 +217,21 @@ def test_dead_controller_board_watchdog_drops_the_ball_onto_the_support(params, 
     assert np.all(np.abs(tr.state[[8, 10]]) < 1e-9)                      # sliders stopped
 
 
+@pytest.mark.parametrize("watchdog,offset,reaches_pole", [
+    (20, 1.0, False),    # the default: a last command up to E1 + 1 V is cut in time
+    (50, 0.3, True),     # the board emulator's 50 ms: E1 + 0.3 V already reaches the pole
+    (20, 2.0, True),     # what 20 periods do not cover
+])
+def test_the_watchdogs_hold_time_bounds_the_last_command_a_dead_controller_may_leave(
+        params, feedback, watchdog, offset, reaches_pole):
+    # the plant is open-loop unstable: a held voltage above E1 pulls the ball up, faster
+    # the more it is above; the hold must end (coil to 0 V) before the ball gets there
+    assert LinkConfig().command_watchdog_periods == 20
+    _, link, xmin, pole = run_dead_controller(params, feedback, watchdog, offset, n_after=1500)
+    assert link.state == TRIPPED
+    assert pole == reaches_pole, (watchdog, offset, xmin)
+
+
 def test_levitation_rides_through_sample_loss_and_late_commands(params, feedback):
     """A 0.3 mm / 1 mm initial offset settles with 30 % lost samples and 10 % late commands:
     each lost or late period holds the previous command, and the watchdog never trips."""

@@ -202,8 +202,9 @@ def test_lockstep_is_deterministic_and_equals_the_offline_engine(ros_process, re
 
 
 def test_missing_commands_are_held_counted_and_diagnosed(ros_process, repo_root, config_dir, namespace):
+    # (a watchdog longer than the 30 periods looked at: the hold itself; the trip is below)
     sim = start_sim(ros_process, repo_root, config_dir, namespace, "command_timeout:=0.02",
-                    "startup_timeout:=30.0", "diagnostics_period:=0.05")
+                    "startup_timeout:=30.0", "diagnostics_period:=0.05", "command_watchdog_periods:=100")
     peer = Peer(namespace)
     try:
         assert peer.wait(lambda: peer.count() >= 200, 60), sim.output()

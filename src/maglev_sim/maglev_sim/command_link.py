@@ -107,8 +107,12 @@ class LinkConfig:
     ----------
     command_watchdog_periods : int
         Consecutive control periods without a command after which a running
-        link trips to the safe output, 1 .. 1 000 000 (periods; at
-        ``dt = 1 ms`` the default 50 is the board's 50 ms ``command_timeout``).
+        link trips to the safe output, 1 .. 1 000 000 (periods; default 20,
+        20 ms at ``dt = 1 ms``). Held longer, one last command can pull the
+        ball onto the pole face before the trip: from the equilibrium, a last
+        command E1 + 0.3 V held 50 periods reaches it, 20 periods tolerate up
+        to E1 + 1.0 V (``test_sim_faults``). The board emulator's
+        ``command_timeout`` default (50 ms, docs/board_protocol.md) is longer.
     sample_loss_fraction : float
         Probability that a sample is not published, 0 .. 1 (dimensionless).
     late_command_fraction : float
@@ -121,7 +125,7 @@ class LinkConfig:
         A value outside its range, naming the value and the rule.
     """
 
-    command_watchdog_periods: int = 50
+    command_watchdog_periods: int = 20
     sample_loss_fraction: float = 0.0
     late_command_fraction: float = 0.0
 

@@ -70,7 +70,7 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("frame_id", "magnet", "frame_id of the sample headers", read_only=True),
     # --- the command link (maglev_sim.command_link): the board's watchdog, link faults ---
     NodeParam("command_watchdog_periods", LinkConfig.command_watchdog_periods,
-              "command watchdog, as the board's command time-out (docs/board_protocol.md 5): a "
+              "command watchdog, like the board's command time-out (docs/board_protocol.md 5): a "
               "held command covers at most this many consecutive periods without a command "
               "(controller dead or late, sample lost; in lockstep each command_timeout step); at "
               "the next such tick the coil goes to the safe output (0 V: the ball drops onto the "
