@@ -296,8 +296,11 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         from std_srvs.srv import Trigger
         res = peer.call(Trigger, "sim/reset_statistics", Trigger.Request())
         assert res.success and "reset" in res.message, res.message
+        # the newest status received before the answer was built before the reset; one still
+        # on its way is at most one status period (50 ticks) newer: wait for two
+        d = peer.diagnostics[-1]
         n_before, seq_before = float(d["wake_samples"]), int(d["seq"])
-        assert peer.wait(lambda: int(peer.diagnostics[-1]["seq"]) > seq_before + 50, 10)
+        assert peer.wait(lambda: int(peer.diagnostics[-1]["seq"]) > seq_before + 100, 10)
         d2 = peer.diagnostics[-1]
         # counted since the reset (after seq_before), not since the start (n_before ticks)
         assert float(d2["wake_samples"]) <= int(d2["seq"]) - seq_before + 1 < n_before + int(d2["seq"]) - seq_before

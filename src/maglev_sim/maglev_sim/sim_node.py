@@ -379,12 +379,17 @@ class SimNode(Node):
         of the ticking thread's wake-up, from the deadline to it running (``wake_*``), and of
         a tick's whole work, from the thread running to the rig stepped for the next tick
         (``work_*``); all since the start or the last ``sim/reset_statistics``."""
-        out = _hist_stats(self.latency_hist, "latency", qs)
+        # copies under the lock: the command callback counts answers in another thread, and
+        # numpy's nonzero() raises on an array that changes under it (it killed the ticking
+        # thread of a 10 kHz sim whose peer answered from its own process)
+        with self._lock:
+            lat, wake, work = self.latency_hist.copy(), self.wake_hist.copy(), self.work_hist.copy()
+        out = _hist_stats(lat, "latency", qs)
         if "latency_max_us" in out:
             # answered after the next sample's tick: too late for the period they answer
-            out["late_answers"] = float(self.latency_hist[int(self.dt * 1e9) // LATENCY_BIN_NS:].sum())
-        out.update(_hist_stats(self.wake_hist, "wake", qs))
-        out.update(_hist_stats(self.work_hist, "work", qs))
+            out["late_answers"] = float(lat[int(self.dt * 1e9) // LATENCY_BIN_NS:].sum())
+        out.update(_hist_stats(wake, "wake", qs))
+        out.update(_hist_stats(work, "work", qs))
         return out
 
     def _take_answer(self) -> Command | None:
