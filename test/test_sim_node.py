@@ -293,17 +293,21 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         assert work == sorted(work) and work[0] > 0.0
         assert float(d["work_samples"]) == float(d["wake_samples"])
         # a measurement window: the histograms start afresh, the counters stay
+        import re
+
         from std_srvs.srv import Trigger
+        d = peer.diagnostics[-1]                 # built before the reset is asked for
+        n_before = float(d["wake_samples"])
         res = peer.call(Trigger, "sim/reset_statistics", Trigger.Request())
         assert res.success and "reset" in res.message, res.message
-        # the newest status received before the answer was built before the reset; one still
-        # on its way is at most one status period (50 ticks) newer: wait for two
-        d = peer.diagnostics[-1]
-        n_before, seq_before = float(d["wake_samples"]), int(d["seq"])
-        assert peer.wait(lambda: int(peer.diagnostics[-1]["seq"]) > seq_before + 100, 10)
+        # a status of a later seq than the answer names was built after the reset
+        seq_reset = int(re.search(r"at seq (\d+)", res.message).group(1))
+        assert seq_reset >= int(d["seq"])
+        assert peer.wait(lambda: int(peer.diagnostics[-1]["seq"]) > seq_reset + 10, 10)
         d2 = peer.diagnostics[-1]
-        # counted since the reset (after seq_before), not since the start (n_before ticks)
-        assert float(d2["wake_samples"]) <= int(d2["seq"]) - seq_before + 1 < n_before + int(d2["seq"]) - seq_before
+        # counted since the reset, not since the start (n_before ticks already at d)
+        ticks = int(d2["seq"]) - seq_reset
+        assert float(d2["wake_samples"]) <= ticks + 1 < n_before + int(d2["seq"]) - int(d["seq"])
         assert float(d2["work_samples"]) == float(d2["wake_samples"])
     finally:
         peer.close()

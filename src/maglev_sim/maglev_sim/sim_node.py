@@ -331,8 +331,10 @@ class SimNode(Node):
             self.latency_hist[:] = 0
             self.wake_hist[:] = 0
             self.work_hist[:] = 0
+            seq = int(self.rig.seq)
         response.success = True
-        response.message = f"latency statistics reset ({n} answers dropped from the histogram)"
+        # the seq: a status with a later one counts from the reset on
+        response.message = f"latency statistics reset at seq {seq} ({n} answers dropped from the histogram)"
         return response
 
     def _on_reenable(self, _request, response):
