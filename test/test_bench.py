@@ -135,15 +135,17 @@ def test_timer_floor_counts_a_tick_late_when_its_work_ends_after_the_next():
     res = timer_floor.run(0.05, 1e-3, 100.0, rest_us=50.0)
     assert res["ticks"] == 50 and 0.0 <= res["on_time_fraction"] <= 1.0
     assert res["wake_p50_us"] <= res["wake_p99_us"] <= res["wake_p999_us"] <= res["wake_max_us"]
-    # calibrated at the best speed: the work never runs faster than its nominal length
-    # (within the calibration's own scatter on this VM)
+    # calibrated at the best speed: about its nominal length (a loose bound: on this VM the
+    # calibration's own trials scatter, and one run took 0.91 of it)
     assert res["work_p50_us"] >= 0.5 * 150.0 and res["slowdown_p99"] >= 0.5
-    # the work is counted in iterations, not in time: at a tenth of the calibrated speed
-    # 100 µs of work take ~2 ms, and every tick misses its deadline
+    # the work is counted in iterations, not in time: told the machine is 20 times faster
+    # than it is, 100 µs of work take ~2 ms, and every tick misses its deadline
     slow = timer_floor.run(0.02, 1e-3, 100.0, per_us=20.0 * timer_floor.calibrate())
     assert slow["on_time_fraction"] == 0.0 and slow["work_p50_us"] > 1000.0
     with pytest.raises(ValueError, match=r"work_us = 800\.0, rest_us = 200\.0.*0 <= work \+ rest < period"):
         timer_floor.run(0.05, 1e-3, 800.0, rest_us=200.0)
+    with pytest.raises(ValueError, match=r"per_us = 0\.0: expected > 0 iterations per µs"):
+        timer_floor.run(0.05, 1e-3, 100.0, per_us=0.0)
 
 
 def test_floor_work_splits_the_graphs_tick_at_its_command():

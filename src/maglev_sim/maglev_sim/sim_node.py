@@ -454,15 +454,10 @@ class SimNode(Node):
             self.truth_pub.publish(g)
         if t >= self._next_diag:
             self._next_diag = t + float(self.values["diagnostics_period"])
-            if self.mode == "realtime" and self._thread_is_ticking():
-                self._diag_due = (stamp, t)
+            if self.mode == "realtime":     # (only the ticking thread publishes in real time)
+                self._diag_due = (stamp, t)  # in the period's slack: _slack_work
             else:
                 self._publish_diagnostics(stamp, t)
-
-    def _thread_is_ticking(self) -> bool:
-        """The caller is the real-time ticking thread (which publishes the due diagnostics
-        in its slack, :meth:`_slack_work`)."""
-        return threading.current_thread() is self._thread
 
     def _slack_work(self, slack_ns: int) -> None:
         """Realtime, after a period's work, with ``slack_ns`` left before the next deadline

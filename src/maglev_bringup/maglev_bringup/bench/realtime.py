@@ -39,7 +39,6 @@ interleaved; every figure is the median over the rounds.
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -259,18 +258,14 @@ def run(options: dict | None = None) -> dict:
     return finite(result)
 
 
-def _finite(x) -> float | None:
-    return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else None
-
-
 def floor_work(measured: dict) -> tuple[float, float]:
     """The timer floor's work per tick (µs) before and after its "command", from one graph
     measurement: the graph's median tick -> command latency less its median wake-up, and
     the rest of its median tick's work (250 + 0 µs without figures). A graph slower than its
     period (e.g. unprivileged on a loaded machine) would make no floor at all: both together
     at most :data:`FLOOR_MAX_WORK` of the period, the rest cut first."""
-    latency, wake = _finite(measured.get("latency_p50_ms")), _finite(measured.get("wake_p50_us"))
-    work = _finite(measured.get("work_p50_us"))
+    latency, wake = finite(measured.get("latency_p50_ms")), finite(measured.get("wake_p50_us"))
+    work = finite(measured.get("work_p50_us"))
     pre = 250.0 if latency is None else max(0.0, 1e3 * latency - (wake or 0.0))
     rest = 0.0 if work is None else max(0.0, work - pre)
     cap = FLOOR_MAX_WORK * PERIOD * 1e6

@@ -65,6 +65,8 @@ def run(duration: float, period: float, work_us: float, spin_margin: float = 2.0
         raise ValueError(f"duration = {duration!r}, period = {period!r}, work_us = {work_us!r}, "
                          f"rest_us = {rest_us!r}: expected duration > 0, period > 0 and "
                          "0 <= work + rest < period")
+    if per_us is not None and not per_us > 0.0:
+        raise ValueError(f"per_us = {per_us!r}: expected > 0 iterations per µs")
     per_us = calibrate() if per_us is None else float(per_us)
     n_work, n_rest = int(work_us * per_us), int(rest_us * per_us)
     period_ns, margin_ns = int(period * 1e9), int(spin_margin * 1e9)
