@@ -159,6 +159,36 @@ def test_move_refused_unless_levitating(params):
     assert ctl.cancel_move().success
 
 
+def test_status_reports_the_move_reference_and_the_error_from_it(params):
+    """controller_status: slider_reference is where the slider should be (start plus the
+    plan's travel), tracking_error that reference minus the slider (msg definition)."""
+    ctl = levitating(params)
+    start = np.array([0.02, -0.01])
+
+    def at(k, pos):
+        e = est(k)
+        e.slider_position = np.asarray(pos, float)
+        return e
+
+    ctl.update(DT, at(0, start), params.plant.I_eq)
+    st = ctl.status()
+    assert st.slider_reference == pytest.approx(tuple(start)) and st.tracking_error == (0.0, 0.0)
+    assert ctl.move(0.1, 0.0, 0.2, 0.0, start).accepted
+    plan = ctl.conveyor.plan
+    pos = start.copy()
+    for k in range(1, 400):
+        ctl.update(DT, at(k, pos), params.plant.I_eq)
+        # a slider that follows its reference 10 % short (the error is not zero)
+        pos = start + 0.9 * plan.position((k - 1) * DT)
+    st = ctl.status()
+    t = 398 * DT       # the conveyor's clock at its last update (its first was at sample 1)
+    ref = start + plan.position(t)
+    assert st.slider_reference == pytest.approx(tuple(ref), abs=1e-12)
+    last = ctl.last_slider_position
+    assert st.tracking_error == pytest.approx(tuple(ref - last), abs=1e-12)
+    assert 0.0 < ref[0] - start[0] < 0.1 and abs(st.tracking_error[0]) > 0.0
+
+
 def test_config_from_mapping_rejects_bad_values(params, flat):
     cfg = LevitationConfig.from_mapping({**flat, "servo_law": "optimal", "unknown.key": 3})
     assert cfg.conveyor.servo_mode == "optimal"

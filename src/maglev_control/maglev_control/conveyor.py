@@ -307,6 +307,7 @@ class Conveyor:
         self._stop_settle = False
         self._swing = [_Spread(), _Spread()]  # ball y, z over the swing window
         self._progress = Progress()
+        self._reference: np.ndarray | None = None  # m [ys, zs], absolute, of the last update
 
     # ------------------------------------------------------------------ API
     @property
@@ -322,6 +323,13 @@ class Conveyor:
     @property
     def progress(self) -> Progress:
         return self._progress
+
+    @property
+    def reference(self) -> np.ndarray | None:
+        """The slider position reference ``[ys, zs]`` (m, encoder coordinates) of the last
+        update: the start position plus the plan's travel ``p(t)``; after a move its last
+        value, the target; ``None`` before the first move's first update."""
+        return self._reference
 
     def request(self, distance_y, distance_z, max_speed, period, slider_position) -> MoveResult:
         """Validate and plan a move; refused (with the reason) while one is active."""
@@ -446,7 +454,9 @@ class Conveyor:
             self._start_pos = pos.copy()
         r = plan.velocity(t)
         xr = (x[[2, 3, 7]], x[[4, 5, 8]])
-        err = plan.position(t) - (pos - self._start_pos)
+        travel = plan.position(t)
+        self._reference = self._start_pos + travel
+        err = travel - (pos - self._start_pos)
         # the servo's integral is the travel error measured by the encoders
         # (see AxisServo.update), unless configured to integrate the estimate
         w = err if self.config.integrate_encoder_travel else (None, None)

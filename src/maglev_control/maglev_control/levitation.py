@@ -355,7 +355,7 @@ class LevitationController:
         x = np.asarray(estimate.state, dtype=float)
         i_meas = float(measured_current)
         modes = self.modes
-        finite = x.shape == (N_STATES,) and bool(np.all(np.isfinite(x))) and math.isfinite(i_meas)
+        finite = x.shape == (N_STATES,) and bool(np.isfinite(x).all()) and math.isfinite(i_meas)
         precharge = modes.mode == Mode.LIFTOFF and modes.present.precharge is not None
         if modes.coil_on and not precharge:
             if not finite:
@@ -508,11 +508,14 @@ class LevitationController:
         prog = self.conveyor.progress
         active = bool(self.conveyor.active)
         err = tuple(float(v) for v in getattr(prog, "position_error", (0.0, 0.0)))
+        # the move's reference; with none yet, where the slider is (the error is then 0)
+        ref = self.conveyor.reference
+        ref = tuple(float(v) for v in (self.last_slider_position if ref is None else ref))
         return ControllerStatusData(
             seq=self.seq, mode=self.mode, mode_name=self.mode_name, levitation_law=self.law,
             servo_law=_SERVO_NAMES.get(self.conveyor.config.servo_mode, self.conveyor.config.servo_mode),
             move_active=active, move_id=int(getattr(prog, "move_id", 0)), tracking_error=err,
-            slider_reference=err, gap_reference=float(self.modes.present.x),
+            slider_reference=ref, gap_reference=float(self.modes.present.x),
             voltage_saturated=self.voltage_saturated, current_limited=self.current_limited,
             integrator_clamped=self.integrator_clamped, faults=list(self.modes.faults),
             late_estimates=self.late_estimates)
