@@ -39,6 +39,11 @@
     # is done (false: automatic, at any allocation, also inside the sample -> command chain)
     # (read-only)
     gc_in_slack: true
+    # realtime: what only observers read (ground_truth; composed with the estimator and
+    # controller also the DDS copies of raw_sample, state_estimate and actuator_command,
+    # controller_status and move_progress) is published in the rest of a period whose command
+    # is in (false: in the tick, after the command) (read-only)
+    publish_in_slack: true
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
     # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a

@@ -228,6 +228,225 @@ def test_direct_publish_goes_on_dds_only_to_matched_readers():
         rclpy.try_shutdown(context=ctx)
 
 
+class _Ticker:
+    """A thread that runs what it is given, one at a time (the sim's ticking thread)."""
+
+    def __init__(self):
+        import queue
+        import threading
+
+        self.jobs = queue.SimpleQueue()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        while True:
+            job, done = self.jobs.get()
+            if job is None:
+                return
+            job()
+            done.set()
+
+    def __call__(self, job):
+        import threading
+
+        done = threading.Event()
+        self.jobs.put((job, done))
+        assert done.wait(10.0)
+
+    def stop(self):
+        self.jobs.put((None, None))
+        self.thread.join(5.0)
+
+
+def test_control_path_defers_observer_copies_to_the_slack_in_order():
+    """Composed real time: in the sim's ticking thread the control path runs by calls and
+    what only observers read (the DDS copies of raw_sample, state_estimate and
+    actuator_command; controller_status) waits in the sim's slack queue, in the order it
+    was made; published from another thread it goes at once (real rclpy nodes with the
+    graph's topics and types)."""
+    import rclpy
+    from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, RawSample, StateEstimate
+
+    from maglev_bringup import composed
+    from maglev_ros.slack_queue import SlackQueue
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    ticker = _Ticker()
+    try:
+        ns = "/slack_path_test"
+        sim = rclpy.create_node("sim", namespace=ns, context=ctx)
+        est = rclpy.create_node("estimator", namespace=ns, context=ctx)
+        ctl = rclpy.create_node("controller", namespace=ns, context=ctx)
+        written, seen = [], []
+
+        def recording(pub, name):      # the DDS write itself
+            base = pub.publish
+            pub.publish = lambda msg: (written.append((name, msg.seq)), base(msg))
+            return pub
+
+        raw_pub = recording(sim.create_publisher(RawSample, "raw_sample", 10), "raw")
+        sim.create_subscription(ActuatorCommand, "actuator_command", lambda m: seen.append(("sim", m.seq)), 10)
+        est_pub = recording(est.create_publisher(StateEstimate, "state_estimate", 10), "estimate")
+        cmd_pub = recording(ctl.create_publisher(ActuatorCommand, "actuator_command", 10), "command")
+        status_pub = recording(ctl.create_publisher(ControllerStatus, "controller_status", 10), "status")
+        ctl.create_publisher(MoveProgress, "move_progress", 10)
+        est.create_subscription(RawSample, "raw_sample", lambda m: (
+            seen.append(("estimator", m.seq)), est_pub.publish(StateEstimate(seq=m.seq))), 10)
+        est.create_subscription(ActuatorCommand, "actuator_command", lambda m: None, 10)
+        est.create_subscription(ControllerStatus, "controller_status",
+                                lambda m: seen.append(("status", m.seq)), 10)
+
+        def on_estimate(m):
+            seen.append(("controller", m.seq))
+            cmd_pub.publish(ActuatorCommand(seq=m.seq))
+            status_pub.publish(ControllerStatus(seq=m.seq))
+
+        ctl.create_subscription(StateEstimate, "state_estimate", on_estimate, 10)
+        reader = rclpy.create_node("reader", namespace=ns, context=ctx)
+        for t, topic in ((RawSample, "raw_sample"), (StateEstimate, "state_estimate"),
+                         (ActuatorCommand, "actuator_command"), (ControllerStatus, "controller_status")):
+            reader.create_subscription(t, topic, lambda m: None, 10)
+        deadline = time.monotonic() + 10.0
+        while min(p.get_subscription_count() for p in (raw_pub, est_pub, cmd_pub, status_pub)) < 2 \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+
+        sim.mode = "realtime"                       # what ControlPath reads of a SimNode
+        sim.slack_queue = queue = SlackQueue(min_slack_ns=200_000, max_deferred=20)
+        sim.ticking_thread_id = ticker.thread.ident
+        path = composed.ControlPath(sim, est, ctl)
+        assert path.slack is queue and not path.threaded
+
+        ticker(lambda: raw_pub.publish(RawSample(seq=1)))     # the tick
+        # the chain ran by calls, the command reached the sim; no observer copy went out
+        assert seen == [("estimator", 1), ("controller", 1), ("sim", 1)] and written == []
+        assert len(queue) == 4
+        ticker(lambda: queue.run(100_000))                    # too little slack: they wait
+        assert written == [] and len(queue) == 4
+        ticker(lambda: queue.run(900_000))                    # the period's slack
+        assert written == [("raw", 1), ("estimate", 1), ("command", 1), ("status", 1)]
+        assert seen[-1] == ("status", 1)                      # handed to the estimator too
+        # from another thread (a service, a timer in the executor's): at once
+        written.clear()
+        status_pub.publish(ControllerStatus(seq=9))
+        assert written == [("status", 9)] and len(queue) == 0
+        cmd_pub.publish(ActuatorCommand(seq=10))
+        assert written == [("status", 9), ("command", 10)] and seen[-1] == ("sim", 10)
+    finally:
+        ticker.stop()
+        rclpy.try_shutdown(context=ctx)
+
+
+class _Observer:
+    """A reader of the control path's topics in the test process: per seq, the writer's
+    source timestamp of each topic (when its DDS copy was written)."""
+
+    TOPICS = ("raw_sample", "state_estimate", "actuator_command", "controller_status")
+
+    def __init__(self, namespace):
+        import threading
+
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from maglev_msgs.msg import ActuatorCommand, ControllerStatus, RawSample, StateEstimate
+        from rclpy.executors import SingleThreadedExecutor
+
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        # a deep reader history: a Python reader of four 1 kHz topics stalls now and then
+        deep = QoSProfile(depth=5000, reliability=ReliabilityPolicy.RELIABLE)
+        CONTROL = STATUS = deep
+
+        self.ctx = rclpy.context.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("slack_observer", namespace=namespace, context=self.ctx)
+        self.stamps = {t: {} for t in self.TOPICS}
+        self.sim_status: dict = {}
+        for t, topic, qos in ((RawSample, "raw_sample", CONTROL), (StateEstimate, "state_estimate", CONTROL),
+                              (ActuatorCommand, "actuator_command", CONTROL),
+                              (ControllerStatus, "controller_status", STATUS)):
+            self.node.create_subscription(
+                t, topic, lambda m, info, _d=self.stamps[topic]: _d.setdefault(m.seq, info["source_timestamp"]),
+                qos)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS)
+        self.executor = SingleThreadedExecutor(context=self.ctx)
+        self.executor.add_node(self.node)
+        self.running = True
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        while self.running and self.ctx.ok():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if "simulator" in st.name:
+                self.sim_status = {kv.key: kv.value for kv in st.values}
+
+    def close(self):
+        import rclpy
+
+        self.running = False
+        self.thread.join(2.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.parametrize("in_slack", [True, False])
+def test_composed_real_time_graph_gives_observers_every_topic(ros_env, in_slack):
+    """The shipped real-time graph (sim + estimator + controller in one process, the control
+    path by calls): an observer gets every sample, estimate and command, and the status
+    (every 10th period); published in the slack, the copies go out in the order the
+    control path made them (sample, estimate, command), which in the tick they did not."""
+    from maglev_bringup.bench.common import unique_ns
+    from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
+
+    cfg = GraphConfig(mode="realtime", compose="all", executor="events",
+                      sim_parameters={"publish_in_slack": in_slack})
+    ns = unique_ns("slack_graph")
+    run = GraphRun(cfg, ns).start()
+    obs = _Observer(ns)
+    try:
+        raw, est, cmd = (obs.stamps[t] for t in ("raw_sample", "state_estimate", "actuator_command"))
+        deadline = time.monotonic() + 90.0
+        while min(len(raw), len(est), len(cmd)) < 2500 and time.monotonic() < deadline \
+                and not run.dead():
+            time.sleep(0.1)
+        assert min(len(raw), len(est), len(cmd)) >= 2500, (run.dead(), run.log_tail("rig"))
+        time.sleep(0.2)                    # the last ones' estimate and command copies
+        # a window from when all three writers were matched (discovery ends at other times)
+        first = max(min(raw), min(est), min(cmd)) + 100
+        seqs = [s for s in sorted(raw)[:-100] if s >= first]
+        assert len(seqs) > 2000
+        missed = [s for s in seqs if s not in est or s not in cmd]
+        assert not missed, f"copies missed: {len(missed)} of {len(seqs)}, from seq {missed[0]}"
+        in_order = sum(raw[s] <= est[s] <= cmd[s] for s in seqs) / len(seqs)
+        if in_slack:
+            assert in_order == 1.0
+        else:
+            assert in_order < 0.5          # the command's copy went out inside the chain
+        status = [s for s in obs.stamps["controller_status"] if seqs[0] <= s <= seqs[-1]]
+        assert len(status) >= 0.9 * len(seqs) / 10
+        deadline = time.monotonic() + 5.0
+        while "seq" not in obs.sim_status and time.monotonic() < deadline:
+            time.sleep(0.1)
+        d = obs.sim_status
+        if in_slack:
+            assert int(d["slack_queue_run"]) > 3 * 2000 and d["slack_queue_failed"] == "0", d
+            assert int(d["slack_queue_max_wait_periods"]) <= 20, d
+        else:
+            assert "slack_queue_run" not in d, d
+    finally:
+        obs.close()
+        run.stop()
+
+
 def test_composed_rejects_bad_arguments(capsys):
     from maglev_bringup import composed
 

@@ -49,6 +49,7 @@ import argparse
 import importlib
 import inspect
 import sys
+import threading
 from typing import Callable, Sequence
 
 from .pingpong import install_stop_handlers, make_executor, spin_until
@@ -86,28 +87,29 @@ def _topic_ends(name: str, suffix: str) -> bool:
     return name == suffix or name.endswith("/" + suffix)
 
 
-def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct"):
+def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct", defer=None):
     """Call ``consumer``'s ``topic`` callback from ``producer``'s ``topic`` publish, first,
     then publish on DDS for every other subscriber; the consumer's own subscription goes
-    (it would see every message twice). ``lock``: held around the consumer's callback."""
+    (it would see every message twice). ``lock``: held around the consumer's callback;
+    ``defer``: see :func:`_wrap_publish`."""
     if not any(_topic_ends(p.topic_name, topic) for p in producer.publishers):
         raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
     callback = _take_callback(consumer, topic, what)
     if lock is None:
-        _wrap_publish(producer, topic, callback, what)
+        _wrap_publish(producer, topic, callback, what, defer)
     else:
         def locked(msg):
             with lock:
                 callback(msg)
-        _wrap_publish(producer, topic, locked, what)
+        _wrap_publish(producer, topic, locked, what, defer)
 
 
-def connect_direct(estimator, controller) -> None:
+def connect_direct(estimator, controller, defer=None) -> None:
     """Feed the estimator's ``state_estimate`` publications to the controller's callback
     directly, and the controller's ``controller_status`` to the estimator's (composed with
     the sim, a status delivered by DDS woke the executor thread inside the control path,
-    every 10th period, and took the GIL from it)."""
-    _hand_off(estimator, "state_estimate", controller)
+    every 10th period, and took the GIL from it). ``defer``: see :func:`_wrap_publish`."""
+    _hand_off(estimator, "state_estimate", controller, defer=defer)
     _hand_off(controller, "controller_status", estimator)
 
 
@@ -150,11 +152,21 @@ class ControlPath:
     One re-entrant lock serialises the estimator's and the controller's callbacks between
     this thread and the executor thread (services, timers). In lockstep the sim's
     ``/clock`` sets the hosted nodes' clocks by a call too (:func:`_feed_clocks`).
+
+    In real time with the sim's ``publish_in_slack`` (its :attr:`~SimNode.slack_queue`),
+    what the control path publishes only for observers waits for the rest of the period,
+    after the rig is stepped: the DDS copies of ``raw_sample``, ``state_estimate`` and
+    ``actuator_command``, and ``controller_status`` and ``move_progress`` (built in the
+    tick, published later: their DDS write is most of their cost), in order. Published from
+    another thread (a service or the controller's watchdog timer, in the executor's thread)
+    they go at once.
     """
+
+    #: the controller's observer topics, published in the sim's slack (real time)
+    DEFERRED = ("controller_status", "move_progress")
 
     def __init__(self, sim, estimator, controller):
         import queue
-        import threading
 
         self.lock = threading.RLock()
         self._queue: "queue.SimpleQueue" = queue.SimpleQueue()
@@ -164,9 +176,12 @@ class ControlPath:
         serialize_callbacks(controller, self.lock)
         self._on_sample = _take_callback(estimator, "raw_sample", "--direct (sim)")
         self.threaded = getattr(sim, "mode", "lockstep") == "lockstep"
+        self.slack = None if self.threaded else getattr(sim, "slack_queue", None)
+        self._ticker = getattr(sim, "ticking_thread_id", None)
+        defer = None if self.slack is None else self._copy_later
         _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,
-                      "--direct (sim)")
-        connect_direct(estimator, controller)
+                      "--direct (sim)", defer)
+        connect_direct(estimator, controller, defer)
         to_sim = _take_callback(sim, "actuator_command", "--direct (sim)")
         to_estimator = _take_callback(estimator, "actuator_command", "--direct (sim)")
 
@@ -174,11 +189,58 @@ class ControlPath:
             to_sim(msg)          # the plant first (in lockstep it steps here)
             to_estimator(msg)    # the estimator's command bookkeeping
 
-        _wrap_publish(controller, "actuator_command", command, "--direct (sim)")
+        _wrap_publish(controller, "actuator_command", command, "--direct (sim)", defer)
+        if self.slack is not None:
+            for topic in self.DEFERRED:
+                pub = _publisher(controller, topic, "--direct (sim)")
+                pub.publish = self._later(pub.publish)
         self.clocks_fed = _feed_clocks(sim, (estimator, controller))
         self._thread = threading.Thread(target=self._run, name="control-path", daemon=True)
         if self.threaded:
             self._thread.start()
+
+    def _later(self, publish):
+        """``publish`` as called in the sim's ticking thread (the tick, the control path):
+        queued for the sim's slack (run there under :attr:`lock`); called from another
+        thread (the executor's: a service, a timer): at once."""
+        put = self.slack.put
+        lock = self.lock
+        ticker = self._ticker
+        get_ident = threading.get_ident
+
+        def run(msg):
+            with lock:
+                publish(msg)
+
+        def publish_later(msg):
+            if get_ident() == ticker:
+                put(run, msg)
+            else:
+                publish(msg)
+
+        return publish_later
+
+    def _copy_later(self, pub):
+        """For :func:`_wrap_publish`: in the ticking thread, ``pub``'s DDS copy is queued for
+        the sim's slack and taken over (True); elsewhere not (False). Whether a reader is
+        matched is asked in the slack too (~1 µs)."""
+        put = self.slack.put
+        publish = pub.publish
+        readers = pub.get_subscription_count
+        ticker = self._ticker
+        get_ident = threading.get_ident
+
+        def copy(msg):
+            if readers():
+                publish(msg)
+
+        def later(msg) -> bool:
+            if get_ident() != ticker:
+                return False
+            put(copy, msg)
+            return True
+
+        return later
 
     def _step(self, msg) -> None:
         """Real time: the chain right in the sim's ticking thread (no thread hand-off:
@@ -260,14 +322,21 @@ def _take_callback(consumer, topic: str, what: str):
     return callback
 
 
-def _wrap_publish(producer, topic: str, first, what: str) -> None:
-    """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS if any
-    reader is matched (the topics are volatile: a reader that is not matched yet would
-    not get the message either; a Fast DDS write costs ~6 µs even with no reader, ~1 µs
-    the count, and in the sim's ticking thread every µs counts)."""
+def _publisher(producer, topic: str, what: str):
     pub = next((p for p in producer.publishers if _topic_ends(p.topic_name, topic)), None)
     if pub is None:
         raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
+    return pub
+
+
+def _wrap_publish(producer, topic: str, first, what: str, defer=None) -> None:
+    """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS if any
+    reader is matched (the topics are volatile: a reader that is not matched yet would
+    not get the message either; a Fast DDS write costs ~6 µs even with no reader, ~1 µs
+    the count, and in the sim's ticking thread every µs counts). ``defer``: ``defer(pub)``
+    makes ``later(msg)``, which may take the DDS publish over (queue it for later: True)
+    before ``first`` runs, so that queued copies keep the order the topics were made in."""
+    pub = _publisher(producer, topic, what)
     from rclpy.qos import DurabilityPolicy
 
     if pub.qos_profile.durability != DurabilityPolicy.VOLATILE:
@@ -275,10 +344,12 @@ def _wrap_publish(producer, topic: str, first, what: str) -> None:
                          "(late readers would miss what was not published)")
     publish = pub.publish
     readers = pub.get_subscription_count
+    later = None if defer is None else defer(pub)
 
     def publish_after(msg):
+        queued = later is not None and later(msg)
         first(msg)
-        if readers():
+        if not queued and readers():
             publish(msg)
 
     pub.publish = publish_after

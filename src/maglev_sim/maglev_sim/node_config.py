@@ -62,6 +62,10 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("gc_in_slack", True, "realtime: Python's cyclic garbage collector runs only in the rest "
               "of a period whose work is done (false: automatic, at any allocation, also inside the "
               "sample -> command chain)", read_only=True),
+    NodeParam("publish_in_slack", True, "realtime: what only observers read (ground_truth; composed with "
+              "the estimator and controller also the DDS copies of raw_sample, state_estimate and "
+              "actuator_command, controller_status and move_progress) is published in the rest of a "
+              "period whose command is in (false: in the tick, after the command)", read_only=True),
     NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
     NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
               "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",

@@ -57,7 +57,13 @@ Clock modes (parameter ``mode``):
     wake-up (deadline -> thread running) and work (a tick's whole work)
     histograms' p50/p99/max, since the start or the last
     ``sim/reset_statistics``. ``ground_truth`` is built and published only
-    while a reader is matched (a volatile topic).
+    while a reader is matched (a volatile topic). With ``publish_in_slack``
+    (default) what only observers read waits in :attr:`SimNode.slack_queue`
+    (:mod:`maglev_ros.slack_queue`) for the rest of the period: the ground
+    truth, and, composed with the estimator and the controller
+    (:class:`maglev_bringup.composed.ControlPath`), the DDS copies of the
+    control path's topics and the controller's status; it runs while at
+    least 200 µs are left, an item waits at most 20 periods.
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
@@ -86,6 +92,7 @@ from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 from maglev_ros.slack_gc import SlackCollector
+from maglev_ros.slack_queue import SlackQueue
 
 from .command_link import TRIPPED, CommandLink, LinkConfig, LinkStep
 from .node_config import LINK_PARAMS, all_param_rows
@@ -119,6 +126,10 @@ LATENCY_BINS = 2000
 #: of the period left (ns), or after this many periods of deferral in a row
 DIAG_MIN_SLACK_NS = 500_000
 DIAG_MAX_DEFERRED = 100
+#: realtime, ``publish_in_slack``: what only observers read is published after a period's
+#: work while at least this much of the period is left (ns), or after this many periods
+SLACK_MIN_NS = 200_000
+SLACK_MAX_DEFERRED = 20
 
 
 def _bin(ns: int) -> int:
@@ -203,6 +214,11 @@ class SimNode(Node):
         # and publishing it costs ~350 µs, a third of the period, once a second
         self._diag_due: tuple | None = None
         self._diag_deferred = 0
+        # realtime: observers' publications (ground_truth; composed: the DDS copies of the
+        # control path, the controller's status) wait for the period's slack; None: at once
+        self.slack_queue: SlackQueue | None = (
+            SlackQueue(SLACK_MIN_NS, SLACK_MAX_DEFERRED, self._on_slack_error)
+            if self.mode == "realtime" and v["publish_in_slack"] else None)
 
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
@@ -222,6 +238,11 @@ class SimNode(Node):
             f"sim: {self.mode}, dt = {self.dt:g} s, internal step {options.internal_step:g} s "
             f"({self.rig.engine.binding}), seed {v['seed']}, initial {v['initial']}, command "
             f"watchdog {self.link.config.command_watchdog_periods} periods")
+
+    @property
+    def ticking_thread_id(self) -> int | None:
+        """``threading.get_ident()`` of the thread that ticks (steps the rig, publishes)."""
+        return self._thread.ident
 
     # --- parameters -----------------------------------------------------------------
     def _specs(self) -> list[ParamSpec]:
@@ -332,6 +353,8 @@ class SimNode(Node):
             self.wake_hist[:] = 0
             self.work_hist[:] = 0
             seq = int(self.rig.seq)
+            if self.slack_queue is not None:
+                self.slack_queue.reset_stats()
         response.success = True
         # the seq: a status with a later one counts from the reset on
         response.message = f"latency statistics reset at seq {seq} ({n} answers dropped from the histogram)"
@@ -451,7 +474,10 @@ class SimNode(Node):
             g.resistance = truth.resistance
             g.pole_contact = truth.pole_contact
             g.on_support = truth.on_support
-            self.truth_pub.publish(g)
+            if self.slack_queue is not None:
+                self.slack_queue.put(self.truth_pub.publish, g)
+            else:
+                self.truth_pub.publish(g)
         if t >= self._next_diag:
             self._next_diag = t + float(self.values["diagnostics_period"])
             if self.mode == "realtime":     # (only the ticking thread publishes in real time)
@@ -461,9 +487,16 @@ class SimNode(Node):
 
     def _slack_work(self, slack_ns: int) -> None:
         """Realtime, after a period's work, with ``slack_ns`` left before the next deadline
-        (negative: behind): the due /diagnostics if at least :data:`DIAG_MIN_SLACK_NS` are
-        left or after :data:`DIAG_MAX_DEFERRED` periods of deferral (behind or not), then a
-        due garbage collection in what is left."""
+        (negative: behind): the observers' publications (:attr:`slack_queue`, while at least
+        :data:`SLACK_MIN_NS` are left, or after :data:`SLACK_MAX_DEFERRED` periods), the due
+        /diagnostics if at least :data:`DIAG_MIN_SLACK_NS` are left or after
+        :data:`DIAG_MAX_DEFERRED` periods of deferral (behind or not), then a due garbage
+        collection in what is left."""
+        queue = self.slack_queue
+        if queue is not None:
+            t_ns = time.monotonic_ns()
+            if queue.run(slack_ns):
+                slack_ns -= time.monotonic_ns() - t_ns
         if self._diag_due is not None:
             if slack_ns >= DIAG_MIN_SLACK_NS or self._diag_deferred >= DIAG_MAX_DEFERRED:
                 stamp, t = self._diag_due
@@ -557,6 +590,12 @@ class SimNode(Node):
             self._tick_realtime()
         finally:
             self.gc.stop()
+            if self.slack_queue is not None:
+                self.slack_queue.flush()   # what is pending goes out before the thread ends
+
+    def _on_slack_error(self, fn, exc: BaseException) -> None:
+        self.get_logger().error(f"sim: a publication deferred to the slack failed ({fn!r}): "
+                                f"{type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
 
     def _tick_realtime(self) -> None:
         period_ns = int(round(self.dt * 1e9))
@@ -660,6 +699,7 @@ class SimNode(Node):
             ("overruns", str(self.overruns)), ("real_time_factor", f"{t / wall:.3f}" if wall > 0 else "0"),
             ("gc_collections", ",".join(str(n) for n in self.gc.stats.collections)),
             ("gc_max_us", f"{self.gc.stats.max_us:.0f}"), ("gc_deferred", str(self.gc.stats.deferred)),
+            *(self.slack_queue.summary().items() if self.slack_queue is not None else ()),
             *((k, f"{v:.0f}") for k, v in self.latency_percentiles().items()),
             ("faults", "; ".join(faults)), ("binding", rig.engine.binding),
             ("watchdog_state", link.state), ("command_watchdog_periods", str(cfg.command_watchdog_periods)),
