@@ -363,6 +363,7 @@ class _Observer:
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node("slack_observer", namespace=namespace, context=self.ctx)
         self.stamps = {t: {} for t in self.TOPICS}
+        self.current = {t: {} for t in ("raw_sample", "state_estimate")}   # the same value
         self.sim_status: dict = {}
         for t, topic, qos in ((RawSample, "raw_sample", CONTROL), (StateEstimate, "state_estimate", CONTROL),
                               (ActuatorCommand, "actuator_command", CONTROL),
@@ -370,6 +371,9 @@ class _Observer:
             self.node.create_subscription(
                 t, topic, lambda m, info, _d=self.stamps[topic]: _d.setdefault(m.seq, info["source_timestamp"]),
                 qos)
+        for t, topic in ((RawSample, "raw_sample"), (StateEstimate, "state_estimate")):
+            self.node.create_subscription(
+                t, topic, lambda m, _d=self.current[topic]: _d.setdefault(m.seq, m.current), CONTROL)
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, STATUS)
         self.executor = SingleThreadedExecutor(context=self.ctx)
         self.executor.add_node(self.node)
@@ -426,6 +430,11 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, in_slack)
         assert len(seqs) > 2000
         missed = [s for s in seqs if s not in est or s not in cmd]
         assert not missed, f"copies missed: {len(missed)} of {len(seqs)}, from seq {missed[0]}"
+        # a copy written later carries its own sample's values (not the next one's)
+        cur = obs.current
+        assert all(cur["raw_sample"][s] == cur["state_estimate"][s] for s in seqs
+                   if s in cur["raw_sample"] and s in cur["state_estimate"])
+        assert len(set(cur["raw_sample"]) & set(seqs)) > 0.9 * len(seqs)
         in_order = sum(raw[s] <= est[s] <= cmd[s] for s in seqs) / len(seqs)
         if in_slack:
             assert in_order == 1.0

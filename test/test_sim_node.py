@@ -292,6 +292,15 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         work = [float(d[k]) for k in ("work_p50_us", "work_p99_us", "work_max_us")]
         assert work == sorted(work) and work[0] > 0.0
         assert float(d["work_samples"]) == float(d["wake_samples"])
+        # ground truth, published in the period's slack, for every sample (a snapshot of its
+        # own tick, however late it goes out)
+        with peer.lock:
+            truth = {m.seq: m for m in peer.truth}
+            samples = {m.seq: m for _, m in peer.samples}
+        common = sorted(set(truth) & set(samples))
+        assert len(common) > 0.9 * len(samples)
+        assert all(truth[q].header.stamp == samples[q].header.stamp for q in common)
+        assert int(d["slack_queue_run"]) > 0 and d["slack_queue_failed"] == "0", d
         # a measurement window: the histograms start afresh, the counters stay
         import re
 

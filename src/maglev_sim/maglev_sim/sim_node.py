@@ -464,26 +464,30 @@ class SimNode(Node):
         if publish:
             self._publish_sample(sample, flags, stamp)
         if truth is not None:
-            g = GroundTruth()
-            g.header.stamp = stamp
-            g.header.frame_id = self.values["frame_id"]
-            g.seq = truth.seq
-            g.state = truth.state
-            g.disturbance_force = truth.force
-            g.hall_drift = truth.hall_drift
-            g.resistance = truth.resistance
-            g.pole_contact = truth.pole_contact
-            g.on_support = truth.on_support
-            if self.slack_queue is not None:
-                self.slack_queue.put(self.truth_pub.publish, g)
+            if self.slack_queue is not None:    # (truth is a snapshot: built later, the same)
+                self.slack_queue.put(self._publish_truth, (truth, stamp))
             else:
-                self.truth_pub.publish(g)
+                self._publish_truth((truth, stamp))
         if t >= self._next_diag:
             self._next_diag = t + float(self.values["diagnostics_period"])
             if self.mode == "realtime":     # (only the ticking thread publishes in real time)
                 self._diag_due = (stamp, t)  # in the period's slack: _slack_work
             else:
                 self._publish_diagnostics(stamp, t)
+
+    def _publish_truth(self, truth_stamp: tuple) -> None:
+        truth, stamp = truth_stamp
+        g = GroundTruth()
+        g.header.stamp = stamp
+        g.header.frame_id = self.values["frame_id"]
+        g.seq = truth.seq
+        g.state = truth.state
+        g.disturbance_force = truth.force
+        g.hall_drift = truth.hall_drift
+        g.resistance = truth.resistance
+        g.pole_contact = truth.pole_contact
+        g.on_support = truth.on_support
+        self.truth_pub.publish(g)
 
     def _slack_work(self, slack_ns: int) -> None:
         """Realtime, after a period's work, with ``slack_ns`` left before the next deadline
