@@ -313,7 +313,7 @@ def test_control_path_defers_observer_copies_to_the_slack_in_order():
                 and time.monotonic() < deadline:
             time.sleep(0.05)
 
-        sim.mode = "realtime"                       # what ControlPath reads of a SimNode
+        sim.mode, sim.publish_in_slack = "realtime", True     # what ControlPath reads of a SimNode
         sim.slack_queue = queue = SlackQueue(min_slack_ns=200_000, max_deferred=20)
         sim.ticking_thread_id = ticker.thread.ident
         path = composed.ControlPath(sim, est, ctl)
@@ -448,9 +448,11 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, in_slack)
         d = obs.sim_status
         if in_slack:
             assert int(d["slack_queue_run"]) > 3 * 2000 and d["slack_queue_failed"] == "0", d
-            assert int(d["slack_queue_max_wait_periods"]) <= 20, d
-        else:
-            assert "slack_queue_run" not in d, d
+            from maglev_sim.sim_node import SLACK_MAX_DEFERRED
+
+            assert int(d["slack_queue_max_wait_periods"]) <= SLACK_MAX_DEFERRED, d
+        else:                              # the queue had only the sim's own status
+            assert int(d["slack_queue_run"]) < 20 and d["slack_queue_failed"] == "0", d
     finally:
         obs.close()
         run.stop()

@@ -328,11 +328,13 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
 
 def test_realtime_status_without_slack_still_goes_out(
         ros_process, repo_root, config_dir, namespace):
-    # 10 kHz: a period (100 µs) never leaves the slack a status waits for, so it goes out
-    # only after DIAG_MAX_DEFERRED periods of deferral, as in an overloaded sim
-    from maglev_sim.sim_node import DIAG_MAX_DEFERRED, DIAG_MIN_SLACK_NS
+    # 10 kHz: a period (100 µs) never leaves the slack a status waits for (its expected cost
+    # and the margin), so it goes out only after SLACK_MAX_DEFERRED periods of deferral, as
+    # in an overloaded sim
+    from maglev_ros.slack_queue import SlackQueue
+    from maglev_sim.sim_node import SLACK_MAX_DEFERRED as DIAG_MAX_DEFERRED, SLACK_MIN_NS
 
-    assert 1e-4 * 1e9 < DIAG_MIN_SLACK_NS
+    assert 1e-4 * 1e9 < SLACK_MIN_NS + SlackQueue().first_cost_ns
 
     sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
                     "period:=0.0001", "diagnostics_period:=0.05")

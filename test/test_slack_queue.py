@@ -18,7 +18,7 @@ class Clock:
         self.t += self.cost_ns
 
 
-def test_items_run_in_order_while_the_slack_lasts():
+def test_items_run_in_order_where_they_are_expected_to_end_in_time():
     clock = Clock(cost_ns=100_000)           # every item takes 100 µs
     done = []
 
@@ -26,16 +26,38 @@ def test_items_run_in_order_while_the_slack_lasts():
         clock.work()
         done.append(arg)
 
-    q = SlackQueue(min_slack_ns=200_000, max_deferred=20)
+    q = SlackQueue(min_slack_ns=100_000, max_deferred=20, first_cost_ns=100_000)
     for k in range(5):
         q.put(item, k)
-    # 450 µs left: items run while >= 200 µs are left: 450 -> 350 -> 250 -> 150 (stop)
+    # 450 µs left, each expected to take 100 and to end 100 before the deadline:
+    # 450 -> 350 -> 250 -> 150 (the next would end 50 µs before it: waits)
     assert q.run(450_000, clock) == 3 and done == [0, 1, 2] and len(q) == 2
-    assert q.run(100_000, clock) == 0 and len(q) == 2          # no slack: they wait
+    assert q.run(150_000, clock) == 0 and len(q) == 2          # no room: they wait
     assert q.run(1_000_000, clock) == 2 and done == [0, 1, 2, 3, 4] and len(q) == 0
     st = q.stats
-    assert (st.put, st.run, st.forced, st.max_pending, st.max_wait) == (5, 5, 0, 5, 2)
+    assert (st.put, st.run, st.forced, st.max_pending, st.max_wait, st.deferred) == (5, 5, 0, 5, 2, 2)
     assert st.max_item_us == pytest.approx(100.0)
+
+
+def test_a_slow_run_raises_the_expected_cost_at_once_and_it_decays_slowly():
+    """The machine's slow stretches: the same item takes 3x as long; it is not started where
+    its new cost would run past the margin, and a quick run lowers the estimate by 5 %
+    of the difference only."""
+    clock = Clock(cost_ns=100_000)
+    q = SlackQueue(min_slack_ns=100_000, max_deferred=1000, first_cost_ns=100_000)
+    q.put(clock.work)
+    q.run(1_000_000, clock)
+    assert q.expected_cost_ns(clock.work) == 100_000
+    clock.cost_ns = 300_000                  # slow stretch
+    q.put(clock.work)
+    q.run(1_000_000, clock)
+    assert q.expected_cost_ns(clock.work) == 300_000
+    q.put(clock.work)
+    assert q.run(350_000, clock) == 0        # 350 - 300 < 100: not started
+    clock.cost_ns = 100_000                  # quick again
+    assert q.run(1_000_000, clock) == 1
+    assert q.expected_cost_ns(clock.work) == pytest.approx(300_000 - 0.05 * 200_000)
+    assert q.expected_cost_ns(print) == 100_000      # never run: first_cost_ns
 
 
 def test_an_item_waits_at_most_max_deferred_periods():
@@ -119,6 +141,7 @@ def test_summary_and_reset():
     ({"min_slack_ns": -1}, r"min_slack_ns = -1: expected an int >= 0 \(ns\)"),
     ({"min_slack_ns": 2.5e5}, r"min_slack_ns = 250000.0: expected an int >= 0"),
     ({"max_deferred": 0}, r"max_deferred = 0: expected an int >= 1 \(periods\)"),
+    ({"first_cost_ns": -5}, r"first_cost_ns = -5: expected an int >= 0 \(ns\)"),
 ])
 def test_bad_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -176,7 +176,8 @@ class ControlPath:
         serialize_callbacks(controller, self.lock)
         self._on_sample = _take_callback(estimator, "raw_sample", "--direct (sim)")
         self.threaded = getattr(sim, "mode", "lockstep") == "lockstep"
-        self.slack = None if self.threaded else getattr(sim, "slack_queue", None)
+        self.slack = (getattr(sim, "slack_queue", None)
+                      if not self.threaded and getattr(sim, "publish_in_slack", False) else None)
         self._ticker = getattr(sim, "ticking_thread_id", None)
         defer = None if self.slack is None else self._copy_later
         _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,

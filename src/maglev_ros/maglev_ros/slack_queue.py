@@ -14,13 +14,18 @@ for the others, and ~80 % of the ticks over 400 µs were status periods.
 
 A :class:`SlackQueue` holds such work as ``(function, argument)`` items; the
 loop calls :meth:`SlackQueue.run` once its period's work is done, with the
-time left before the next deadline. Items run first in, first out while at
-least ``min_slack_ns`` are left; an item that has waited ``max_deferred``
-periods runs whatever the slack (an overloaded loop still publishes, late
-and in order), so at most ``max_deferred`` periods of items are ever
-pending. A ``key`` coalesces: a newer item of the same key replaces the
-pending one's argument in its place (a status built later is the newer
-status).
+time left before the next deadline. Items run first in, first out while
+each is expected to end at least ``min_slack_ns`` before the deadline: the
+expected cost of an item is what its function last took, or more (a recent
+peak, decaying by 5 % of the difference per run), so in the machine's slow
+stretches, when the same write takes three times as long, an item is not
+started where it would push the next tick late; a fixed margin was not
+enough (measured: more overruns than publishing in the tick). An item that
+has waited ``max_deferred`` periods runs whatever the slack (an overloaded
+loop still publishes, late and in order), so at most ``max_deferred``
+periods of items are ever pending. A ``key`` coalesces: a newer item of the
+same key replaces the pending one's argument in its place (a status built
+later is the newer status).
 
 Pure Python, no rclpy: the loop decides when there is slack and passes the
 clock (``time`` is an argument, as everywhere in the cores). Items are put
@@ -40,6 +45,7 @@ class SlackQueueStats:
     """What the queue did (since the start or :meth:`SlackQueue.reset_stats`)."""
 
     put: int = 0            #: items put (coalesced ones included)
+    deferred: int = 0       #: turns that left an item for a later period
     coalesced: int = 0      #: puts that replaced a pending item of the same key
     run: int = 0            #: items run
     forced: int = 0         #: items run after max_deferred periods, whatever the slack
@@ -62,22 +68,33 @@ class SlackQueue:
     Parameters
     ----------
     min_slack_ns : int
-        Run items only while at least this much of the period is left (ns, >= 0).
+        Start an item only if it is expected to end at least this long before the next
+        deadline (ns, >= 0).
     max_deferred : int
         An item pending for this many :meth:`run` calls (periods) runs regardless (>= 1).
+    first_cost_ns : int
+        The expected cost of a function not run yet (ns, >= 0).
     on_error : callable, optional
         ``on_error(fn, exc)`` for an item that raised; the queue goes on with the next
         (an observer's publish must not stop the loop). Default: re-raise.
     """
 
-    def __init__(self, min_slack_ns: int = 200_000, max_deferred: int = 20,
-                 on_error: Callable[[Callable, BaseException], None] | None = None):
+    #: decay of an expected cost towards a cheaper run (fraction of the difference per run)
+    COST_DECAY = 0.05
+
+    def __init__(self, min_slack_ns: int = 100_000, max_deferred: int = 100,
+                 on_error: Callable[[Callable, BaseException], None] | None = None,
+                 first_cost_ns: int = 100_000):
         if not (isinstance(min_slack_ns, int) and min_slack_ns >= 0):
             raise ValueError(f"min_slack_ns = {min_slack_ns!r}: expected an int >= 0 (ns)")
         if not (isinstance(max_deferred, int) and max_deferred >= 1):
             raise ValueError(f"max_deferred = {max_deferred!r}: expected an int >= 1 (periods)")
+        if not (isinstance(first_cost_ns, int) and first_cost_ns >= 0):
+            raise ValueError(f"first_cost_ns = {first_cost_ns!r}: expected an int >= 0 (ns)")
         self.min_slack_ns = min_slack_ns
         self.max_deferred = max_deferred
+        self.first_cost_ns = first_cost_ns
+        self._cost: dict[Callable, float] = {}   # function -> expected cost (ns)
         self.on_error = on_error
         self.stats = SlackQueueStats()
         self._items: deque[_Item] = deque()
@@ -111,28 +128,39 @@ class SlackQueue:
         return None if item is None else item.arg
 
     def run(self, slack_ns: int, clock: Callable[[], int] = time.monotonic_ns) -> int:
-        """One period's turn: run items while ``slack_ns`` (ns left before the next deadline,
-        less what the items took, by ``clock``) is at least ``min_slack_ns``, and every item
-        that has waited ``max_deferred`` periods. Returns the number run."""
+        """One period's turn: run items while each is expected to end ``min_slack_ns`` before
+        the next deadline (``slack_ns``: ns left before it, less what the items took, by
+        ``clock``), and every item that has waited ``max_deferred`` periods. Returns the
+        number run."""
         items = self._items
         done = 0
         if items:
             t = clock()
+            cost = self._cost
             # (FIFO: once an item may not run, no younger one may; an item may put more,
             # they wait for the next turn)
             for _ in range(len(items)):
-                waited = self._period - items[0].period
+                item = items[0]
+                waited = self._period - item.period
                 forced = waited >= self.max_deferred
-                if slack_ns < self.min_slack_ns and not forced:
+                expected = cost.get(item.fn, self.first_cost_ns)
+                if slack_ns - expected < self.min_slack_ns and not forced:
+                    self.stats.deferred += 1
                     break
                 self._run_one(items.popleft(), waited, forced)
                 now = clock()
-                self._took((now - t) * 1e-3)
-                slack_ns -= now - t
+                took = now - t
+                cost[item.fn] = took if took >= expected else expected + self.COST_DECAY * (took - expected)
+                self._took(took * 1e-3)
+                slack_ns -= took
                 t = now
                 done += 1
         self._period += 1
         return done
+
+    def expected_cost_ns(self, fn: Callable) -> float:
+        """What ``fn`` is expected to take (ns): its last run's time, or a recent peak."""
+        return self._cost.get(fn, self.first_cost_ns)
 
     def flush(self) -> int:
         """Run everything pending now, whatever the slack (the loop is stopping); returns
@@ -171,6 +199,7 @@ class SlackQueue:
         """Key/values for /diagnostics."""
         s = self.stats
         return {"slack_queue_run": str(s.run), "slack_queue_forced": str(s.forced),
+                "slack_queue_deferred": str(s.deferred),
                 "slack_queue_coalesced": str(s.coalesced), "slack_queue_failed": str(s.failed),
                 "slack_queue_max_pending": str(s.max_pending), "slack_queue_max_wait_periods": str(s.max_wait),
                 "slack_queue_max_item_us": f"{s.max_item_us:.0f}", "slack_queue_pending": str(len(self._items))}

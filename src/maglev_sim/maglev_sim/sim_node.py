@@ -50,20 +50,20 @@ Clock modes (parameter ``mode``):
     arrives afterwards it is counted late and dropped. Once the answer to
     sample k is in, the rig is stepped over [t_k, t_k+1] at once, so that the
     next tick only publishes (the physics is the same as stepping at the
-    tick). While it ticks, the process' cyclic garbage collector and the
-    due ``/diagnostics`` run only in the rest of a period whose work is done
-    (:mod:`maglev_ros.slack_gc`; a due status waits at most 100 periods);
+    tick). While it ticks, the process' cyclic garbage collector runs only
+    in the rest of a period whose work is done (:mod:`maglev_ros.slack_gc`);
     ``/diagnostics`` reports the collections, the latency (tick -> command),
     wake-up (deadline -> thread running) and work (a tick's whole work)
     histograms' p50/p99/max, since the start or the last
     ``sim/reset_statistics``. ``ground_truth`` is built and published only
-    while a reader is matched (a volatile topic). With ``publish_in_slack``
-    (default) what only observers read waits in :attr:`SimNode.slack_queue`
-    (:mod:`maglev_ros.slack_queue`) for the rest of the period: the ground
-    truth, and, composed with the estimator and the controller
-    (:class:`maglev_bringup.composed.ControlPath`), the DDS copies of the
-    control path's topics and the controller's status; it runs while at
-    least 200 µs are left, an item waits at most 20 periods.
+    while a reader is matched (a volatile topic). The due ``/diagnostics`` and,
+    with ``publish_in_slack`` (default), what only observers read wait in
+    :attr:`SimNode.slack_queue` (:mod:`maglev_ros.slack_queue`) for the rest
+    of the period: the ground truth, and, composed with the estimator and the
+    controller (:class:`maglev_bringup.composed.ControlPath`), the DDS copies
+    of the control path's topics and the controller's status; an item runs
+    where it is expected to end 100 µs before the next deadline (by what it
+    took before), and waits at most 100 periods.
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
@@ -122,14 +122,12 @@ _LINK_NAMES = frozenset(LINK_PARAMS)
 #: realtime latency histogram: bin width (ns) and number of bins (10 µs .. 20 ms)
 LATENCY_BIN_NS = 10_000
 LATENCY_BINS = 2000
-#: realtime: a due /diagnostics is published after a period's work with at least this much
-#: of the period left (ns), or after this many periods of deferral in a row
-DIAG_MIN_SLACK_NS = 500_000
-DIAG_MAX_DEFERRED = 100
-#: realtime, ``publish_in_slack``: what only observers read is published after a period's
-#: work while at least this much of the period is left (ns), or after this many periods
-SLACK_MIN_NS = 200_000
-SLACK_MAX_DEFERRED = 20
+#: realtime: /diagnostics and, with ``publish_in_slack``, what only observers read are
+#: published after a period's work, each item where it is expected to end at least this
+#: long before the next deadline (ns, :mod:`maglev_ros.slack_queue`), or after this many
+#: periods whatever the slack (an overloaded sim still reports)
+SLACK_MIN_NS = 100_000
+SLACK_MAX_DEFERRED = 100
 
 
 def _bin(ns: int) -> int:
@@ -210,15 +208,14 @@ class SimNode(Node):
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
         self._wall0 = time.monotonic()
         self._next_diag = 0.0
-        # realtime: a due /diagnostics (stamp, sim time) waits for a period's slack: building
-        # and publishing it costs ~350 µs, a third of the period, once a second
-        self._diag_due: tuple | None = None
-        self._diag_deferred = 0
-        # realtime: observers' publications (ground_truth; composed: the DDS copies of the
-        # control path, the controller's status) wait for the period's slack; None: at once
+        # realtime: the due /diagnostics (building and publishing it costs ~350 µs, a third
+        # of the period, once a second) and with publish_in_slack the observers' publications
+        # (ground_truth; composed: the DDS copies of the control path, the controller's
+        # status) wait for the period's slack; lockstep: None, all at once
         self.slack_queue: SlackQueue | None = (
             SlackQueue(SLACK_MIN_NS, SLACK_MAX_DEFERRED, self._on_slack_error)
-            if self.mode == "realtime" and v["publish_in_slack"] else None)
+            if self.mode == "realtime" else None)
+        self.publish_in_slack = self.slack_queue is not None and bool(v["publish_in_slack"])
 
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
@@ -464,14 +461,14 @@ class SimNode(Node):
         if publish:
             self._publish_sample(sample, flags, stamp)
         if truth is not None:
-            if self.slack_queue is not None:    # (truth is a snapshot: built later, the same)
+            if self.publish_in_slack:           # (truth is a snapshot: built later, the same)
                 self.slack_queue.put(self._publish_truth, (truth, stamp))
             else:
                 self._publish_truth((truth, stamp))
         if t >= self._next_diag:
             self._next_diag = t + float(self.values["diagnostics_period"])
-            if self.mode == "realtime":     # (only the ticking thread publishes in real time)
-                self._diag_due = (stamp, t)  # in the period's slack: _slack_work
+            if self.slack_queue is not None:    # real time: in a period's slack
+                self.slack_queue.put(self._publish_diagnostics_at, (stamp, t), key="diagnostics")
             else:
                 self._publish_diagnostics(stamp, t)
 
@@ -489,27 +486,18 @@ class SimNode(Node):
         g.on_support = truth.on_support
         self.truth_pub.publish(g)
 
+    def _publish_diagnostics_at(self, stamp_t: tuple) -> None:
+        self._publish_diagnostics(*stamp_t)
+
     def _slack_work(self, slack_ns: int) -> None:
         """Realtime, after a period's work, with ``slack_ns`` left before the next deadline
-        (negative: behind): the observers' publications (:attr:`slack_queue`, while at least
-        :data:`SLACK_MIN_NS` are left, or after :data:`SLACK_MAX_DEFERRED` periods), the due
-        /diagnostics if at least :data:`DIAG_MIN_SLACK_NS` are left or after
-        :data:`DIAG_MAX_DEFERRED` periods of deferral (behind or not), then a due garbage
+        (negative: behind): :attr:`slack_queue` (the due /diagnostics, the observers'
+        publications; each if it is expected to end :data:`SLACK_MIN_NS` before the deadline,
+        or after :data:`SLACK_MAX_DEFERRED` periods, behind or not), then a due garbage
         collection in what is left."""
-        queue = self.slack_queue
-        if queue is not None:
-            t_ns = time.monotonic_ns()
-            if queue.run(slack_ns):
-                slack_ns -= time.monotonic_ns() - t_ns
-        if self._diag_due is not None:
-            if slack_ns >= DIAG_MIN_SLACK_NS or self._diag_deferred >= DIAG_MAX_DEFERRED:
-                stamp, t = self._diag_due
-                self._diag_due, self._diag_deferred = None, 0
-                t_ns = time.monotonic_ns()
-                self._publish_diagnostics(stamp, t)
-                slack_ns -= time.monotonic_ns() - t_ns
-            else:
-                self._diag_deferred += 1
+        t_ns = time.monotonic_ns()
+        if self.slack_queue.run(slack_ns):
+            slack_ns -= time.monotonic_ns() - t_ns
         if self.gc.active and slack_ns > 0:
             self.gc.collect(slack_ns)     # (behind: none, as before; see SlackCollector)
 
@@ -594,8 +582,7 @@ class SimNode(Node):
             self._tick_realtime()
         finally:
             self.gc.stop()
-            if self.slack_queue is not None:
-                self.slack_queue.flush()   # what is pending goes out before the thread ends
+            self.slack_queue.flush()       # what is pending goes out before the thread ends
 
     def _on_slack_error(self, fn, exc: BaseException) -> None:
         self.get_logger().error(f"sim: a publication deferred to the slack failed ({fn!r}): "
@@ -646,8 +633,9 @@ class SimNode(Node):
                 self.overruns += 1
                 if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
                     t0, k, ready = time.monotonic_ns(), 0, None
-            # diagnostics, a due collection: in the rest of the period (a status deferred for
-            # DIAG_MAX_DEFERRED periods goes out even behind: an overloaded sim must report)
+            # diagnostics, observers' copies, a due collection: in the rest of the period (an
+            # item deferred for SLACK_MAX_DEFERRED periods goes out even behind: an overloaded
+            # sim must report)
             self._slack_work(-behind)
 
     def _guarded(self, target):
