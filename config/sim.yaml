@@ -42,7 +42,8 @@
     # realtime: what only observers read (ground_truth; composed with the estimator and
     # controller also the DDS copies of raw_sample, state_estimate and actuator_command,
     # controller_status and move_progress) is published in the rest of a period whose command
-    # is in (false: in the tick, after the command) (read-only)
+    # is in (false: in the tick, after the command); settable while running (bench slack: the
+    # A/B in one graph)
     publish_in_slack: true
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1

@@ -90,6 +90,31 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 
 @pytest.mark.graph
 @pytest.mark.slow
+def test_bench_slack_switches_the_parameter_in_one_running_graph(ros_env, capsys):
+    """``bench slack``: one graph, publish_in_slack switched window by window (A B B A), each
+    window's on-time fraction from the sim's counters; the pairs' differences are theirs."""
+    assert cli.main(["bench", "slack", "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
+    ab = json.loads(capsys.readouterr().out)["slack"]
+    assert ab["ok"] and ab["dead"] == [] and ab["pairs"] == 2, ab
+    on, off = ab["in_slack"]["windows"], ab["in_tick"]["windows"]
+    assert len(on) == len(off) == 2 and all(0.0 <= f <= 1.0 for f in on + off)
+    assert ab["paired_differences"] == pytest.approx([on[0] - off[0], on[1] - off[1]])
+    assert 0 <= ab["pairs_in_favour_of_slack"] <= 2
+
+
+def test_bench_slack_refuses_a_graph_without_the_composed_path():
+    from maglev_bringup.bench import slack
+
+    with pytest.raises(ValueError, match="config = 'direct_events_fifo': expected a composition 'all'"):
+        slack.run({"configs": ["direct_events_fifo"]})
+    with pytest.raises(ValueError, match="config = 'nosuch': expected one of"):
+        slack.run({"configs": ["nosuch"]})
+    with pytest.raises(ValueError, match=r"duration = 0.5: expected >= 1 and > 1.0 s"):
+        slack.run({"duration": 0.5})
+
+
+@pytest.mark.graph
+@pytest.mark.slow
 def test_bench_recorder_and_multirig_report_their_keys(ros_env):
     from maglev_bringup.bench import multirig, recorder
 

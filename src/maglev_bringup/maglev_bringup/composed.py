@@ -153,7 +153,7 @@ class ControlPath:
     this thread and the executor thread (services, timers). In lockstep the sim's
     ``/clock`` sets the hosted nodes' clocks by a call too (:func:`_feed_clocks`).
 
-    In real time with the sim's ``publish_in_slack`` (its :attr:`~SimNode.slack_queue`),
+    In real time while the sim's ``publish_in_slack`` is on (its :attr:`~SimNode.slack_queue`),
     what the control path publishes only for observers waits for the rest of the period,
     after the rig is stepped: the DDS copies of ``raw_sample``, ``state_estimate`` and
     ``actuator_command``, and ``controller_status`` and ``move_progress`` (built in the
@@ -176,8 +176,8 @@ class ControlPath:
         serialize_callbacks(controller, self.lock)
         self._on_sample = _take_callback(estimator, "raw_sample", "--direct (sim)")
         self.threaded = getattr(sim, "mode", "lockstep") == "lockstep"
-        self.slack = (getattr(sim, "slack_queue", None)
-                      if not self.threaded and getattr(sim, "publish_in_slack", False) else None)
+        self.slack = None if self.threaded else getattr(sim, "slack_queue", None)
+        self._sim = sim            # its publish_in_slack decides, call by call (settable)
         self._ticker = getattr(sim, "ticking_thread_id", None)
         defer = None if self.slack is None else self._copy_later
         _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,
@@ -208,13 +208,14 @@ class ControlPath:
         lock = self.lock
         ticker = self._ticker
         get_ident = threading.get_ident
+        sim = self._sim
 
         def run(msg):
             with lock:
                 publish(msg)
 
         def publish_later(msg):
-            if get_ident() == ticker:
+            if get_ident() == ticker and sim.publish_in_slack:
                 put(run, msg)
             else:
                 publish(msg)
@@ -230,13 +231,14 @@ class ControlPath:
         readers = pub.get_subscription_count
         ticker = self._ticker
         get_ident = threading.get_ident
+        sim = self._sim
 
         def copy(msg):
             if readers():
                 publish(msg)
 
         def later(msg) -> bool:
-            if get_ident() != ticker:
+            if get_ident() != ticker or not sim.publish_in_slack:
                 return False
             put(copy, msg)
             return True

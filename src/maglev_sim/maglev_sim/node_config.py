@@ -65,7 +65,8 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("publish_in_slack", True, "realtime: what only observers read (ground_truth; composed with "
               "the estimator and controller also the DDS copies of raw_sample, state_estimate and "
               "actuator_command, controller_status and move_progress) is published in the rest of a "
-              "period whose command is in (false: in the tick, after the command)", read_only=True),
+              "period whose command is in (false: in the tick, after the command); settable while "
+              "running (bench slack: the A/B in one graph)"),
     NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
     NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
               "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",

@@ -274,6 +274,9 @@ class SimNode(Node):
     def _on_param(self, name: str, value: Any) -> None:
         if self.rig is None:
             return
+        if name == "publish_in_slack":     # (lockstep: no queue, at once as ever)
+            self.publish_in_slack = self.slack_queue is not None and bool(value)
+            return
         if name in _LINK_NAMES:
             with self._lock:
                 self.link.configure(self.link.config.replace(**{name: value}))

@@ -9,8 +9,9 @@ Sub-benchmarks (modules of this package, selectable by name):
 ``sim``        the offline simulator against python-control (``maglev_sim.bench``)
 ``recorder``   recorder throughput with zero drops
 ``multirig``   N rigs in separate namespaces at 1 kHz, N raised until deadlines break
+``slack``      the sim's publish_in_slack A/B in one running real-time graph, paired windows
 
 Every benchmark is a function ``run(options) -> dict`` with JSON-able values.
 """
 
-NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig")
+NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig", "slack")

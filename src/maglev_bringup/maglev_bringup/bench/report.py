@@ -36,6 +36,7 @@ def markdown(results: dict) -> str:
     sim = results.get("sim") or {}
     rec = results.get("recorder") or {}
     mr = results.get("multirig") or {}
+    ab = results.get("slack") or {}
     targets = {t["key"]: t for t in results.get("targets", [])}
 
     def row(label, key, value, fmt=_f):
@@ -130,4 +131,16 @@ def markdown(results: dict) -> str:
         for r in mr["runs"]:
             lines.append(f"| {r.get('rigs')} | {_pct(r.get('worst_on_time_fraction'))} | "
                          f"{_f(r.get('levitated'))} | {_f(r.get('cpu_total'))} |")
+    if ab.get("ok"):
+        lines += ["", f"## publish_in_slack A/B in one graph ({ab.get('config')}, {ab.get('pairs')} pairs "
+                  f"of {_f(ab.get('window_s'))} s windows, A B B A ...)", "",
+                  "| setting | on time (median) | windows |", "|---|---|---|"]
+        for key, label in (("in_slack", "observers' copies in the slack"), ("in_tick", "in the tick")):
+            v = ab.get(key) or {}
+            lines.append(f"| {label} | {_pct(v.get('on_time_fraction'))} | "
+                         + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
+        lines.append(f"| slack minus tick, pair by pair | median {_f(ab.get('median_difference') * 100 if ab.get('median_difference') is not None else None)} points | "
+                     + ", ".join(_f(d * 100) for d in ab.get("paired_differences", [])) + " |")
+    elif ab.get("error"):
+        lines += ["", f"## publish_in_slack A/B: error: {ab['error']}"]
     return "\n".join(lines) + "\n"

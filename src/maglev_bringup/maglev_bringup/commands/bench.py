@@ -12,6 +12,9 @@ sub-benchmarks by name (default: all, in this order):
 ``sim``       the offline simulator against python-control (maglev_sim.bench)
 ``recorder``  recorder throughput with zero drops
 ``multirig``  N rigs in separate namespaces at 1 kHz, N raised until deadlines break
+``slack``     the sim's ``publish_in_slack`` A/B in one running real-time graph: windows
+              of ``--duration`` s switched A B B A ... for ``--rounds`` pairs (not in the
+              default set: it repeats what ``realtime`` measures, paired)
 
 ``--json`` prints one JSON object: ``machine`` plus one key per benchmark
 (``floor``, ``realtime_1khz``, ``lockstep``, ``sim``, ``recorder``,
@@ -32,7 +35,9 @@ import time
 HELP = "benchmark the graph: rclpy floor, real time at 1 kHz, lockstep, simulator, recorder, N rigs"
 
 KEYS = {"floor": "floor", "realtime": "realtime_1khz", "lockstep": "lockstep", "sim": "sim",
-        "recorder": "recorder", "multirig": "multirig"}
+        "recorder": "recorder", "multirig": "multirig", "slack": "slack"}
+#: run when no name is given
+DEFAULT_NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig")
 
 TARGETS = {
     "realtime_1khz.on_time_fraction": (">=", 0.999),
@@ -46,7 +51,7 @@ TARGETS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAME",
-                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all)")
+                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all but slack)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--markdown", metavar="FILE", help="write a markdown table of the results")
     parser.add_argument("--quick", action="store_true", help="fewer variants, shorter runs (smoke test)")
@@ -89,7 +94,7 @@ def check_targets(results: dict) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
-    names = args.names or list(KEYS)
+    names = args.names or list(DEFAULT_NAMES)
     unknown = [n for n in names if n not in KEYS]
     if unknown:
         print(f"error: benchmark = {unknown[0]!r}: expected one of {', '.join(KEYS)}", file=sys.stderr)
@@ -124,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     for name in names:
         opts = dict(options)
-        if name in ("realtime", "lockstep") and args.configs is None:
+        if name in ("realtime", "lockstep", "slack") and args.configs is None:
             opts.pop("configs", None)
         if name == "multirig":
             opts.pop("configs", None)
