@@ -99,6 +99,16 @@ def _est_counters(probe) -> dict:
         return {}
 
 
+def start_latency_probe(ns: str, cfg: GraphConfig) -> Proc:
+    """The latency probe process (:mod:`.latency_probe`) on ``ns``, ready, at the probes'
+    priority: a reader of ``raw_sample`` and ``actuator_command`` in another process."""
+    lat = Proc(python_module("maglev_bringup.bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
+                             "--rt-priority", str(probe_priority(cfg.rt_priority))),
+               dds_env(transport=cfg.transport))
+    lat.wait_for_line("latency_probe: ready", 20.0)
+    return lat
+
+
 def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = None,
             namespace: str | None = None) -> dict:
     """One measurement of one configuration (see the module docstring)."""
@@ -128,9 +138,7 @@ def measure(cfg: GraphConfig, duration: float = 20.0, log_dir: Path | None = Non
         out["statistics_reset"] = probe.trigger("sim_reset_statistics") is not None
         n0 = len(probe.diag_series("simulator"))
         probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, 3.0)
-        lat = Proc(python_module("maglev_bringup.bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
-                                 "--rt-priority", str(probe_priority(cfg.rt_priority))), dds_env(transport=cfg.transport))
-        lat.wait_for_line("latency_probe: ready", 20.0)
+        lat = start_latency_probe(ns, cfg)
         time.sleep(1.0)   # discovery
         c0, e0 = _sim_counters(probe), _est_counters(probe)
         meter = run.cpu_meter().start()

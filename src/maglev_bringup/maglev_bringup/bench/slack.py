@@ -19,10 +19,10 @@ from __future__ import annotations
 
 import time
 
-from .common import Proc, dds_env, median, python_module, unique_ns
+from .common import median, unique_ns
 from .graphrun import GraphRun, levitate
 from .probe import Probe
-from .realtime import CONFIGS, PERIOD, _sim_counters, probe_priority
+from .realtime import CONFIGS, _sim_counters, probe_priority, start_latency_probe
 
 PARAMETER = "publish_in_slack"
 SETTLE_S = 1.0
@@ -66,11 +66,8 @@ def run(options: dict | None = None) -> dict:
             out["error"] = err
             return out
         run_.promote()
-        lat = Proc(python_module("maglev_bringup.bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
-                                 "--rt-priority", str(probe_priority(cfg.rt_priority))),
-                   dds_env(transport=cfg.transport))
-        lat.wait_for_line("latency_probe: ready", 20.0)
-        time.sleep(1.0)
+        lat = start_latency_probe(ns, cfg)
+        time.sleep(1.0)   # discovery
         windows: dict[bool, list[float]] = {True: [], False: []}
         order = []
         for k in range(pairs):
