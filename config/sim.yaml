@@ -44,7 +44,7 @@
     # controller_status and move_progress) is published in the rest of a period whose command
     # is in (false: in the tick, after the command); settable while running (bench slack: the
     # A/B in one graph)
-    publish_in_slack: true
+    publish_in_slack: false
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
     # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a

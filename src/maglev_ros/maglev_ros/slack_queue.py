@@ -2,8 +2,10 @@
 
 In the composed real-time graph (``composed sim estimator controller
 --direct``) one thread ticks, runs the whole sample -> estimate -> command
-chain and steps the plant. What else it used to do in the tick, after the
-command, only feeds observers: the DDS copies of ``raw_sample``,
+chain and steps the plant. The sim's ``/diagnostics`` always waits here for
+a period's slack; with the sim's ``publish_in_slack`` (an option: measured,
+it did not raise the on-time fraction, docs/performance.md) so does what
+else the tick does after the command that only feeds observers: the DDS copies of ``raw_sample``,
 ``state_estimate`` and ``actuator_command`` for the recorder and probes, the
 controller's ``controller_status`` (every 10th period) and ``move_progress``,
 the sim's ``ground_truth``. Measured in that thread (docs/performance.md,

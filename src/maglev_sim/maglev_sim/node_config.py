@@ -62,7 +62,7 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("gc_in_slack", True, "realtime: Python's cyclic garbage collector runs only in the rest "
               "of a period whose work is done (false: automatic, at any allocation, also inside the "
               "sample -> command chain)", read_only=True),
-    NodeParam("publish_in_slack", True, "realtime: what only observers read (ground_truth; composed with "
+    NodeParam("publish_in_slack", False, "realtime: what only observers read (ground_truth; composed with "
               "the estimator and controller also the DDS copies of raw_sample, state_estimate and "
               "actuator_command, controller_status and move_progress) is published in the rest of a "
               "period whose command is in (false: in the tick, after the command); settable while "

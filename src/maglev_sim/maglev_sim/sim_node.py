@@ -57,7 +57,8 @@ Clock modes (parameter ``mode``):
     histograms' p50/p99/max, since the start or the last
     ``sim/reset_statistics``. ``ground_truth`` is built and published only
     while a reader is matched (a volatile topic). The due ``/diagnostics`` and,
-    with ``publish_in_slack`` (default), what only observers read wait in
+    with ``publish_in_slack`` (default off: measured no better, see
+    docs/performance.md), what only observers read wait in
     :attr:`SimNode.slack_queue` (:mod:`maglev_ros.slack_queue`) for the rest
     of the period: the ground truth, and, composed with the estimator and the
     controller (:class:`maglev_bringup.composed.ControlPath`), the DDS copies

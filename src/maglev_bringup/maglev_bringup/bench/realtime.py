@@ -69,13 +69,13 @@ CONFIGS = {
                                           sim_parameters={"gc_in_slack": False}),
     "all_events_fifo_async": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
                                          publication_mode="ASYNCHRONOUS"),
-    "all_events_fifo_inline": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
-                                          sim_parameters={"publish_in_slack": False}),
+    "all_events_fifo_slack": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
+                                         sim_parameters={"publish_in_slack": True}),
     "all_events_fifo": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50),
     "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
 }
 #: the last is the shipped default (sim_rig / demo in real time), the one reported
-DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_inline", "all_events_fifo"]
+DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_slack", "all_events_fifo"]
 
 
 def probe_priority(graph_priority: int) -> int:
