@@ -264,8 +264,10 @@ def test_services_and_parameters(ros_process, repo_root, config_dir, namespace):
 def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, namespace):
     # 4 ms period: the pacing, not the machine's load, sets the rate (a shared CI box cannot
     # always serve a 1 kHz Python loop; overruns are counted, see the diagnostics)
+    # (publish_in_slack: the ground truth goes through the slack queue; the default, in
+    # the tick, is what the other real-time tests see)
     sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
-                    "period:=0.004", "diagnostics_period:=0.2")
+                    "period:=0.004", "diagnostics_period:=0.2", "publish_in_slack:=true")
     peer = Peer(namespace)
     try:
         assert peer.wait(lambda: peer.count() >= 750, 60), sim.output()
@@ -293,14 +295,15 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         assert work == sorted(work) and work[0] > 0.0
         assert float(d["work_samples"]) == float(d["wake_samples"])
         # ground truth, published in the period's slack, for every sample (a snapshot of its
-        # own tick, however late it goes out)
+        # own tick, however late it goes out); the queue carried it and the status
         with peer.lock:
             truth = {m.seq: m for m in peer.truth}
             samples = {m.seq: m for _, m in peer.samples}
         common = sorted(set(truth) & set(samples))
         assert len(common) > 0.9 * len(samples)
         assert all(truth[q].header.stamp == samples[q].header.stamp for q in common)
-        assert int(d["slack_queue_run"]) > 0 and d["slack_queue_failed"] == "0", d
+        truth_by_d = sum(q <= int(d["seq"]) for q in truth)      # ground truths before d
+        assert int(d["slack_queue_run"]) >= 0.9 * truth_by_d > 0 and d["slack_queue_failed"] == "0", d
         # a measurement window: the histograms start afresh, the counters stay
         import re
 
