@@ -109,7 +109,7 @@ def test_bench_slack_refuses_a_graph_without_the_composed_path():
         slack.run({"configs": ["direct_events_fifo"]})
     with pytest.raises(ValueError, match="config = 'nosuch': expected one of"):
         slack.run({"configs": ["nosuch"]})
-    with pytest.raises(ValueError, match=r"duration = 0.5: expected >= 1 and > 1.0 s"):
+    with pytest.raises(ValueError, match=r"duration = 0.5: expected a finite value > 1.0 \(s\)"):
         slack.run({"duration": 0.5})
 
 

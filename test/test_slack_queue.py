@@ -138,10 +138,10 @@ def test_summary_and_reset():
 
 
 @pytest.mark.parametrize("kwargs,match", [
-    ({"min_slack_ns": -1}, r"min_slack_ns = -1: expected an int >= 0 \(ns\)"),
-    ({"min_slack_ns": 2.5e5}, r"min_slack_ns = 250000.0: expected an int >= 0"),
-    ({"max_deferred": 0}, r"max_deferred = 0: expected an int >= 1 \(periods\)"),
-    ({"first_cost_ns": -5}, r"first_cost_ns = -5: expected an int >= 0 \(ns\)"),
+    ({"min_slack_ns": -1}, r"min_slack_ns = -1: expected an integer >= 0"),
+    ({"min_slack_ns": 2.5e5}, r"min_slack_ns = 250000.0: expected an integer >= 0"),
+    ({"max_deferred": 0}, r"max_deferred = 0: expected an integer >= 1"),
+    ({"first_cost_ns": -5}, r"first_cost_ns = -5: expected an integer >= 0"),
 ])
 def test_bad_arguments_are_refused(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -200,22 +200,26 @@ class ControlPath:
         if self.threaded:
             self._thread.start()
 
+    def _deferring(self) -> Callable[[], bool]:
+        """Whether a publish now goes to the sim's slack: called in the sim's ticking thread
+        (the tick, the control path) while its ``publish_in_slack`` is on."""
+        ticker, sim, get_ident = self._ticker, self._sim, threading.get_ident
+        return lambda: get_ident() == ticker and sim.publish_in_slack
+
     def _later(self, publish):
         """``publish`` as called in the sim's ticking thread (the tick, the control path):
         queued for the sim's slack (run there under :attr:`lock`); called from another
-        thread (the executor's: a service, a timer): at once."""
+        thread (the executor's: a service, a timer), or with ``publish_in_slack`` off: at once."""
         put = self.slack.put
         lock = self.lock
-        ticker = self._ticker
-        get_ident = threading.get_ident
-        sim = self._sim
+        deferring = self._deferring()
 
         def run(msg):
             with lock:
                 publish(msg)
 
         def publish_later(msg):
-            if get_ident() == ticker and sim.publish_in_slack:
+            if deferring():
                 put(run, msg)
             else:
                 publish(msg)
@@ -229,16 +233,14 @@ class ControlPath:
         put = self.slack.put
         publish = pub.publish
         readers = pub.get_subscription_count
-        ticker = self._ticker
-        get_ident = threading.get_ident
-        sim = self._sim
+        deferring = self._deferring()
 
         def copy(msg):
             if readers():
                 publish(msg)
 
         def later(msg) -> bool:
-            if get_ident() != ticker or not sim.publish_in_slack:
+            if not deferring():
                 return False
             put(copy, msg)
             return True

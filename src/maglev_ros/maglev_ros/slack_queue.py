@@ -41,6 +41,8 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, Hashable
 
+from maglev_model.validation import check_int
+
 
 @dataclass
 class SlackQueueStats:
@@ -87,15 +89,9 @@ class SlackQueue:
     def __init__(self, min_slack_ns: int = 100_000, max_deferred: int = 100,
                  on_error: Callable[[Callable, BaseException], None] | None = None,
                  first_cost_ns: int = 100_000):
-        if not (isinstance(min_slack_ns, int) and min_slack_ns >= 0):
-            raise ValueError(f"min_slack_ns = {min_slack_ns!r}: expected an int >= 0 (ns)")
-        if not (isinstance(max_deferred, int) and max_deferred >= 1):
-            raise ValueError(f"max_deferred = {max_deferred!r}: expected an int >= 1 (periods)")
-        if not (isinstance(first_cost_ns, int) and first_cost_ns >= 0):
-            raise ValueError(f"first_cost_ns = {first_cost_ns!r}: expected an int >= 0 (ns)")
-        self.min_slack_ns = min_slack_ns
-        self.max_deferred = max_deferred
-        self.first_cost_ns = first_cost_ns
+        self.min_slack_ns = check_int("min_slack_ns", min_slack_ns, 0)
+        self.max_deferred = check_int("max_deferred", max_deferred, 1)
+        self.first_cost_ns = check_int("first_cost_ns", first_cost_ns, 0)
         self._cost: dict[Callable, float] = {}   # function -> expected cost (ns)
         self.on_error = on_error
         self.stats = SlackQueueStats()
@@ -153,7 +149,8 @@ class SlackQueue:
                 now = clock()
                 took = now - t
                 cost[item.fn] = took if took >= expected else expected + self.COST_DECAY * (took - expected)
-                self._took(took * 1e-3)
+                if took * 1e-3 > self.stats.max_item_us:
+                    self.stats.max_item_us = took * 1e-3
                 slack_ns -= took
                 t = now
                 done += 1
@@ -189,10 +186,6 @@ class SlackQueue:
             if self.on_error is None:
                 raise
             self.on_error(item.fn, exc)
-
-    def _took(self, us: float) -> None:
-        if us > self.stats.max_item_us:
-            self.stats.max_item_us = us
 
     def reset_stats(self) -> None:
         self.stats = SlackQueueStats(max_pending=len(self._items))

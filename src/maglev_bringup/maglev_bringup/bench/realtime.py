@@ -75,7 +75,7 @@ CONFIGS = {
     "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
 }
 #: the last is the shipped default (sim_rig / demo in real time), the one reported
-DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_slack", "all_events_fifo"]
+DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo"]
 
 
 def probe_priority(graph_priority: int) -> int:

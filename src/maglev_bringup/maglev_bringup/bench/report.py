@@ -139,8 +139,10 @@ def markdown(results: dict) -> str:
             v = ab.get(key) or {}
             lines.append(f"| {label} | {_pct(v.get('on_time_fraction'))} | "
                          + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
-        lines.append(f"| slack minus tick, pair by pair | median {_f(ab.get('median_difference') * 100 if ab.get('median_difference') is not None else None)} points | "
-                     + ", ".join(_f(d * 100) for d in ab.get("paired_differences", [])) + " |")
+        diffs = [100.0 * d for d in ab.get("paired_differences", [])]   # points
+        med = ab.get("median_difference")
+        lines.append(f"| slack minus tick, pair by pair | median {_f(None if med is None else 100.0 * med)} "
+                     "points | " + ", ".join(_f(d) for d in diffs) + " |")
     elif ab.get("error"):
         lines += ["", f"## publish_in_slack A/B: error: {ab['error']}"]
     return "\n".join(lines) + "\n"

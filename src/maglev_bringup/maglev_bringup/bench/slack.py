@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import time
 
+from maglev_model.validation import check_int, check_range
+
 from .common import median, unique_ns
 from .graphrun import GraphRun, levitate
 from .probe import Probe
@@ -48,10 +50,8 @@ def run(options: dict | None = None) -> dict:
     if cfg.compose != "all":
         raise ValueError(f"config = {name!r}: expected a composition 'all' (the sim's slack "
                          "carries the observers' copies only there)")
-    pairs = int(options.get("rounds", 4))
-    window = float(options.get("duration", 6.0))
-    if pairs < 1 or not window > SETTLE_S:
-        raise ValueError(f"rounds = {pairs}, duration = {window}: expected >= 1 and > {SETTLE_S} s")
+    pairs = check_int("rounds", options.get("rounds", 4), 1)
+    window = check_range("duration", options.get("duration", 6.0), SETTLE_S, None, "s", low_inclusive=False)
     progress = options.get("progress") or (lambda _m: None)
     ns = unique_ns("slack")
     out: dict = {"config": cfg.label(), "parameter": PARAMETER, "window_s": window, "pairs": pairs}
