@@ -45,6 +45,11 @@
     # is in (false: in the tick, after the command); settable while running (bench slack: the
     # A/B in one graph)
     publish_in_slack: false
+    # realtime, composed with a relay process (composed --relay): the DDS copies for observers
+    # (raw_sample, state_estimate, actuator_command, controller_status, move_progress,
+    # ground_truth) are written by the relay, not in the tick (false: as without a relay);
+    # settable while running (bench relay: the A/B in one graph)
+    publish_by_relay: true
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
     # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a

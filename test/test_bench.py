@@ -90,16 +90,23 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 
 @pytest.mark.graph
 @pytest.mark.slow
-def test_bench_slack_switches_the_parameter_in_one_running_graph(ros_env, capsys):
-    """``bench slack``: one graph, publish_in_slack switched window by window (A B B A), each
-    window's on-time fraction from the sim's counters; the pairs' differences are theirs."""
-    assert cli.main(["bench", "slack", "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
-    ab = json.loads(capsys.readouterr().out)["slack"]
-    assert ab["ok"] and ab["dead"] == [] and ab["pairs"] == 2, ab
-    on, off = ab["in_slack"]["windows"], ab["in_tick"]["windows"]
+@pytest.mark.parametrize("which,on_key,parameter", [("slack", "in_slack", "publish_in_slack"),
+                                                    ("relay", "by_relay", "publish_by_relay")])
+def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsys, which, on_key,
+                                                                   parameter):
+    """``bench slack`` / ``bench relay``: one graph, the parameter switched window by window
+    (A B B A), each window's on-time fraction and tick work from the sim's counters; the
+    pairs' differences are theirs."""
+    assert cli.main(["bench", which, "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
+    ab = json.loads(capsys.readouterr().out)[which]
+    assert ab["ok"] and ab["dead"] == [] and ab["pairs"] == 2 and ab["parameter"] == parameter, ab
+    on, off = ab[on_key]["windows"], ab["in_tick"]["windows"]
     assert len(on) == len(off) == 2 and all(0.0 <= f <= 1.0 for f in on + off)
     assert ab["paired_differences"] == pytest.approx([on[0] - off[0], on[1] - off[1]])
-    assert 0 <= ab["pairs_in_favour_of_slack"] <= 2
+    assert 0 <= ab[f"pairs_in_favour_of_{which}"] <= 2
+    for key in (on_key, "in_tick"):      # the work histogram is the window's own
+        w = ab[key]
+        assert 0 < w["work_p50_us"] <= w["work_p99_us"] and len(w["work_p50_us_windows"]) == 2, w
 
 
 def test_bench_slack_refuses_a_graph_without_the_composed_path():
@@ -111,6 +118,13 @@ def test_bench_slack_refuses_a_graph_without_the_composed_path():
         slack.run({"configs": ["nosuch"]})
     with pytest.raises(ValueError, match=r"duration = 0.5: expected a finite value > 1.0 \(s\)"):
         slack.run({"duration": 0.5})
+    from maglev_bringup.bench import paired, relay
+
+    with pytest.raises(ValueError, match="config = 'all_events_fifo': expected a composition 'all' "
+                                         "with a relay"):
+        relay.run({"configs": ["all_events_fifo"]})
+    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay"):
+        paired.run({}, "nosuch")
 
 
 @pytest.mark.graph
@@ -427,16 +441,18 @@ class _Observer:
 
 @pytest.mark.graph
 @pytest.mark.slow
-@pytest.mark.parametrize("in_slack", [True, False])
-def test_composed_real_time_graph_gives_observers_every_topic(ros_env, in_slack):
+@pytest.mark.parametrize("copies", ["slack", "tick", "relay"])
+def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
     """The shipped real-time graph (sim + estimator + controller in one process, the control
     path by calls): an observer gets every sample, estimate and command, and the status
     (every 10th period); published in the slack, the copies go out in the order the
-    control path made them (sample, estimate, command), which in the tick they did not."""
+    control path made them (sample, estimate, command), which in the tick they did not;
+    written by the relay process, in the tick's order, by the relay's node."""
     from maglev_bringup.bench.common import unique_ns
     from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
 
-    cfg = GraphConfig(mode="realtime", compose="all", executor="events",
+    in_slack = copies == "slack"
+    cfg = GraphConfig(mode="realtime", compose="all", executor="events", relay=copies == "relay",
                       sim_parameters={"publish_in_slack": in_slack})
     ns = unique_ns("slack_graph")
     run = GraphRun(cfg, ns).start()
@@ -467,8 +483,8 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, in_slack)
             assert in_order < 0.5          # the command's copy went out inside the chain
         status = [s for s in obs.stamps["controller_status"] if seqs[0] <= s <= seqs[-1]]
         assert len(status) >= 0.9 * len(seqs) / 10
-        deadline = time.monotonic() + 5.0
-        while "seq" not in obs.sim_status and time.monotonic() < deadline:
+        deadline = time.monotonic() + 5.0       # a status from after the window
+        while int(obs.sim_status.get("seq", 0)) < seqs[-1] and time.monotonic() < deadline:
             time.sleep(0.1)
         d = obs.sim_status
         if in_slack:
@@ -478,6 +494,15 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, in_slack)
             assert int(d["slack_queue_max_wait_periods"]) <= SLACK_MAX_DEFERRED, d
         else:                              # the queue had only the sim's own status
             assert int(d["slack_queue_run"]) < 20 and d["slack_queue_failed"] == "0", d
+        if copies == "relay":              # three copies a period and the status, by the relay
+            # every copy of the window went through it (and those before and after)
+            assert int(d["relay_sent"]) >= 3 * len(seqs) and d["relay_alive"] == "true", d
+            assert d["relay_dropped"] == d["relay_refused"] == "0", d
+            writers = {i.node_name for i in obs.node.get_publishers_info_by_topic(
+                f"/{ns}/actuator_command")}
+            assert writers == {"sim_relay", "controller"}, writers   # (the controller's: idle)
+        else:
+            assert "relay_sent" not in d, d
     finally:
         obs.close()
         run.stop()
@@ -489,3 +514,5 @@ def test_composed_rejects_bad_arguments(capsys):
     assert composed.main(["estimator", "--direct"]) == 2
     assert composed.main(["nosuchnode"]) == 2
     assert composed.main(["estimator", "controller", "--direct", "--executor", "multi"]) == 2
+    assert composed.main(["estimator", "controller", "--direct", "--relay"]) == 2
+    assert "--relay needs --direct and the sim" in capsys.readouterr().err

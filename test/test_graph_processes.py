@@ -137,6 +137,12 @@ def test_composition_keeps_every_node_its_parameters(tmp_path, stub_env):
     text = " ".join(rig)
     assert rig[0].endswith("maglev_bringup/lib/maglev_bringup/composed")
     assert rig[1:4] == ["sim", "estimator", "controller"] and "--direct" in rig
+    assert "--relay" not in rig
+    relayed = G.Graph(G.sim_graph("realtime", "sim", root=root, compose="all", relay=True),
+                      namespace="r3", root=root).commands()[0]
+    assert "--direct" in relayed and "--relay" in relayed
+    with pytest.raises(ValueError, match=r"relay = True with compose = 'direct': expected compose 'all'"):
+        G.sim_graph("realtime", "sim", root=root, compose="direct", relay=True)
     for name in ("sim", "estimator", "controller"):
         assert f"--params {name}={root}/config/{name}.yaml" in text
     # the sim keeps the system clock (it publishes /clock); the others follow it
@@ -384,3 +390,20 @@ def test_sim_deadline_counters_and_on_time_fraction():
     b = G.sim_counters({**d, "seq": "3000", "latency_samples": "2985", "late_answers": "25"})
     assert G.on_time_fraction(a, b) == pytest.approx((995 - 15) / 1000)
     assert math.isnan(G.on_time_fraction(b, b))
+
+
+def test_sim_rig_ships_the_relay_in_real_time_with_the_composed_path(ros_env):
+    """The relay process (observers' DDS copies off the sim's tick) comes with ``all`` in real
+    time, unless ``--no-relay``; never in lockstep (every copy must reach the recorder)."""
+    from maglev_bringup.sim_rig import relay_for
+
+    assert relay_for("all", "realtime") and not relay_for("all", "realtime", no_relay=True)
+    assert not relay_for("all", "lockstep") and not relay_for("direct", "realtime")
+    for extra, relayed in (([], True), (["--no-relay"], False), (["--mode", "lockstep"], False)):
+        argv = ["--mode", "realtime", *extra] if "--mode" not in extra else extra
+        r = subprocess.run([sys.executable, "-m", "maglev_bringup.sim_rig", "--dry-run", *argv], env=ros_env,
+                           capture_output=True, text=True, timeout=30)
+        assert r.returncode == 0, r.stderr
+        rig = r.stdout.splitlines()[0]
+        assert Path(rig.split()[0]).name == "composed" and "--direct" in rig.split()
+        assert ("--relay" in rig.split()) == relayed, (extra, rig)

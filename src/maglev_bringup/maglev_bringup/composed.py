@@ -20,6 +20,13 @@ Arguments after ``--ros-args`` are global (namespace, ``use_sim_time``).
 (:class:`ControlPath`): sample -> estimate -> command without DDS, in one
 thread of its own.
 
+``--relay`` (with ``--direct`` and ``sim``): a relay process
+(:mod:`maglev_ros.relay`) writes the DDS copies for observers (the control
+path's topics, the controller's status, the ground truth) while the sim's
+``publish_by_relay`` is on: rclpy holds the GIL through a DDS write, so only
+another process takes that work off the sim's tick. The relay is reaped at
+exit and ends by itself if this process dies.
+
 ``--direct`` (estimator and controller both present): the controller's
 ``state_estimate`` callback is called straight from the estimator's
 publish, in the same executor thread, before the estimate goes out on DDS to
@@ -87,29 +94,31 @@ def _topic_ends(name: str, suffix: str) -> bool:
     return name == suffix or name.endswith("/" + suffix)
 
 
-def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct", defer=None):
+def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct", defer=None,
+              relay=None):
     """Call ``consumer``'s ``topic`` callback from ``producer``'s ``topic`` publish, first,
     then publish on DDS for every other subscriber; the consumer's own subscription goes
     (it would see every message twice). ``lock``: held around the consumer's callback;
-    ``defer``: see :func:`_wrap_publish`."""
+    ``defer``, ``relay``: see :func:`_wrap_publish`."""
     if not any(_topic_ends(p.topic_name, topic) for p in producer.publishers):
         raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
     callback = _take_callback(consumer, topic, what)
     if lock is None:
-        _wrap_publish(producer, topic, callback, what, defer)
+        _wrap_publish(producer, topic, callback, what, defer, relay)
     else:
         def locked(msg):
             with lock:
                 callback(msg)
-        _wrap_publish(producer, topic, locked, what, defer)
+        _wrap_publish(producer, topic, locked, what, defer, relay)
 
 
-def connect_direct(estimator, controller, defer=None) -> None:
+def connect_direct(estimator, controller, defer=None, relay=None) -> None:
     """Feed the estimator's ``state_estimate`` publications to the controller's callback
     directly, and the controller's ``controller_status`` to the estimator's (composed with
     the sim, a status delivered by DDS woke the executor thread inside the control path,
-    every 10th period, and took the GIL from it). ``defer``: see :func:`_wrap_publish`."""
-    _hand_off(estimator, "state_estimate", controller, defer=defer)
+    every 10th period, and took the GIL from it). ``defer``, ``relay``: see
+    :func:`_wrap_publish` (the status: its DDS publish is what :class:`ControlPath` wraps)."""
+    _hand_off(estimator, "state_estimate", controller, defer=defer, relay=relay)
     _hand_off(controller, "controller_status", estimator)
 
 
@@ -160,12 +169,18 @@ class ControlPath:
     tick, published later: their DDS write is most of their cost), in order. Published from
     another thread (a service or the controller's watchdog timer, in the executor's thread)
     they go at once.
+
+    With a ``relay`` (:class:`maglev_ros.relay.Relay`, ``composed --relay``) and the sim's
+    ``publish_by_relay`` on, those copies and the sim's ``ground_truth`` are written by the
+    relay process instead (from any thread; after the hand-off, so the command is not
+    later for it), in the order they were made; a relay that cannot take one (gone,
+    closed) hands it back and it is published here as without one.
     """
 
     #: the controller's observer topics, published in the sim's slack (real time)
     DEFERRED = ("controller_status", "move_progress")
 
-    def __init__(self, sim, estimator, controller):
+    def __init__(self, sim, estimator, controller, relay=None):
         import queue
 
         self.lock = threading.RLock()
@@ -179,10 +194,14 @@ class ControlPath:
         self.slack = None if self.threaded else getattr(sim, "slack_queue", None)
         self._sim = sim            # its publish_in_slack decides, call by call (settable)
         self._ticker = getattr(sim, "ticking_thread_id", None)
+        self.relay = relay
+        if relay is not None:
+            sim.relay = relay      # (its /diagnostics report the relay_* counters)
         defer = None if self.slack is None else self._copy_later
+        relayed = None if relay is None else self._relayed_copy
         _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,
-                      "--direct (sim)", defer)
-        connect_direct(estimator, controller, defer)
+                      "--direct (sim)", defer, relayed)
+        connect_direct(estimator, controller, defer, relayed)
         to_sim = _take_callback(sim, "actuator_command", "--direct (sim)")
         to_estimator = _take_callback(estimator, "actuator_command", "--direct (sim)")
 
@@ -190,11 +209,17 @@ class ControlPath:
             to_sim(msg)          # the plant first (in lockstep it steps here)
             to_estimator(msg)    # the estimator's command bookkeeping
 
-        _wrap_publish(controller, "actuator_command", command, "--direct (sim)", defer)
+        _wrap_publish(controller, "actuator_command", command, "--direct (sim)", defer, relayed)
         if self.slack is not None:
             for topic in self.DEFERRED:
                 pub = _publisher(controller, topic, "--direct (sim)")
                 pub.publish = self._later(pub.publish)
+        if relay is not None:
+            for node, topic in [*((controller, t) for t in self.DEFERRED), (sim, "ground_truth")]:
+                pub = _publisher(node, topic, "--relay")
+                send = self._relayed_copy(pub)
+                pub.publish = (lambda msg, _send=send, _publish=pub.publish:
+                               _send(msg) or _publish(msg))
         self.clocks_fed = _feed_clocks(sim, (estimator, controller))
         self._thread = threading.Thread(target=self._run, name="control-path", daemon=True)
         if self.threaded:
@@ -204,7 +229,9 @@ class ControlPath:
         """Whether a publish now goes to the sim's slack: called in the sim's ticking thread
         (the tick, the control path) while its ``publish_in_slack`` is on."""
         ticker, sim, get_ident = self._ticker, self._sim, threading.get_ident
-        return lambda: get_ident() == ticker and sim.publish_in_slack
+        if self.relay is None:
+            return lambda: get_ident() == ticker and sim.publish_in_slack
+        return lambda: get_ident() == ticker and sim.publish_in_slack and not sim.publish_by_relay
 
     def _later(self, publish):
         """``publish`` as called in the sim's ticking thread (the tick, the control path):
@@ -246,6 +273,17 @@ class ControlPath:
             return True
 
         return later
+
+    def _relayed_copy(self, pub):
+        """``send(msg)``: while the sim's ``publish_by_relay`` is on, ``msg`` goes to the
+        relay's twin of ``pub`` (True); off, or a relay that hands it back: False."""
+        send = self.relay.publisher(pub).publish
+        sim = self._sim
+
+        def relayed(msg) -> bool:
+            return sim.publish_by_relay and send(msg)
+
+        return relayed
 
     def _step(self, msg) -> None:
         """Real time: the chain right in the sim's ticking thread (no thread hand-off:
@@ -334,13 +372,15 @@ def _publisher(producer, topic: str, what: str):
     return pub
 
 
-def _wrap_publish(producer, topic: str, first, what: str, defer=None) -> None:
+def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None) -> None:
     """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS if any
     reader is matched (the topics are volatile: a reader that is not matched yet would
     not get the message either; a Fast DDS write costs ~6 µs even with no reader, ~1 µs
     the count, and in the sim's ticking thread every µs counts). ``defer``: ``defer(pub)``
     makes ``later(msg)``, which may take the DDS publish over (queue it for later: True)
-    before ``first`` runs, so that queued copies keep the order the topics were made in."""
+    before ``first`` runs, so that queued copies keep the order the topics were made in.
+    ``relay``: ``relay(pub)`` makes ``send(msg)``, which may take it over after ``first``
+    (another process writes it: True)."""
     pub = _publisher(producer, topic, what)
     from rclpy.qos import DurabilityPolicy
 
@@ -350,11 +390,12 @@ def _wrap_publish(producer, topic: str, first, what: str, defer=None) -> None:
     publish = pub.publish
     readers = pub.get_subscription_count
     later = None if defer is None else defer(pub)
+    send = None if relay is None else relay(pub)
 
     def publish_after(msg):
         queued = later is not None and later(msg)
         first(msg)
-        if not queued and readers():
+        if not queued and not (send is not None and send(msg)) and readers():
             publish(msg)
 
     pub.publish = publish_after
@@ -375,6 +416,8 @@ def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
     p.add_argument("--executor", choices=("single", "multi", "events"), default="single")
     p.add_argument("--direct", action="store_true",
                    help="estimator -> controller by a direct call (no DDS hop)")
+    p.add_argument("--relay", action="store_true",
+                   help="with --direct and sim: a relay process writes the observers' DDS copies")
     return p.parse_args(argv), ros_args
 
 
@@ -401,6 +444,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.direct and not {"estimator", "controller"} <= set(args.nodes):
         print("composed: error: --direct needs both estimator and controller", file=sys.stderr)
         return 2
+    if args.relay and not (args.direct and "sim" in args.nodes):
+        print("composed: error: --relay needs --direct and the sim (it relays the control "
+              "path's copies)", file=sys.stderr)
+        return 2
     if args.direct and args.executor == "multi":
         print("composed: error: --direct needs a single-threaded executor (single or events)",
               file=sys.stderr)
@@ -424,6 +471,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop = install_stop_handlers()
     nodes = {}
     path = None
+    relay = None
     code = 0
     try:
         try:
@@ -436,7 +484,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                 else:
                     nodes[name] = factory()
             if args.direct and "sim" in nodes:
-                path = ControlPath(nodes["sim"], nodes["estimator"], nodes["controller"])
+                if args.relay:      # (before promote_self: it must not inherit SCHED_FIFO)
+                    from maglev_ros.relay import Relay
+
+                    sim = nodes["sim"]
+                    relay = Relay(f"{sim.get_name()}_relay", sim.get_namespace())
+                path = ControlPath(nodes["sim"], nodes["estimator"], nodes["controller"], relay)
             elif args.direct:
                 connect_direct(nodes["estimator"], nodes["controller"])
         except (ValueError, TypeError) as exc:
@@ -451,6 +504,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _, note = promote_self()
         freeze_heap()
         print(f"composed: running {', '.join(nodes)}" + (" (direct)" if args.direct else "")
+              + (f", relay pid {relay.process.pid}" if relay is not None else "")
               + (f", {note}" if note else ""), flush=True)
         # the events executor must be spun from the main thread (spin_once loop): from a
         # worker thread it cannot be stopped (see maglev_bringup.pingpong._stop_executor)
@@ -462,6 +516,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if path is not None:
             path.stop()
+        if relay is not None:       # (what is still published goes out here, not lost)
+            status = relay.close()
+            if status:
+                print(f"composed: relay exited with {status}", file=sys.stderr)
         for node in reversed(list(nodes.values())):
             close = getattr(node, "close", None)
             if callable(close):

@@ -240,13 +240,14 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
               board_port: int | None = None, driver_port: int | None = None,
               compose: str = "separate", executor: str = "", rt_priority: int = 0,
-              node_parameters: Mapping[str, Mapping[str, Any]] | None = None) -> list[NodeSpec]:
+              node_parameters: Mapping[str, Mapping[str, Any]] | None = None,
+              relay: bool = False) -> list[NodeSpec]:
     """The processes of the simulated rig.
 
     ``node_parameters``: extra parameters by node name (``{"controller": {...}}``),
     applied before the composition, so a composed node gets them too.
 
-    ``compose``, ``executor``, ``rt_priority``: see :func:`compose_specs` (the defaults here
+    ``compose``, ``executor``, ``rt_priority``, ``relay``: see :func:`compose_specs` (the defaults here
     keep one process per node with its own executor; the entry scripts ship
     the measured best, ``direct`` + ``events``).
 
@@ -315,7 +316,7 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
                          f"(nodes {[s.name for s in specs]})")
     for spec in specs:
         spec.parameters.update(extra.get(spec.name, {}))
-    return compose_specs(specs, compose, executor, rt_priority)
+    return compose_specs(specs, compose, executor, rt_priority, relay)
 
 
 def _check_choice(name: str, value: str, choices: Sequence[str]) -> None:
@@ -328,7 +329,7 @@ CONTROL_PATH = ("sim", "driver", "estimator", "controller")
 
 
 def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
-                  executor: str = "", rt_priority: int = 0) -> list[NodeSpec]:
+                  executor: str = "", rt_priority: int = 0, relay: bool = False) -> list[NodeSpec]:
     """Host the ``estimator`` and ``controller`` of ``specs`` as ``compose`` says.
 
     ``separate``: unchanged. ``composed``/``direct``: one ``maglev_bringup/composed``
@@ -342,8 +343,13 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
     process as ``MAGLEV_EXECUTOR`` and to the composed process as ``--executor``.
     ``rt_priority`` > 0: the processes of :data:`CONTROL_PATH` take SCHED_FIFO at
     that priority once built (``MAGLEV_RT_PRIORITY``, :func:`maglev_ros.run.promote_self`).
+    ``relay`` (``all`` only): the composed process starts a relay process for the
+    observers' DDS copies (``composed --relay``, :mod:`maglev_ros.relay`).
     """
     _check_choice("compose", compose, COMPOSE)
+    if relay and compose != "all":
+        raise ValueError(f"relay = True with compose = {compose!r}: expected compose 'all' "
+                         "(the relay takes the observers' copies off the sim's tick)")
     _check_choice("executor", executor, EXECUTORS)
     if not isinstance(rt_priority, int) or not 0 <= rt_priority <= 99:
         raise ValueError(f"rt_priority = {rt_priority!r}: expected an integer 0..99 (0 = normal)")
@@ -373,6 +379,8 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
             args += ["--param", f"{s.name}:{key}:={_ros_value(value)}"]
     if compose in ("direct", "all"):
         args.append("--direct")
+    if relay:
+        args.append("--relay")
     if executor:
         args += ["--executor", executor]
     name = "rig" if compose == "all" else "estimator_controller"
@@ -479,7 +487,9 @@ def on_time_fraction(start: Mapping[str, float] | None, end: Mapping[str, float]
 
 
 def set_realtime(pid: int, priority: int) -> int:
-    """SCHED_FIFO ``priority`` for every thread of a running process; returns the threads changed."""
+    """SCHED_FIFO ``priority`` for every thread of a running process that is not at a
+    real-time policy yet (one that took its own, e.g. a relay below the control path,
+    keeps it); returns the threads changed."""
     done = 0
     try:
         tids = os.listdir(f"/proc/{pid}/task")
@@ -487,6 +497,8 @@ def set_realtime(pid: int, priority: int) -> int:
         return 0
     for tid in tids:
         try:
+            if os.sched_getscheduler(int(tid)) in (os.SCHED_FIFO, os.SCHED_RR):
+                continue
             os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(int(priority)))
             done += 1
         except OSError:

@@ -71,6 +71,17 @@ def compose_for(requested: str | None, mode: str, record: bool, board: str = "si
     if board != "sim" or (record and mode == "lockstep"):
         return RECORDING_COMPOSE
     return DEFAULT_COMPOSE
+
+
+def relay_for(compose: str, mode: str, no_relay: bool = False) -> bool:
+    """Whether the composed control path gets a relay process for the observers' DDS copies
+    (:mod:`maglev_ros.relay`): in real time with ``all``, unless ``--no-relay``. Measured,
+    paired in one graph (docs/performance.md, sixth pass): a shorter tick (p50 -15..-30 µs,
+    p99 -100 µs), on time +0.1..+0.2 points; not in lockstep, where the copies must all
+    reach the recorder and a relay that falls behind would drop them."""
+    return compose == "all" and mode == "realtime" and not no_relay
+
+
 DEFAULT_EXECUTOR = "events"
 REALTIME_PRIORITY = 50
 
@@ -85,6 +96,10 @@ def add_performance_arguments(parser: argparse.ArgumentParser, simulated: bool =
                              "composed with a direct hand-off" + (", or sim+estimator+controller in "
                              "one process with the control path by calls" if simulated else "")
                         + f" (default {default})")
+    if simulated:
+        parser.add_argument("--no-relay", action="store_true",
+                            help="real time, --compose all: the observers' DDS copies in the sim's "
+                                 "tick, not by a relay process (default: by the relay)")
     parser.add_argument("--executor", choices=[e for e in EXECUTORS if e], default=DEFAULT_EXECUTOR,
                         help=f"executor of every node (default {DEFAULT_EXECUTOR})")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
@@ -197,12 +212,12 @@ def main(argv: list[str] | None = None) -> int:
         priority, note = rt_priority_for(args.mode, args.rt_priority)
         if note:
             print(f"sim_rig: {note}", file=sys.stderr)
+        compose = compose_for(args.compose, args.mode, args.record or bool(args.bag), args.board)
         specs = sim_graph(args.mode, args.board, record=args.record or bool(args.bag), bag_dir=args.bag,
                           root=root, config_dir=args.config_dir, sim_parameters=extra,
-                          board_port=ports[0], driver_port=ports[1],
-                          compose=compose_for(args.compose, args.mode, args.record or bool(args.bag),
-                                              args.board),
-                          executor=args.executor, rt_priority=priority)
+                          board_port=ports[0], driver_port=ports[1], compose=compose,
+                          executor=args.executor, rt_priority=priority,
+                          relay=relay_for(compose, args.mode, args.no_relay))
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)
         return 2

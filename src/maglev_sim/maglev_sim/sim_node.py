@@ -64,7 +64,10 @@ Clock modes (parameter ``mode``):
     controller (:class:`maglev_bringup.composed.ControlPath`), the DDS copies
     of the control path's topics and the controller's status; an item runs
     where it is expected to end 100 µs before the next deadline (by what it
-    took before), and waits at most 100 periods.
+    took before), and waits at most 100 periods. Composed with a relay
+    process (``composed --relay``, :mod:`maglev_ros.relay`) and
+    ``publish_by_relay`` on, those copies are written by the relay instead
+    (``relay_*`` in ``/diagnostics``).
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
@@ -217,6 +220,10 @@ class SimNode(Node):
             SlackQueue(SLACK_MIN_NS, SLACK_MAX_DEFERRED, self._on_slack_error)
             if self.mode == "realtime" else None)
         self.publish_in_slack = self.slack_queue is not None and bool(v["publish_in_slack"])
+        # composed with a relay process (maglev_ros.relay, set by ControlPath): the observers'
+        # DDS copies go there while this is on
+        self.publish_by_relay = bool(v["publish_by_relay"])
+        self.relay = None
 
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
@@ -277,6 +284,9 @@ class SimNode(Node):
             return
         if name == "publish_in_slack":     # (lockstep: no queue, at once as ever)
             self.publish_in_slack = self.slack_queue is not None and bool(value)
+            return
+        if name == "publish_by_relay":     # (no relay: nothing changes)
+            self.publish_by_relay = bool(value)
             return
         if name in _LINK_NAMES:
             with self._lock:
@@ -696,6 +706,7 @@ class SimNode(Node):
             ("gc_collections", ",".join(str(n) for n in self.gc.stats.collections)),
             ("gc_max_us", f"{self.gc.stats.max_us:.0f}"), ("gc_deferred", str(self.gc.stats.deferred)),
             *(self.slack_queue.summary().items() if self.slack_queue is not None else ()),
+            *(self.relay.summary().items() if self.relay is not None else ()),
             *((k, f"{v:.0f}") for k, v in self.latency_percentiles().items()),
             ("faults", "; ".join(faults)), ("binding", rig.engine.binding),
             ("watchdog_state", link.state), ("command_watchdog_periods", str(cfg.command_watchdog_periods)),

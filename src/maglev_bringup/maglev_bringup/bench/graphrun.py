@@ -36,9 +36,12 @@ class GraphConfig:
     record: bool = False
     bag_dir: str | None = None
     sim_parameters: dict[str, Any] = field(default_factory=dict)
+    relay: bool = False                # compose "all": observers' copies by a relay process
 
     def label(self) -> str:
         parts = [self.mode, self.compose]
+        if self.relay:
+            parts.append("relay")
         if self.rt_priority:
             parts.append(f"fifo{self.rt_priority}")
         if self.nice:
@@ -102,7 +105,7 @@ def specs_for(cfg: GraphConfig, namespace: str, root: Path):
     # scripts ship it); GraphRun.promote() after lift-off then only catches late threads
     return G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
                        sim_parameters=cfg.sim_parameters, compose=cfg.compose, executor=cfg.executor,
-                       rt_priority=cfg.rt_priority)
+                       rt_priority=cfg.rt_priority, relay=cfg.relay)
 
 
 class GraphRun:
@@ -146,7 +149,14 @@ class GraphRun:
         self.stop()
 
     def pids(self) -> dict[str, int]:
-        return {c.name: c.pid for c in self.graph.children}
+        """The graph's processes by name, and their own helper processes (a composed
+        process' relay) as ``<name>/<module>``: their CPU and memory count too."""
+        out = {}
+        for c in self.graph.children:
+            out[c.name] = c.pid
+            for pid in _child_pids(c.pid):
+                out[f"{c.name}/{_module_of(pid)}"] = pid
+        return out
 
     def cpu_meter(self) -> CpuMeter:
         return CpuMeter(self.pids())
@@ -162,6 +172,34 @@ class GraphRun:
             return self.graph.child(name).output(lines)
         except KeyError:
             return ""
+
+
+def _child_pids(pid: int) -> list[int]:
+    """The child processes of ``pid`` (every thread's children; [] when gone)."""
+    out = []
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tasks:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/children") as f:
+                out += [int(x) for x in f.read().split()]
+        except OSError:
+            pass
+    return out
+
+
+def _module_of(pid: int) -> str:
+    """``X`` of a ``python -m X`` process, else its pid."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            argv = f.read().split(b"\0")
+    except OSError:
+        return str(pid)
+    if b"-m" in argv[:-1]:
+        return argv[argv.index(b"-m") + 1].decode(errors="replace")
+    return str(pid)
 
 
 def levitate(probe, timeout: float = 60.0, settle_wall: float = 1.0) -> str | None:

@@ -71,11 +71,18 @@ CONFIGS = {
                                          publication_mode="ASYNCHRONOUS"),
     "all_events_fifo_slack": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
                                          sim_parameters={"publish_in_slack": True}),
+    "all_events_fifo_relay": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
+                                         relay=True),
+    # recorded (the recorder subscribes to every topic: four DDS copies a period, and the status)
+    "all_events_fifo_record": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
+                                          record=True),
+    "all_events_fifo_relay_record": GraphConfig(mode="realtime", compose="all", executor="events",
+                                                rt_priority=50, relay=True, record=True),
     "all_events_fifo": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50),
     "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
 }
-#: the last is the shipped default (sim_rig / demo in real time), the one reported
-DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo"]
+#: the last is the shipped default (sim_rig / demo in real time: with the relay), the one reported
+DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo", "all_events_fifo_relay"]
 
 
 def probe_priority(graph_priority: int) -> int:

@@ -36,7 +36,6 @@ def markdown(results: dict) -> str:
     sim = results.get("sim") or {}
     rec = results.get("recorder") or {}
     mr = results.get("multirig") or {}
-    ab = results.get("slack") or {}
     targets = {t["key"]: t for t in results.get("targets", [])}
 
     def row(label, key, value, fmt=_f):
@@ -131,18 +130,26 @@ def markdown(results: dict) -> str:
         for r in mr["runs"]:
             lines.append(f"| {r.get('rigs')} | {_pct(r.get('worst_on_time_fraction'))} | "
                          f"{_f(r.get('levitated'))} | {_f(r.get('cpu_total'))} |")
-    if ab.get("ok"):
-        lines += ["", f"## publish_in_slack A/B in one graph ({ab.get('config')}, {ab.get('pairs')} pairs "
-                  f"of {_f(ab.get('window_s'))} s windows, A B B A ...)", "",
-                  "| setting | on time (median) | windows |", "|---|---|---|"]
-        for key, label in (("in_slack", "observers' copies in the slack"), ("in_tick", "in the tick")):
-            v = ab.get(key) or {}
-            lines.append(f"| {label} | {_pct(v.get('on_time_fraction'))} | "
-                         + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
-        diffs = [100.0 * d for d in ab.get("paired_differences", [])]   # points
-        med = ab.get("median_difference")
-        lines.append(f"| slack minus tick, pair by pair | median {_f(None if med is None else 100.0 * med)} "
-                     "points | " + ", ".join(_f(d) for d in diffs) + " |")
-    elif ab.get("error"):
-        lines += ["", f"## publish_in_slack A/B: error: {ab['error']}"]
+    for which, on_key, label in (("slack", "in_slack", "observers' copies in the slack"),
+                                 ("relay", "by_relay", "observers' copies by the relay")):
+        lines += _paired_table(results.get(which) or {}, which, on_key, label)
     return "\n".join(lines) + "\n"
+
+
+def _paired_table(ab: dict, which: str, on_key: str, label: str) -> list[str]:
+    """The rows of one paired A/B (:mod:`.paired`)."""
+    if not ab.get("ok"):
+        return ["", f"## {ab.get('parameter', which)} A/B: error: {ab['error']}"] if ab.get("error") else []
+    lines = ["", f"## {ab.get('parameter')} A/B in one graph ({ab.get('config')}, {ab.get('pairs')} pairs "
+             f"of {_f(ab.get('window_s'))} s windows, A B B A ...)", "",
+             "| setting | on time (median) | tick work p50 / p99 (µs, median) | windows |",
+             "|---|---|---|---|"]
+    for key, name in ((on_key, label), ("in_tick", "in the tick")):
+        v = ab.get(key) or {}
+        lines.append(f"| {name} | {_pct(v.get('on_time_fraction'))} | {_f(v.get('work_p50_us'))} / "
+                     f"{_f(v.get('work_p99_us'))} | " + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
+    diffs = [100.0 * d for d in ab.get("paired_differences", [])]   # points
+    med = ab.get("median_difference")
+    lines.append(f"| {which} minus tick, pair by pair | median {_f(None if med is None else 100.0 * med)} "
+                 "points | | " + ", ".join(_f(d) for d in diffs) + " |")
+    return lines

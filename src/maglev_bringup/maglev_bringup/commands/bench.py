@@ -15,6 +15,8 @@ sub-benchmarks by name (default: all, in this order):
 ``slack``     the sim's ``publish_in_slack`` A/B in one running real-time graph: windows
               of ``--duration`` s switched A B B A ... for ``--rounds`` pairs (not in the
               default set: it repeats what ``realtime`` measures, paired)
+``relay``     the same for ``publish_by_relay`` on ``all_events_fifo_relay`` (the
+              observers' DDS copies written by a relay process, or in the tick)
 
 ``--json`` prints one JSON object: ``machine`` plus one key per benchmark
 (``floor``, ``realtime_1khz``, ``lockstep``, ``sim``, ``recorder``,
@@ -35,7 +37,7 @@ import time
 HELP = "benchmark the graph: rclpy floor, real time at 1 kHz, lockstep, simulator, recorder, N rigs"
 
 KEYS = {"floor": "floor", "realtime": "realtime_1khz", "lockstep": "lockstep", "sim": "sim",
-        "recorder": "recorder", "multirig": "multirig", "slack": "slack"}
+        "recorder": "recorder", "multirig": "multirig", "slack": "slack", "relay": "relay"}
 #: run when no name is given
 DEFAULT_NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig")
 
@@ -51,7 +53,7 @@ TARGETS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAME",
-                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all but slack)")
+                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all but slack and relay)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--markdown", metavar="FILE", help="write a markdown table of the results")
     parser.add_argument("--quick", action="store_true", help="fewer variants, shorter runs (smoke test)")
@@ -129,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     for name in names:
         opts = dict(options)
-        if name in ("realtime", "lockstep", "slack") and args.configs is None:
+        if name in ("realtime", "lockstep", "slack", "relay") and args.configs is None:
             opts.pop("configs", None)
         if name == "multirig":
             opts.pop("configs", None)
