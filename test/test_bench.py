@@ -355,10 +355,15 @@ def test_control_path_defers_observer_copies_to_the_slack_in_order():
         sim.mode, sim.publish_in_slack = "realtime", True     # what ControlPath reads of a SimNode
         sim.slack_queue = queue = SlackQueue(min_slack_ns=200_000, max_deferred=20)
         sim.ticking_thread_id = ticker.thread.ident
+        ctl.sample_clock = None                               # as a ControllerNode has it
         path = composed.ControlPath(sim, est, ctl)
         assert path.slack is queue and not path.threaded
+        assert ctl.sample_clock() is None                     # no sample yet
 
-        ticker(lambda: raw_pub.publish(RawSample(seq=1)))     # the tick
+        sample = RawSample(seq=1)
+        sample.header.stamp.sec, sample.header.stamp.nanosec = 12, 500_000_000
+        ticker(lambda: raw_pub.publish(sample))               # the tick
+        assert ctl.sample_clock() == 12.5                     # the watchdog's clock: the samples
         # the chain ran by calls, the command reached the sim; no observer copy went out
         assert seen == [("estimator", 1), ("controller", 1), ("sim", 1)] and written == []
         assert len(queue) == 4
@@ -498,9 +503,13 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
             # every copy of the window went through it (and those before and after)
             assert int(d["relay_sent"]) >= 3 * len(seqs) and d["relay_alive"] == "true", d
             assert d["relay_dropped"] == d["relay_refused"] == "0", d
-            writers = {i.node_name for i in obs.node.get_publishers_info_by_topic(
-                f"/{ns}/actuator_command")}
-            assert writers == {"sim_relay", "controller"}, writers   # (the controller's: idle)
+            def writers():
+                return {i.node_name for i in obs.node.get_publishers_info_by_topic(f"/{ns}/actuator_command")}
+
+            deadline = time.monotonic() + 5.0    # (node names come with discovery)
+            while writers() != {"sim_relay", "controller"} and time.monotonic() < deadline:
+                time.sleep(0.1)
+            assert writers() == {"sim_relay", "controller"}, writers()   # (the controller's: idle)
         else:
             assert "relay_sent" not in d, d
     finally:

@@ -50,13 +50,14 @@ def _sample(k):
     return m
 
 
-def test_a_reader_gets_the_owners_messages_from_the_relays_node(ros):
+@pytest.mark.parametrize("poll_s", [0.001, 0.0])   # polling (shipped), woken by each write
+def test_a_reader_gets_the_owners_messages_from_the_relays_node(ros, poll_s):
     from maglev_msgs.msg import RawSample
     from maglev_ros.relay import Relay
 
     got = []
     ros["reader"].create_subscription(RawSample, "raw_sample", got.append, 100)
-    relay = Relay("owner_relay", ros["ns"])
+    relay = Relay("owner_relay", ros["ns"], poll_s=poll_s)
     try:
         twin = relay.publisher(ros["pub"])
         assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
@@ -65,8 +66,10 @@ def test_a_reader_gets_the_owners_messages_from_the_relays_node(ros):
         assert [m.seq for m in got] == list(range(50))          # in order, none lost
         assert got[7].current == 7.5 and got[7].coil_voltage == -7.0 and list(got[7].hall) == [1, 2, 3, 7]
         assert got[7].header.frame_id == "magnet"
-        writers = {i.node_name for i in ros["reader"].get_publishers_info_by_topic(f"{ros['ns']}/raw_sample")}
-        assert writers == {"owner", "owner_relay"}, writers
+        def writers():      # (a participant's node names come with discovery, a little later)
+            return {i.node_name for i in ros["reader"].get_publishers_info_by_topic(f"{ros['ns']}/raw_sample")}
+
+        assert _spin_until(ros["executor"], lambda: writers() == {"owner", "owner_relay"}), writers()
         assert relay.stats.sent == 50 and relay.stats.dropped == relay.stats.refused == 0
         assert relay.summary()["relay_sent"] == "50" and relay.summary()["relay_alive"] == "true"
     finally:
@@ -176,4 +179,23 @@ def test_bad_relay_arguments_name_the_value_and_the_rule(ros_env):
 
     with pytest.raises(ParameterError, match=r"name = 'bad-name': expected a ROS node name"):
         Relay("bad-name")
+    with pytest.raises(ParameterError, match=r"poll_s = -0.5: expected a finite value >= 0.0 and <= 1.0 \(s\)"):
+        Relay("good_name", poll_s=-0.5)
     assert main(["--fd", "-1", "--counts-fd", "3", "--name", "x"]) == 2
+
+
+def test_a_latched_topic_is_refused(ros):
+    from maglev_ros.relay import Relay
+    from maglev_model.validation import ParameterError
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    from std_msgs.msg import String
+
+    latched = ros["owner"].create_publisher(String, "latched", QoSProfile(
+        depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    relay = Relay("owner_relay", ros["ns"])
+    try:
+        with pytest.raises(ParameterError, match=r"latched: durability = TRANSIENT_LOCAL: "
+                                                 r"expected VOLATILE for a relayed topic"):
+            relay.publisher(latched)
+    finally:
+        assert relay.close() == 0

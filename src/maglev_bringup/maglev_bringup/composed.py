@@ -221,6 +221,12 @@ class ControlPath:
                 pub.publish = (lambda msg, _send=send, _publish=pub.publish:
                                _send(msg) or _publish(msg))
         self.clocks_fed = _feed_clocks(sim, (estimator, controller))
+        # the controller's estimate watchdog counts the sim's samples (their stamps), not the
+        # wall clock: a stall of the sim's ticking thread (this VM's vCPU stalls: 20-200 ms)
+        # stops samples and estimates alike and is not an estimator that stopped
+        self.last_sample_t: float | None = None
+        if hasattr(controller, "sample_clock"):
+            controller.sample_clock = lambda: self.last_sample_t
         self._thread = threading.Thread(target=self._run, name="control-path", daemon=True)
         if self.threaded:
             self._thread.start()
@@ -288,6 +294,7 @@ class ControlPath:
     def _step(self, msg) -> None:
         """Real time: the chain right in the sim's ticking thread (no thread hand-off:
         measured, the wake-up of a second thread cost more deadlines than it saved)."""
+        self.last_sample_t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
         if self.error is not None or self._stop.is_set():
             return
         try:
@@ -309,6 +316,7 @@ class ControlPath:
                 continue
             if msg is None:
                 break
+            self.last_sample_t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
             try:
                 with self.lock:
                     self._on_sample(msg)

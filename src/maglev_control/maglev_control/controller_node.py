@@ -72,6 +72,11 @@ def _make_node_class():
             self._last_move_state: tuple | None = None
             self._count = 0
             self._last_rx = None  # node-clock time of the last estimate
+            self._last_stamp = None  # its sample's stamp (s)
+            # composed with the rig (ControlPath): () -> stamp (s) of the latest sample the
+            # rig published, or None; the watchdog then counts the rig's samples, not the wall
+            # clock (a stall of the rig's own thread stops samples and estimates alike)
+            self.sample_clock = None
             self.cmd_pub = self.create_publisher(ActuatorCommand, "actuator_command", CONTROL_PUB)
             self.status_pub = self.create_publisher(ControllerStatus, "controller_status", STATUS)
             self.progress_pub = self.create_publisher(MoveProgress, "move_progress", STATUS)
@@ -108,6 +113,7 @@ def _make_node_class():
             # a node clock that lags the estimates must not look like estimates that stopped
             stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
             self._last_rx = max(self._now(), stamp)
+            self._last_stamp = stamp
             cmd = self.core.update(self.dt, _Estimate(msg), msg.current)
             out = ActuatorCommand()
             out.header = msg.header
@@ -123,7 +129,12 @@ def _make_node_class():
         def _on_watchdog(self) -> None:
             if self._last_rx is None:
                 return
-            cmd = self.core.watchdog(self._now() - self._last_rx)
+            if self.sample_clock is not None:   # samples published since the last estimate
+                latest = self.sample_clock()
+                age = 0.0 if latest is None else max(0.0, latest - self._last_stamp)
+            else:
+                age = self._now() - self._last_rx
+            cmd = self.core.watchdog(age)
             if cmd is not None:
                 out = ActuatorCommand()
                 out.header.stamp = self.get_clock().now().to_msg()

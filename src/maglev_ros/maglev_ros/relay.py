@@ -8,9 +8,11 @@ fifth pass): another *thread* cannot take that off the tick, another
 topic, type and QoS. :meth:`RelayPublisher.publish` serializes the message
 (``rclpy.serialization``, the CDR the DDS write would make; ~5 µs warm) and
 writes it to a pipe (one ``write``); the relay reads the pipe every
-:data:`POLL_S` on the other core and publishes the bytes as they are
+:data:`POLL_S` on the other core (doubling the wait while it finds nothing,
+up to :data:`POLL_MAX_S`) and publishes the bytes as they are
 (``Publisher.publish(bytes)``: no conversion). A reader sees the same message
-from the relay's node instead of the original's, up to :data:`POLL_S` later.
+from the relay's node instead of the original's: a 1 kHz topic up to
+:data:`POLL_S` later, a sparse one up to :data:`POLL_MAX_S`.
 The relay polls rather than waits because a write that wakes a process on
 the other core costs the writer (measured, paired: a relay woken by each
 write shortened the tick by nothing and lost on-time periods beside a
@@ -52,7 +54,7 @@ import time
 from dataclasses import dataclass
 from typing import Sequence
 
-from maglev_model.validation import ParameterError, check_int
+from maglev_model.validation import ParameterError, check_int, check_range
 
 #: record header: publisher index, payload length
 HEADER = struct.Struct("<HI")
@@ -65,6 +67,8 @@ COUNT_PERIOD_S = 0.05
 #: s: the relay reads its pipe this often (it sleeps, and is never woken by a write: a
 #: wake-up of a process on the other core from the tick costs the tick itself)
 POLL_S = 0.001
+#: s: ... doubling, while it finds nothing, up to this (a sparse topic: fewer wake-ups)
+POLL_MAX_S = 0.008
 #: bytes asked for the pipe (F_SETPIPE_SZ; the kernel's pipe-max-size bounds it)
 PIPE_SIZE = 1 << 20
 #: the longest record one non-blocking write puts whole or not at all (POSIX PIPE_BUF)
@@ -91,12 +95,17 @@ class Relay:
         topics they are given, so the namespace only names the node).
     python : str
         The interpreter to run it (default: this one; it inherits this environment).
+    poll_s : float
+        s between the relay's reads of its pipe (0: it waits, and each write wakes it:
+        measured worse, kept to measure it again).
     """
 
-    def __init__(self, name: str, namespace: str = "/", python: str | None = None):
+    def __init__(self, name: str, namespace: str = "/", python: str | None = None,
+                 poll_s: float = POLL_S):
         if not name or not name.replace("_", "").isalnum():
             raise ParameterError(f"name = {name!r}: expected a ROS node name "
                                  "(letters, digits, underscores)")
+        poll_s = check_range("poll_s", poll_s, 0.0, 1.0, "s")
         self.stats = RelayStats()
         self.closed = False
         self._count = 0
@@ -113,7 +122,8 @@ class Relay:
         self.counts = memoryview(self._map).cast("i")
         self.process = subprocess.Popen(
             [python or sys.executable, "-m", "maglev_ros.relay", "--fd", str(read_fd),
-             "--counts-fd", str(counts_fd), "--name", name, "--namespace", namespace or "/"],
+             "--counts-fd", str(counts_fd), "--name", name, "--namespace", namespace or "/",
+             "--poll", repr(poll_s)],
             pass_fds=(read_fd, counts_fd), stdin=subprocess.DEVNULL)
         os.close(read_fd)
         os.close(counts_fd)
@@ -130,6 +140,13 @@ class Relay:
         index = self._count
         t = pub.msg_type
         qos = pub.qos_profile
+        from rclpy.qos import DurabilityPolicy
+
+        if qos.durability != DurabilityPolicy.VOLATILE:
+            # (a late reader of a latched topic expects the last message, and the relay
+            # makes no copy while no reader is matched)
+            raise ParameterError(f"{pub.topic_name}: durability = {qos.durability.name}: "
+                                 "expected VOLATILE for a relayed topic")
         spec = {"index": index, "topic": pub.topic_name,
                 "type": f"{t.__module__.split('.')[0]}/msg/{t.__name__}",
                 "qos": {"history": int(qos.history), "depth": int(qos.depth),
@@ -250,10 +267,11 @@ def serve(read_fd: int, counts, node, stop=lambda: False, poll_s: float = POLL_S
     next_count = 0.0
     os.set_blocking(read_fd, poll_s <= 0)
     idle = True
+    sleep_s = poll_s
     while not stop():
         eof = False
         if poll_s > 0:      # (no reader: nothing comes but set-up; the counts' period will do)
-            time.sleep(COUNT_PERIOD_S if idle else poll_s)
+            time.sleep(COUNT_PERIOD_S if idle else sleep_s)
             ready = True
         else:
             ready, _, _ = select.select([read_fd], [], [], COUNT_PERIOD_S)
@@ -262,8 +280,9 @@ def serve(read_fd: int, counts, node, stop=lambda: False, poll_s: float = POLL_S
                 chunk = os.read(read_fd, PIPE_SIZE)
                 eof = not chunk
                 buf += chunk
+                sleep_s = poll_s
             except BlockingIOError:
-                pass
+                sleep_s = min(2.0 * sleep_s, max(poll_s, POLL_MAX_S))
         offset = 0
         while len(buf) - offset >= HEADER.size:
             index, length = HEADER.unpack_from(buf, offset)
