@@ -4,6 +4,7 @@ Functional checks only (the machine is shared): no timing is asserted.
 """
 
 import json
+import os
 import signal
 import sys
 import time
@@ -380,6 +381,86 @@ def test_control_path_defers_observer_copies_to_the_slack_in_order():
         assert written == [("status", 9), ("command", 10)] and seen[-1] == ("sim", 10)
     finally:
         ticker.stop()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_control_path_relays_observer_copies_and_still_hands_the_status_over():
+    """Composed real time with a relay: the chain still runs by calls and the controller's
+    status still reaches the estimator by its call, but no observer copy is written by
+    the in-process publishers: the relay process writes them (real nodes and relay)."""
+    import rclpy
+    from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, RawSample, StateEstimate
+    from rclpy.qos import QoSProfile
+
+    from maglev_bringup import composed
+    from maglev_ros.relay import Relay
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    ticker = _Ticker()
+    relay = None
+    try:
+        ns = f"/relay_path_test_{os.getpid()}"
+        sim = rclpy.create_node("sim", namespace=ns, context=ctx)
+        est = rclpy.create_node("estimator", namespace=ns, context=ctx)
+        ctl = rclpy.create_node("controller", namespace=ns, context=ctx)
+        written, seen = [], []
+
+        def recording(pub, name):
+            base = pub.publish
+            pub.publish = lambda msg: (written.append((name, msg.seq)), base(msg))
+            return pub
+
+        raw_pub = recording(sim.create_publisher(RawSample, "raw_sample", 10), "raw")
+        sim.create_publisher(StateEstimate, "ground_truth", 10)   # (a stand-in type: not read)
+        sim.create_subscription(ActuatorCommand, "actuator_command", lambda m: seen.append(("sim", m.seq)), 10)
+        est_pub = recording(est.create_publisher(StateEstimate, "state_estimate", 10), "estimate")
+        cmd_pub = recording(ctl.create_publisher(ActuatorCommand, "actuator_command", 10), "command")
+        status_pub = recording(ctl.create_publisher(ControllerStatus, "controller_status", 10), "status")
+        ctl.create_publisher(MoveProgress, "move_progress", 10)
+        est.create_subscription(RawSample, "raw_sample", lambda m: est_pub.publish(StateEstimate(seq=m.seq)), 10)
+        est.create_subscription(ActuatorCommand, "actuator_command", lambda m: None, 10)
+        est.create_subscription(ControllerStatus, "controller_status",
+                                lambda m: seen.append(("status", m.seq)), 10)
+
+        def on_estimate(m):
+            cmd_pub.publish(ActuatorCommand(seq=m.seq))
+            status_pub.publish(ControllerStatus(seq=m.seq))
+
+        ctl.create_subscription(StateEstimate, "state_estimate", on_estimate, 10)
+        got = []
+        reader = rclpy.create_node("reader", namespace=ns, context=ctx)
+        for t, topic in ((RawSample, "raw_sample"), (StateEstimate, "state_estimate"),
+                         (ActuatorCommand, "actuator_command"), (ControllerStatus, "controller_status")):
+            reader.create_subscription(t, topic, lambda m, _t=topic: got.append((_t, m.seq)), QoSProfile(depth=10))
+        sim.mode, sim.publish_in_slack, sim.publish_by_relay = "realtime", False, True
+        sim.slack_queue, sim.ticking_thread_id = None, ticker.thread.ident
+        relay = Relay("sim_relay", ns)
+        path = composed.ControlPath(sim, est, ctl, relay)
+        assert sim.relay is relay
+        deadline = time.monotonic() + 10.0
+        while min(relay.counts[i] for i in range(4)) < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)                         # the relay's twins matched to the reader
+        ticker(lambda: raw_pub.publish(RawSample(seq=1)))
+        assert seen == [("sim", 1), ("status", 1)]   # the chain and the status hand-off, by calls
+        assert written == []                         # no DDS write here: the relay's
+        assert relay.stats.sent == 4 and relay.stats.refused == 0, relay.stats
+        executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
+        executor.add_node(reader)
+        deadline = time.monotonic() + 5.0
+        while len(got) < 4 and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert sorted(got) == [("actuator_command", 1), ("controller_status", 1), ("raw_sample", 1),
+                               ("state_estimate", 1)]
+        sim.publish_by_relay = False                 # switched off while running: here again
+        ticker(lambda: raw_pub.publish(RawSample(seq=2)))
+        assert sorted(written) == [("command", 2), ("estimate", 2), ("raw", 2), ("status", 2)]
+        assert relay.stats.sent == 4
+        executor.shutdown()
+    finally:
+        ticker.stop()
+        if relay is not None:
+            relay.close()
         rclpy.try_shutdown(context=ctx)
 
 

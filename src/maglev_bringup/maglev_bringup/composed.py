@@ -119,7 +119,7 @@ def connect_direct(estimator, controller, defer=None, relay=None) -> None:
     every 10th period, and took the GIL from it). ``defer``, ``relay``: see
     :func:`_wrap_publish` (the status: its DDS publish is what :class:`ControlPath` wraps)."""
     _hand_off(estimator, "state_estimate", controller, defer=defer, relay=relay)
-    _hand_off(controller, "controller_status", estimator)
+    _hand_off(controller, "controller_status", estimator, relay=relay)
 
 
 def serialize_callbacks(node, lock) -> int:
@@ -214,8 +214,8 @@ class ControlPath:
             for topic in self.DEFERRED:
                 pub = _publisher(controller, topic, "--direct (sim)")
                 pub.publish = self._later(pub.publish)
-        if relay is not None:
-            for node, topic in [*((controller, t) for t in self.DEFERRED), (sim, "ground_truth")]:
+        if relay is not None:     # (controller_status: in its hand-off, by connect_direct)
+            for node, topic in ((controller, "move_progress"), (sim, "ground_truth")):
                 pub = _publisher(node, topic, "--relay")
                 send = self._relayed_copy(pub)
                 pub.publish = (lambda msg, _send=send, _publish=pub.publish:
