@@ -52,11 +52,31 @@ SWITCHES = {
 SETTLE_S = 1.0
 
 
-def _fresh_counters(probe, timeout: float = 5.0) -> dict | None:
-    """The sim's counters from a /diagnostics message that arrives after this call."""
+def _fresh_counters(probe, timeout: float = 5.0, after_seq: int = -1) -> dict | None:
+    """The sim's counters from a /diagnostics message that arrives after this call and was
+    made after sample ``after_seq`` (a status made before a reset of the histograms can
+    arrive after the reset's answer: another channel)."""
     n0 = len(probe.diag_series("simulator"))
-    probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, timeout)
+
+    def fresh() -> bool:
+        if len(probe.diag_series("simulator")) <= n0:
+            return False
+        c = _sim_counters(probe)
+        return c is not None and c["seq"] > after_seq
+
+    probe.wait_for(fresh, timeout)
     return _sim_counters(probe)
+
+
+def _reset_seq(answer) -> int | None:
+    """The seq in ``sim/reset_statistics``' answer ("... reset at seq N ..."), None if none."""
+    if answer is None or not answer[0]:
+        return None
+    words = answer[1].split()
+    try:
+        return int(words[words.index("seq") + 1])
+    except (ValueError, IndexError):
+        return None
 
 
 def run(options: dict | None = None, which: str = "slack") -> dict:
@@ -103,8 +123,9 @@ def run(options: dict | None = None, which: str = "slack") -> dict:
                     return out
                 progress(f"{which}: pair {k + 1}/{pairs}, {sw.parameter} = {str(value).lower()}")
                 time.sleep(SETTLE_S)
-                reset = probe.trigger("sim_reset_statistics") is not None
-                c0 = _fresh_counters(probe)
+                reset_seq = _reset_seq(probe.trigger("sim_reset_statistics"))
+                reset = reset_seq is not None
+                c0 = _fresh_counters(probe, after_seq=reset_seq if reset else -1)
                 time.sleep(window - SETTLE_S)
                 c1 = _fresh_counters(probe)
                 if c0 is None or c1 is None:
