@@ -392,14 +392,17 @@ def test_sim_deadline_counters_and_on_time_fraction():
     assert math.isnan(G.on_time_fraction(b, b))
 
 
-def test_sim_rig_ships_the_relay_in_real_time_with_the_composed_path(ros_env):
-    """The relay process (observers' DDS copies off the sim's tick) comes with ``all`` in real
-    time, unless ``--no-relay``; never in lockstep (every copy must reach the recorder)."""
+def test_sim_rig_starts_the_relay_on_request_in_real_time_with_the_composed_path(ros_env):
+    """The relay process (observers' DDS copies off the sim's tick) on request (``--relay``),
+    with ``all`` in real time only (in lockstep every copy must reach the recorder)."""
     from maglev_bringup.sim_rig import relay_for
 
-    assert relay_for("all", "realtime") and not relay_for("all", "realtime", no_relay=True)
-    assert not relay_for("all", "lockstep") and not relay_for("direct", "realtime")
-    for extra, relayed in (([], True), (["--no-relay"], False), (["--mode", "lockstep"], False)):
+    assert relay_for("all", "realtime", relay=True) and not relay_for("all", "realtime")
+    with pytest.raises(ValueError, match="--relay with --compose all in lockstep: expected --compose all in real time"):
+        relay_for("all", "lockstep", relay=True)
+    with pytest.raises(ValueError, match="--relay with --compose direct in realtime"):
+        relay_for("direct", "realtime", relay=True)
+    for extra, relayed in (([], False), (["--relay"], True), (["--mode", "lockstep"], False)):
         argv = ["--mode", "realtime", *extra] if "--mode" not in extra else extra
         r = subprocess.run([sys.executable, "-m", "maglev_bringup.sim_rig", "--dry-run", *argv], env=ros_env,
                            capture_output=True, text=True, timeout=30)

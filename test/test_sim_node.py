@@ -195,8 +195,8 @@ def test_lockstep_is_deterministic_and_equals_the_offline_engine(ros_process, re
         rig.step(Command(e, sv, en), 1e-3)
     np.testing.assert_array_equal(rec1, np.array(offline))
     # /clock runs with the samples, ground truth has the same seq
-    clock1 = np.array(clock1)   # best-effort QoS: a tick may be dropped, never reordered
-    assert clock1[0] == 0.0 and np.all(np.diff(clock1) > 0) and clock1.max() >= (N - 1) * 1e-3
+    clock1 = np.array(clock1)   # best-effort QoS: a tick may be dropped (the first too), never reordered
+    assert clock1[0] <= 0.01 and np.all(np.diff(clock1) > 0) and clock1.max() >= (N - 1) * 1e-3
     np.testing.assert_allclose(clock1 * 1e3, np.round(clock1 * 1e3), atol=1e-6)
     assert truth1[5].seq == 5 and len(truth1[5].state) == 11
 

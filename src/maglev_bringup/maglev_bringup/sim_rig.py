@@ -73,13 +73,17 @@ def compose_for(requested: str | None, mode: str, record: bool, board: str = "si
     return DEFAULT_COMPOSE
 
 
-def relay_for(compose: str, mode: str, no_relay: bool = False) -> bool:
+def relay_for(compose: str, mode: str, relay: bool = False) -> bool:
     """Whether the composed control path gets a relay process for the observers' DDS copies
-    (:mod:`maglev_ros.relay`): in real time with ``all``, unless ``--no-relay``. Measured,
-    paired in one graph (docs/performance.md, sixth pass): a shorter tick (p50 -15..-30 µs,
-    p99 -100 µs), on time +0.1..+0.2 points; not in lockstep, where the copies must all
-    reach the recorder and a relay that falls behind would drop them."""
-    return compose == "all" and mode == "realtime" and not no_relay
+    (:mod:`maglev_ros.relay`): ``--relay``, in real time with ``all`` only (in lockstep the
+    copies must all reach the recorder, and a relay that falls behind would drop them).
+    Not the default: measured, paired in one graph (docs/performance.md, sixth pass), a
+    shorter tick and on time +0.1..+1 points, but the real-time demo ended in a controller
+    FAULT in 3 of ~17 runs with it (0 of 7 without), cause not isolated."""
+    if relay and not (compose == "all" and mode == "realtime"):
+        raise ValueError(f"--relay with --compose {compose} in {mode}: expected --compose all "
+                         "in real time")
+    return relay
 
 
 DEFAULT_EXECUTOR = "events"
@@ -97,9 +101,9 @@ def add_performance_arguments(parser: argparse.ArgumentParser, simulated: bool =
                              "one process with the control path by calls" if simulated else "")
                         + f" (default {default})")
     if simulated:
-        parser.add_argument("--no-relay", action="store_true",
-                            help="real time, --compose all: the observers' DDS copies in the sim's "
-                                 "tick, not by a relay process (default: by the relay)")
+        parser.add_argument("--relay", action="store_true",
+                            help="real time, --compose all: a relay process writes the observers' "
+                                 "DDS copies instead of the sim's tick (default: the tick)")
     parser.add_argument("--executor", choices=[e for e in EXECUTORS if e], default=DEFAULT_EXECUTOR,
                         help=f"executor of every node (default {DEFAULT_EXECUTOR})")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
@@ -217,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
                           root=root, config_dir=args.config_dir, sim_parameters=extra,
                           board_port=ports[0], driver_port=ports[1], compose=compose,
                           executor=args.executor, rt_priority=priority,
-                          relay=relay_for(compose, args.mode, args.no_relay))
+                          relay=relay_for(compose, args.mode, args.relay))
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)
         return 2

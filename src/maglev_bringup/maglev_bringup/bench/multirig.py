@@ -74,7 +74,7 @@ def measure_n(n: int, cfg, duration: float) -> dict:
 
 def run(options: dict | None = None) -> dict:
     options = dict(options or {})
-    name = options.get("config") or "all_events_fifo_relay"
+    name = options.get("config") or "all_events_fifo"
     cfg = CONFIGS[name]
     max_rigs = int(options.get("max_rigs", 2 if options.get("quick") else 4))
     duration = float(options.get("duration", 10.0))

@@ -81,8 +81,8 @@ CONFIGS = {
     "all_events_fifo": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50),
     "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
 }
-#: the last is the shipped default (sim_rig / demo in real time: with the relay), the one reported
-DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo", "all_events_fifo_relay"]
+#: the last is the shipped default (sim_rig / demo in real time), the one reported
+DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo_relay", "all_events_fifo"]
 
 
 def probe_priority(graph_priority: int) -> int:

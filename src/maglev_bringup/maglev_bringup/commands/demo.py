@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         specs = sim_graph(args.mode, args.board, record=record, bag_dir=bag, root=root,
                           board_port=ports[0], driver_port=ports[1], compose=compose,
                           executor=args.executor, rt_priority=priority,
-                          sim_parameters=DEMO_SIM, relay=relay_for(compose, args.mode, args.no_relay))
+                          sim_parameters=DEMO_SIM, relay=relay_for(compose, args.mode, args.relay))
         if args.board == "emulator":  # hosted here (TruthTap): the driver and the nodes are processes
             specs = [sp for sp in specs if sp.name != "board_emulator"]
         graph = Graph(specs, namespace=args.ns, root=root,
