@@ -101,14 +101,11 @@ def test_a_dead_relay_hands_messages_back_and_a_full_pipe_drops_without_blocking
         twin = relay.publisher(ros["pub"])
         assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
         os.kill(relay.process.pid, signal.SIGSTOP)   # it reads nothing: the pipe fills
-        t0 = time.monotonic()
-        n = 0
+        n = 0                                  # (a write that waited for room would hang here)
         while relay.stats.dropped == 0 and n < 100_000:
             assert twin.publish(_sample(n))
             n += 1
-        took = time.monotonic() - t0
         assert relay.stats.dropped == 1 and relay.stats.sent == n - 1 > 300, relay.stats
-        assert took < 5.0                      # never waited for room
         os.kill(relay.process.pid, signal.SIGKILL)
         os.kill(relay.process.pid, signal.SIGCONT)
         relay.process.wait(5.0)

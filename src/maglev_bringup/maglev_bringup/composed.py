@@ -117,7 +117,8 @@ def connect_direct(estimator, controller, defer=None, relay=None) -> None:
     directly, and the controller's ``controller_status`` to the estimator's (composed with
     the sim, a status delivered by DDS woke the executor thread inside the control path,
     every 10th period, and took the GIL from it). ``defer``, ``relay``: see
-    :func:`_wrap_publish` (the status: its DDS publish is what :class:`ControlPath` wraps)."""
+    :func:`_wrap_publish` (the status is relayed after its hand-off; its slack deferral is
+    :class:`ControlPath`'s)."""
     _hand_off(estimator, "state_estimate", controller, defer=defer, relay=relay)
     _hand_off(controller, "controller_status", estimator, relay=relay)
 
@@ -224,20 +225,26 @@ class ControlPath:
         # the controller's estimate watchdog counts the sim's samples (their stamps), not the
         # wall clock: a stall of the sim's ticking thread (this VM's vCPU stalls: 20-200 ms)
         # stops samples and estimates alike and is not an estimator that stopped
-        self.last_sample_t: float | None = None
+        self._last_sample_stamp = None     # (kept as the message has it; read at 100 Hz)
         if hasattr(controller, "sample_clock"):
-            controller.sample_clock = lambda: self.last_sample_t
+            controller.sample_clock = self.last_sample_time
         self._thread = threading.Thread(target=self._run, name="control-path", daemon=True)
         if self.threaded:
             self._thread.start()
 
+    def last_sample_time(self) -> float | None:
+        """Stamp (s) of the latest sample the sim published, None before the first."""
+        s = self._last_sample_stamp
+        return None if s is None else s.sec + 1e-9 * s.nanosec
+
     def _deferring(self) -> Callable[[], bool]:
         """Whether a publish now goes to the sim's slack: called in the sim's ticking thread
-        (the tick, the control path) while its ``publish_in_slack`` is on."""
+        (the tick, the control path) while its ``publish_in_slack`` is on (and, with a relay,
+        ``publish_by_relay`` off: the relay writes the copies then)."""
         ticker, sim, get_ident = self._ticker, self._sim, threading.get_ident
-        if self.relay is None:
-            return lambda: get_ident() == ticker and sim.publish_in_slack
-        return lambda: get_ident() == ticker and sim.publish_in_slack and not sim.publish_by_relay
+        relayed = self.relay is not None
+        return lambda: (get_ident() == ticker and sim.publish_in_slack
+                        and not (relayed and sim.publish_by_relay))
 
     def _later(self, publish):
         """``publish`` as called in the sim's ticking thread (the tick, the control path):
@@ -294,7 +301,7 @@ class ControlPath:
     def _step(self, msg) -> None:
         """Real time: the chain right in the sim's ticking thread (no thread hand-off:
         measured, the wake-up of a second thread cost more deadlines than it saved)."""
-        self.last_sample_t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self._last_sample_stamp = msg.header.stamp
         if self.error is not None or self._stop.is_set():
             return
         try:
@@ -316,7 +323,7 @@ class ControlPath:
                 continue
             if msg is None:
                 break
-            self.last_sample_t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            self._last_sample_stamp = msg.header.stamp
             try:
                 with self.lock:
                     self._on_sample(msg)

@@ -120,13 +120,18 @@ class Relay:
         os.ftruncate(counts_fd, 4 * MAX_PUBLISHERS)
         self._map = mmap.mmap(counts_fd, 4 * MAX_PUBLISHERS)
         self.counts = memoryview(self._map).cast("i")
-        self.process = subprocess.Popen(
-            [python or sys.executable, "-m", "maglev_ros.relay", "--fd", str(read_fd),
-             "--counts-fd", str(counts_fd), "--name", name, "--namespace", namespace or "/",
-             "--poll", repr(poll_s)],
-            pass_fds=(read_fd, counts_fd), stdin=subprocess.DEVNULL)
-        os.close(read_fd)
-        os.close(counts_fd)
+        try:
+            self.process = subprocess.Popen(
+                [python or sys.executable, "-m", "maglev_ros.relay", "--fd", str(read_fd),
+                 "--counts-fd", str(counts_fd), "--name", name, "--namespace", namespace or "/",
+                 "--poll", repr(poll_s)],
+                pass_fds=(read_fd, counts_fd), stdin=subprocess.DEVNULL)
+        except OSError:
+            os.close(self._write_fd)
+            raise
+        finally:                      # (the child has its own copies)
+            os.close(read_fd)
+            os.close(counts_fd)
 
     @property
     def alive(self) -> bool:
