@@ -137,6 +137,10 @@ def test_controller_node_answers_every_estimate_and_services(repo_root, config_d
     assert code == 0 and "CLIENT OK" in client.output(), client.output() + "\n--- node ---\n" + node.output()
     assert node.returncode is None, node.output()
     assert node.stop() == 0, node.output()
+    # each mode change is in the node's log; ESTOP as an error
+    out = node.output()
+    assert "[INFO]" in out.split("controller: mode liftoff at seq")[0].splitlines()[-1], out
+    assert "[ERROR]" in out.split("controller: mode estop at seq")[0].splitlines()[-1], out
 
 
 def test_watchdog_counts_the_rigs_samples_when_composed_with_it(ros_env):

@@ -59,7 +59,7 @@ def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path, graph_nodes):
     assert m["touched_pole_face"] is False
     assert m["max_abs_x_m"] <= 1.0e-3
     assert len(m["ring_down"]) == 2
-    assert summary["landed"] is True
+    assert summary["landed"] is True, (summary["controller_modes"], summary["deadlines"])
     if summary["moves"]:
         assert summary["moves"][0]["distance"] == [0.25, 0.0]
         assert m["residual_swing_after"] == "move"
@@ -93,5 +93,5 @@ def test_demo_realtime_reports_deadline_statistics(repo_root, ros_env, tmp_path,
     assert 0.0 <= dl["late_answers"] <= dl["ticks"] + 5000
     m = summary["metrics"]
     assert m["touched_pole_face"] is False
-    assert summary["landed"] is True
+    assert summary["landed"] is True, (summary["controller_modes"], summary["deadlines"])
     assert len(m["ring_down"]) == 2

@@ -91,6 +91,34 @@ def test_no_reader_no_copy_and_a_closed_relay_hands_the_message_back(ros):
     assert relay.stats.refused == 1
 
 
+def test_a_reader_not_matched_to_the_twin_yet_gets_the_original_publish(ros):
+    """The relay's node is discovered after the owner's: until the twin has as many readers
+    as the original, a copy is handed back (the caller publishes it), not skipped."""
+    from maglev_msgs.msg import RawSample
+    from maglev_ros.relay import Relay
+
+    relay = Relay("owner_relay", ros["ns"])
+    os.kill(relay.process.pid, signal.SIGSTOP)   # its counts stay at 0: it matches no one
+    try:
+        twin = relay.publisher(ros["pub"])
+        got = []
+        ros["reader"].create_subscription(RawSample, "raw_sample", got.append, 10)
+        assert _spin_until(ros["executor"], lambda: ros["pub"].get_subscription_count() == 1)
+        time.sleep(0.06)                         # (the original's count is read every 50 ms)
+        assert twin.get_subscription_count() == 0
+        assert twin.publish(_sample(1)) is False  # handed back: publish it yourself
+        assert relay.stats.unmatched == 1 and relay.stats.skipped == relay.stats.sent == 0
+        assert relay.summary()["relay_unmatched"] == "1"
+        os.kill(relay.process.pid, signal.SIGCONT)
+        assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
+        assert twin.publish(_sample(2)) is True
+        assert _spin_until(ros["executor"], lambda: [m.seq for m in got] == [2]), [m.seq for m in got]
+        assert relay.stats.sent == 1
+    finally:
+        os.kill(relay.process.pid, signal.SIGCONT)
+        relay.close()
+
+
 def test_a_dead_relay_hands_messages_back_and_a_full_pipe_drops_without_blocking(ros):
     from maglev_msgs.msg import RawSample
     from maglev_ros.relay import Relay

@@ -69,6 +69,7 @@ def _make_node_class():
             self.values = declare_parameters(self, SPECS, self._on_parameter)
             self._build_core()  # ParameterError/ValueError -> the node does not start
             self._last_mode = -1
+            self._logged_faults = 0   # fault reasons already logged (modes.faults is cleared on reset)
             self._last_move_state: tuple | None = None
             self._count = 0
             self._last_rx = None  # node-clock time of the last estimate
@@ -174,6 +175,8 @@ def _make_node_class():
             if not force and self.core.mode == self._last_mode:
                 return
             st = self.core.status()
+            if st.mode != self._last_mode or len(st.faults) != self._logged_faults:
+                self._log_mode(st)
             self._last_mode = st.mode
             msg = ControllerStatus()
             if header is not None:
@@ -196,6 +199,19 @@ def _make_node_class():
             msg.faults = [str(f) for f in st.faults]
             msg.late_estimates = int(st.late_estimates)
             self.status_pub.publish(msg)
+
+        def _log_mode(self, st) -> None:
+            """A mode change, and each new fault reason, in the node's log (rare: off the
+            period's budget): an error for FAULT and ESTOP and for a fault reason."""
+            new = st.faults[self._logged_faults:] if len(st.faults) > self._logged_faults else []
+            self._logged_faults = len(st.faults)
+            text = f"controller: mode {st.mode_name} at seq {st.seq}"
+            if new:
+                text += ": " + "; ".join(str(f) for f in new)
+            if new or st.mode_name in ("fault", "estop"):   # (rclpy: one severity per call site)
+                self.get_logger().error(text)
+            else:
+                self.get_logger().info(text)
 
         def _publish_progress(self, header) -> None:
             p = self.core.move_progress

@@ -27,6 +27,8 @@ kernel allows it); a full pipe drops the copy and counts it
 closed, or a message too long for one atomic pipe write (> ``PIPE_BUF``)
 make :meth:`RelayPublisher.publish` return False: the caller publishes
 itself, so nothing is lost to observers that the original would have given them.
+So does a twin with fewer readers than the original (a reader not matched to
+the relay's node yet: it is discovered later than the owner's).
 
 The relay ends at end of file on its pipe: when :meth:`Relay.close` closes
 it, and also when the owning process dies (however), so it never outlives
@@ -82,6 +84,7 @@ class RelayStats:
     skipped: int = 0       # copies not made: no reader matched to the relay's twin
     dropped: int = 0       # pipe full: the copy is lost (counted)
     refused: int = 0       # handed back to the caller (relay gone or closed, too long)
+    unmatched: int = 0     # handed back: a reader of the original is not matched to the twin yet
     bytes: int = 0         # payload bytes written
 
 
@@ -159,7 +162,7 @@ class Relay:
         payload = json.dumps(spec).encode()
         self._write_blocking(HEADER.pack(CREATE, len(payload)) + payload)
         self._count += 1
-        return RelayPublisher(self, index, pub.topic_name)
+        return RelayPublisher(self, index, pub.topic_name, pub)
 
     def _write_blocking(self, data: bytes) -> None:
         """Set-up records (not in a tick): wait for room rather than drop them."""
@@ -178,7 +181,8 @@ class Relay:
         s = self.stats
         return {"relay_alive": str(self.alive).lower(), "relay_sent": str(s.sent),
                 "relay_skipped": str(s.skipped), "relay_dropped": str(s.dropped),
-                "relay_refused": str(s.refused), "relay_bytes": str(s.bytes)}
+                "relay_refused": str(s.refused), "relay_unmatched": str(s.unmatched),
+                "relay_bytes": str(s.bytes)}
 
     def close(self, timeout: float = 3.0) -> int | None:
         """Close the pipe (the relay publishes what is in it, then ends) and reap the
@@ -202,27 +206,52 @@ class Relay:
 
 
 class RelayPublisher:
-    """One twin: :meth:`publish` sends a copy to the relay's publisher of ``topic``."""
+    """One twin: :meth:`publish` sends a copy to the relay's publisher of ``topic``.
 
-    def __init__(self, relay: Relay, index: int, topic: str):
+    ``local``: the original publisher. A reader matched to it but not to the twin yet
+    (discovery of the relay's node takes its time: ~1-2 s here after the relay starts,
+    and again for each new reader) would get nothing from the relay: while the twin has
+    fewer readers than the original, :meth:`publish` hands the message back (the caller
+    publishes it itself). The original's count is read at most every
+    :data:`COUNT_PERIOD_S` (it costs 1-3 µs; the tick asks for every copy)."""
+
+    def __init__(self, relay: Relay, index: int, topic: str, local=None):
         from rclpy.serialization import serialize_message
 
         self.relay, self.index, self.topic = relay, index, topic
         self._serialize = serialize_message
+        self._local = None if local is None else local.get_subscription_count
+        self._local_n = 0
+        self._local_next_ns = 0
 
     def get_subscription_count(self) -> int:
         """Readers matched to the relay's twin (as the relay last saw them)."""
         return self.relay.counts[self.index]
 
+    def local_readers(self) -> int:
+        """Readers matched to the original publisher (read at most every COUNT_PERIOD_S)."""
+        if self._local is None:
+            return 0
+        now = time.monotonic_ns()
+        if now >= self._local_next_ns:
+            self._local_next_ns = now + int(COUNT_PERIOD_S * 1e9)
+            self._local_n = self._local()
+        return self._local_n
+
     def publish(self, msg) -> bool:
         """Send ``msg`` to the relay (True: sent, or no reader to send it to, or dropped
-        on a full pipe; False: the relay cannot take it, publish it yourself)."""
+        on a full pipe; False: the relay cannot take it, or a reader of the original is
+        not matched to the twin yet: publish it yourself)."""
         relay = self.relay
         stats = relay.stats
         if relay.closed:
             stats.refused += 1
             return False
-        if not relay.counts[self.index]:
+        n = relay.counts[self.index]
+        if n < self.local_readers():
+            stats.unmatched += 1
+            return False
+        if not n:
             stats.skipped += 1
             return True
         data = self._serialize(msg)

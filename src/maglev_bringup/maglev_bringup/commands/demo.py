@@ -451,7 +451,10 @@ def drive(client, graph, args, bag: str | None, truth=None) -> dict:
         else:
             say(f"demo: move {mv['move_id']} done ({mv['duration']:.3f} s planned)")
     landed = ses.land()
-    say(f"demo: {'landed' if landed else 'landing not confirmed'} at t = {ses.sim_time():.3f} s")
+    st = client.last_status
+    why = "" if landed or st is None else (f" (controller {st.mode_name}"
+                                           + (f": {'; '.join(st.faults)}" if st.faults else "") + ")")
+    say(f"demo: {'landed' if landed else 'landing not confirmed'} at t = {ses.sim_time():.3f} s{why}")
     summary = ses.summary()
     summary["landed"] = landed
     summary["deadlines"] = deadline_statistics(ses.counters0, client.sim_counters())
