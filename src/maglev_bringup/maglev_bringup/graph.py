@@ -959,6 +959,7 @@ class RigClient:
             "cancel_move": self.node.create_client(Trigger, "controller/cancel_move"),
             "inject_disturbance": self.node.create_client(InjectDisturbance, "sim/inject_disturbance"),
             "reset": self.node.create_client(Trigger, "sim/reset"),
+            "reset_statistics": self.node.create_client(Trigger, "sim/reset_statistics"),
         }
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)

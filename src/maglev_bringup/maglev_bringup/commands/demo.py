@@ -342,7 +342,26 @@ class Session:
         self.seq0 = src.latest_seq()
         if self.truth is None:  # the sim's counters (realtime: deadline statistics)
             c.wait_for(lambda: c.sim_counters() is not None, min(3.0, self.left()))
+            if not c.use_sim_time:
+                self._reset_statistics()
         self.counters0 = c.sim_counters()
+
+    def _reset_statistics(self) -> None:
+        """Real time: the sim's latency histograms from now on (not the graph's start-up:
+        discovery, the first calls), and its counters from a status made after the reset."""
+        import re
+
+        from std_srvs.srv import Trigger
+
+        c = self.client
+        r = c.call("reset_statistics", Trigger.Request(), min(10.0, self.left()))
+        m = re.search(r"at seq (\d+)", r.message) if r is not None and r.success else None
+        if m is None:
+            raise DemoError("sim/reset_statistics did not answer: no deadline statistics")
+        seq = int(m.group(1))
+        if not c.wait_for(lambda: (c.sim_counters() or {}).get("seq", -1) > seq,
+                          min(5.0, self.left())):
+            raise DemoError(f"no simulator status after the statistics reset at seq {seq}")
 
     def levitate(self, settle: float = 1.0, limit: float = 20.0) -> float:
         """Request LEVITATE, wait for it, then ``settle`` s; returns the sim time then."""
@@ -480,12 +499,16 @@ def deadline_statistics(start: dict | None, end: dict | None) -> dict | None:
     out = {"ticks": d["seq"], "missing_commands": d["missing_commands"],
            "late_commands": d["late_commands"], "overruns": d["overruns"],
            "on_time_fraction": 1.0 - d["missing_commands"] / ticks}
-    # real time: the sim's own latency histogram (scheduled tick -> command arrival), whole run
-    for k in ("latency_p50_us", "latency_p99_us", "latency_max_us", "late_answers"):
+    # real time: the sim's own latency histogram (scheduled tick -> command arrival), reset
+    # when the session connected (Session.connect); the counts as differences, like the ticks
+    # (from the sim's start they counted the ticks before the controller was up as late)
+    for k in ("latency_p50_us", "latency_p99_us", "latency_max_us"):
         if k in end:
             out[k] = end[k]
+    if "late_answers" in end:
+        out["late_answers"] = end["late_answers"] - start.get("late_answers", 0.0)
     if end.get("latency_samples"):
-        out["on_time_fraction"] = on_time_fraction(None, end)
+        out["on_time_fraction"] = on_time_fraction(start, end)
     return out
 
 
