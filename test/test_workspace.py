@@ -67,6 +67,25 @@ def imported_modules(path):
             yield node.module.split('.')[0]
 
 
+def _is_ros_package(name):
+    """A name resolved by the ROS workspace (a package.xml dependency), not by pip."""
+    return (name.startswith('maglev_') or name in ('rclpy', 'rosidl_runtime_py', 'builtin_interfaces')
+            or name.endswith(ROS_MODULE_SUFFIXES + ('_interfaces',)))
+
+
+@pytest.mark.parametrize('package', PYTHON_PACKAGES)
+def test_package_xml_declares_every_ros_package_it_imports(repo_root, package):
+    """package.xml lists exactly what the code needs (ros2/examples): every ROS package a
+    module imports, first-party ones included, is an exec_depend (or depend)."""
+    manifest = parse_package(str(repo_root / 'src' / package / 'package.xml'))
+    declared = {d.name for d in manifest.exec_depends}
+    missing = sorted({f'{name} ({path.relative_to(repo_root)})'
+                      for path in sorted((repo_root / 'src' / package / package).rglob('*.py'))
+                      for name in imported_modules(path)
+                      if _is_ros_package(name) and name != package and name not in declared})
+    assert not missing, f'{package}/package.xml does not declare: ' + ', '.join(missing)
+
+
 @pytest.mark.parametrize('package', PURE_PACKAGES)
 def test_pure_packages_import_no_ros(repo_root, package):
     offenders = [f'{path.relative_to(repo_root)}: {name}'

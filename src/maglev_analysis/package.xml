@@ -14,6 +14,9 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>maglev_ros</exec_depend>
+  <exec_depend>maglev_sim</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
   <!-- rosbags (bag reading and writing) is installed with pip: tools/requirements.in -->
 
   <test_depend>python3-pytest</test_depend>
