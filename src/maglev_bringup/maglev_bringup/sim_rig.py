@@ -77,9 +77,9 @@ def relay_for(compose: str, mode: str, relay: bool = False) -> bool:
     """Whether the composed control path gets a relay process for the observers' DDS copies
     (:mod:`maglev_ros.relay`): ``--relay``, in real time with ``all`` only (in lockstep the
     copies must all reach the recorder, and a relay that falls behind would drop them).
-    Not the default: measured, paired in one graph (docs/performance.md, sixth pass), a
-    shorter tick and on time +0.1..+1 points, but the real-time demo ended in a controller
-    FAULT in 3 of ~17 runs with it (0 of 7 without), cause not isolated."""
+    Not the default: measured, paired in one graph (docs/performance.md, sixth and seventh
+    passes), its effect on the deadlines is within the machine's scatter (+1.08 to -0.80
+    points), and it adds a process, ~0.1 core and up to 8 ms for the observers."""
     if relay and not (compose == "all" and mode == "realtime"):
         raise ValueError(f"--relay with --compose {compose} in {mode}: expected --compose all "
                          "in real time")
