@@ -606,3 +606,48 @@ def test_composed_rejects_bad_arguments(capsys):
     assert composed.main(["estimator", "controller", "--direct", "--executor", "multi"]) == 2
     assert composed.main(["estimator", "controller", "--direct", "--relay"]) == 2
     assert "--relay needs --direct and the sim" in capsys.readouterr().err
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+def test_a_stall_of_the_real_time_rig_loses_no_sample():
+    """A stall longer than 100 periods (the VM's, a debugger's, here SIGSTOP for 0.3 s)
+    restarts the sim's tick schedule; the sample already stepped for the next tick is
+    still published: no seq gap at the estimator and no period without a command."""
+    import signal
+
+    from maglev_bringup.bench.common import unique_ns
+    from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
+    from maglev_bringup.bench.probe import Probe
+    from maglev_bringup.bench.realtime import _est_counters, _sim_counters
+
+    ns = unique_ns("stall")
+    run = GraphRun(GraphConfig(mode="realtime", compose="all", executor="events"), ns).start()
+    probe = None
+    try:
+        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True)
+
+        def counters():
+            n = len(probe.diag_series("simulator"))   # a status made from now on
+            assert probe.wait_for(lambda: len(probe.diag_series("simulator")) > n + 1, 30.0)
+            return _sim_counters(probe), _est_counters(probe)
+
+        assert probe.wait_for(lambda: _sim_counters(probe) is not None
+                              and _est_counters(probe).get("samples", 0) > 500, 60.0), run.log_tail("rig")
+        (s0, e0) = counters()
+        pid = run.pids()["rig"]
+        for _ in range(3):
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(0.3)
+            os.kill(pid, signal.SIGCONT)
+            time.sleep(0.5)
+        (s1, e1) = counters()
+        assert s1["seq"] - s0["seq"] > 1000, (s0, s1)
+        assert e1["samples"] - e0["samples"] > 1000, (e0, e1)
+        assert e1["seq_gaps"] == e0["seq_gaps"], (e0, e1)
+        assert s1["missing_commands"] == s0["missing_commands"], (s0, s1)
+        assert not run.dead(), run.log_tail("rig")
+    finally:
+        if probe is not None:
+            probe.close()
+        run.stop()

@@ -646,7 +646,9 @@ class SimNode(Node):
             if behind > 0:
                 self.overruns += 1
                 if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
-                    t0, k, ready = time.monotonic_ns(), 0, None
+                    # (the next tick's sample is already stepped, with this tick's answer: it
+                    # is published next; dropping it lost a seq and counted a missed period)
+                    t0, k = time.monotonic_ns(), 0
             # diagnostics, observers' copies, a due collection: in the rest of the period (an
             # item deferred for SLACK_MAX_DEFERRED periods goes out even behind: an overloaded
             # sim must report)
