@@ -216,7 +216,15 @@ def test_missing_commands_are_held_counted_and_diagnosed(ros_process, repo_root,
         # the last command is held
         np.testing.assert_array_equal(rec[n0 + 2:, 10:13], np.tile(rec[n0 + 1, 10:13], (len(rec) - n0 - 2, 1)))
         assert peer.wait(lambda: peer.diagnostics and int(peer.diagnostics[-1]["missing_commands"]) >= 20, 10)
-        assert peer.diagnostics[-1]["mode"] == "lockstep"
+        d = peer.diagnostics[-1]
+        assert d["mode"] == "lockstep"
+        assert d["_level"] == b"\x01" and "late or missing commands since the last status" in d["_message"], d
+        # WARN is about what changed: answered again, the status is OK, the totals stay
+        missing = int(d["missing_commands"])
+        peer.respond = True
+        assert peer.wait(lambda: peer.diagnostics[-1]["_level"] == b"\x00", 10), peer.diagnostics[-1]
+        d = peer.diagnostics[-1]
+        assert d["_message"] == "running" and int(d["missing_commands"]) >= missing, d
     finally:
         peer.close()
     assert sim.stop() == 0, sim.output()

@@ -211,6 +211,7 @@ class SimNode(Node):
         self.stray_commands = 0         # commands for a sample not yet published
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
         self._wall0 = time.monotonic()
+        self._diag_counts = (0, 0, 0, 0)  # missing, held, late, overruns at the last status
         self._next_diag = 0.0
         # realtime: the due /diagnostics (building and publishing it costs ~350 µs, a third
         # of the period, once a second) and with publish_in_slack the observers' publications
@@ -666,8 +667,8 @@ class SimNode(Node):
     # --- diagnostics -----------------------------------------------------------------------
     def _publish_diagnostics(self, stamp, t: float) -> None:
         """The simulator's status: ERROR while the command watchdog holds the safe output or the
-        ball sticks to the pole face; WARN for late/missing commands, injected link faults and
-        sensor faults (every applicable text, joined by '; ')."""
+        ball sticks to the pole face; WARN for late/missing commands and overruns since the last
+        status, injected link faults and sensor faults (every applicable text, joined by '; ')."""
         rig, link = self.rig, self.link
         lc, cfg = link.counters, link.config
         faults = rig.faults()
@@ -677,10 +678,16 @@ class SimNode(Node):
         if link.state == TRIPPED:
             severity = 2
             texts.append(f"{link.describe()} (safe output from sample {self._tripped_seq} on)")
-        if missing or self.late_commands or self.overruns:
+        # WARN about what changed since the last status (as the driver's): the totals stay in
+        # the values, and a real-time sim that had a slow start is not WARN for good
+        counts = (missing, rig.missing_commands, self.late_commands + lc.late_injected, self.overruns)
+        new = tuple(a - b if a >= b else a for a, b in zip(counts, self._diag_counts))  # (a reset)
+        self._diag_counts = counts
+        if any(new):
             severity = max(severity, 1)
-            texts.append(f"late or missing commands ({missing} periods without a command, "
-                         f"{rig.missing_commands} held, {self.late_commands + lc.late_injected} late)")
+            texts.append(f"late or missing commands since the last status: {new[0]} periods without "
+                         f"a command, {new[1]} held, {new[2]} late, {new[3]} overruns (in all "
+                         f"{counts[0]}, {counts[1]}, {counts[2]}, {counts[3]})")
         injected = []
         if cfg.sample_loss_fraction > 0.0 or lc.lost_samples:
             injected.append(f"sample loss {100.0 * cfg.sample_loss_fraction:g} % "
