@@ -50,6 +50,12 @@
     # ground_truth) are written by the relay, not in the tick (false: as without a relay);
     # settable while running (bench relay: the A/B in one graph)
     publish_by_relay: true
+    # realtime, composed with the estimator and controller (--compose all): each sample
+    # reaches the observer and the controller by calls, without ROS messages, and the
+    # command is in the sim before any message is built; the messages are built after it,
+    # only for observers (false: through the messages); settable while running (bench
+    # fastlane: the A/B in one graph)
+    fast_lane: true
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
     # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a

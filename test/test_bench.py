@@ -91,23 +91,26 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 
 @pytest.mark.graph
 @pytest.mark.slow
-@pytest.mark.parametrize("which,on_key,parameter", [("slack", "in_slack", "publish_in_slack"),
-                                                    ("relay", "by_relay", "publish_by_relay")])
+@pytest.mark.parametrize("which,on_key,off_key,parameter", [
+    ("slack", "in_slack", "in_tick", "publish_in_slack"),
+    ("relay", "by_relay", "in_tick", "publish_by_relay"),
+    ("fastlane", "fast_lane", "messages", "fast_lane")])
 def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsys, which, on_key,
-                                                                   parameter):
-    """``bench slack`` / ``bench relay``: one graph, the parameter switched window by window
-    (A B B A), each window's on-time fraction and tick work from the sim's counters; the
-    pairs' differences are theirs."""
+                                                                   off_key, parameter):
+    """``bench slack`` / ``relay`` / ``fastlane``: one graph, the parameter switched window by
+    window (A B B A), each window's on-time fraction, tick work and latency from the sim's
+    counters; the pairs' differences are theirs."""
     assert cli.main(["bench", which, "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
     ab = json.loads(capsys.readouterr().out)[which]
     assert ab["ok"] and ab["dead"] == [] and ab["pairs"] == 2 and ab["parameter"] == parameter, ab
-    on, off = ab[on_key]["windows"], ab["in_tick"]["windows"]
+    on, off = ab[on_key]["windows"], ab[off_key]["windows"]
     assert len(on) == len(off) == 2 and all(0.0 <= f <= 1.0 for f in on + off)
     assert ab["paired_differences"] == pytest.approx([on[0] - off[0], on[1] - off[1]])
     assert 0 <= ab[f"pairs_in_favour_of_{which}"] <= 2
-    for key in (on_key, "in_tick"):      # the work histogram is the window's own
+    for key in (on_key, off_key):        # the histograms are the window's own
         w = ab[key]
         assert 0 < w["work_p50_us"] <= w["work_p99_us"] and len(w["work_p50_us_windows"]) == 2, w
+        assert 0 < w["latency_p50_us"] <= w["latency_p99_us"], w
 
 
 def test_bench_slack_refuses_a_graph_without_the_composed_path():
@@ -124,7 +127,7 @@ def test_bench_slack_refuses_a_graph_without_the_composed_path():
     with pytest.raises(ValueError, match="config = 'all_events_fifo': expected a composition 'all' "
                                          "with a relay"):
         relay.run({"configs": ["all_events_fifo"]})
-    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay"):
+    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay, fastlane"):
         paired.run({}, "nosuch")
 
 
@@ -527,19 +530,23 @@ class _Observer:
 
 @pytest.mark.graph
 @pytest.mark.slow
-@pytest.mark.parametrize("copies", ["slack", "tick", "relay"])
+@pytest.mark.parametrize("copies", ["slack", "tick", "relay", "fast_lane", "fast_lane_relay"])
 def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
     """The shipped real-time graph (sim + estimator + controller in one process, the control
     path by calls): an observer gets every sample, estimate and command, and the status
     (every 10th period); published in the slack, the copies go out in the order the
     control path made them (sample, estimate, command), which in the tick they did not;
-    written by the relay process, in the tick's order, by the relay's node."""
+    written by the relay process, in the tick's order, by the relay's node; in the fast
+    lane (the default; off in the other cases: the messages' path), built after the
+    command, in that order too, also through the relay."""
     from maglev_bringup.bench.common import unique_ns
     from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
 
     in_slack = copies == "slack"
-    cfg = GraphConfig(mode="realtime", compose="all", executor="events", relay=copies == "relay",
-                      sim_parameters={"publish_in_slack": in_slack})
+    fast = copies.startswith("fast_lane")
+    relay = copies.endswith("relay")
+    cfg = GraphConfig(mode="realtime", compose="all", executor="events", relay=relay,
+                      sim_parameters={"publish_in_slack": in_slack, "fast_lane": fast})
     ns = unique_ns("slack_graph")
     run = GraphRun(cfg, ns).start()
     obs = _Observer(ns)
@@ -563,11 +570,12 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
                    if s in cur["raw_sample"] and s in cur["state_estimate"])
         assert len(set(cur["raw_sample"]) & set(seqs)) > 0.9 * len(seqs)
         in_order = sum(raw[s] <= est[s] <= cmd[s] for s in seqs) / len(seqs)
-        if in_slack:
+        if in_slack or fast:
             assert in_order == 1.0
         else:
             assert in_order < 0.5          # the command's copy went out inside the chain
-        status = [s for s in obs.stamps["controller_status"] if seqs[0] <= s <= seqs[-1]]
+        status = [s for s in list(obs.stamps["controller_status"])   # (a copy: the spin thread adds)
+                  if seqs[0] <= s <= seqs[-1]]
         assert len(status) >= 0.9 * len(seqs) / 10
         deadline = time.monotonic() + 5.0       # a status from after the window
         while int(obs.sim_status.get("seq", 0)) < seqs[-1] and time.monotonic() < deadline:
@@ -580,9 +588,13 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
             assert int(d["slack_queue_max_wait_periods"]) <= SLACK_MAX_DEFERRED, d
         else:                              # the queue had only the sim's own status
             assert int(d["slack_queue_run"]) < 20 and d["slack_queue_failed"] == "0", d
-        if copies == "relay":              # three copies a period and the status, by the relay
-            # every copy of the window went through it (and those before and after)
-            assert int(d["relay_sent"]) >= 3 * len(seqs) and d["relay_alive"] == "true", d
+        if relay:                          # three copies a period and the status, by the relay
+            # every copy of the window went through it, or was handed back (published here)
+            # while the relay's twin had not yet matched the observer (its node is discovered
+            # later than the rig's)
+            sent, unmatched = int(d["relay_sent"]), int(d["relay_unmatched"])
+            assert sent + unmatched >= 3 * len(seqs) and sent > len(seqs), d
+            assert d["relay_alive"] == "true", d
             assert d["relay_dropped"] == d["relay_refused"] == "0", d
             def writers():
                 return {i.node_name for i in obs.node.get_publishers_info_by_topic(f"/{ns}/actuator_command")}

@@ -104,12 +104,12 @@ def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct",
         raise ValueError(f"{what}: {producer.get_name()} publishes no {topic}")
     callback = _take_callback(consumer, topic, what)
     if lock is None:
-        _wrap_publish(producer, topic, callback, what, defer, relay)
-    else:
-        def locked(msg):
-            with lock:
-                callback(msg)
-        _wrap_publish(producer, topic, locked, what, defer, relay)
+        return _wrap_publish(producer, topic, callback, what, defer, relay)
+
+    def locked(msg):
+        with lock:
+            callback(msg)
+    return _wrap_publish(producer, topic, locked, what, defer, relay)
 
 
 def connect_direct(estimator, controller, defer=None, relay=None) -> None:
@@ -121,6 +121,7 @@ def connect_direct(estimator, controller, defer=None, relay=None) -> None:
     :class:`ControlPath`'s)."""
     _hand_off(estimator, "state_estimate", controller, defer=defer, relay=relay)
     _hand_off(controller, "controller_status", estimator, relay=relay)
+    return _publisher(estimator, "state_estimate", "--direct").copy
 
 
 def serialize_callbacks(node, lock) -> int:
@@ -148,6 +149,26 @@ def serialize_callbacks(node, lock) -> int:
     return count
 
 
+class _LaneSample:
+    """A rig sample as the observer's ``SampleLike``, timed by its stamp as the raw_sample
+    message would be (the fast lane of :class:`ControlPath`)."""
+
+    __slots__ = ("seq", "t", "current", "hall", "slider_position", "slider_velocity",
+                 "coil_voltage", "slider_command", "enabled", "flags")
+
+    def __init__(self, sample, flags: int, stamp) -> None:
+        self.seq = sample.seq
+        self.t = stamp.sec + 1e-9 * stamp.nanosec
+        self.current = sample.current
+        self.hall = sample.hall
+        self.slider_position = sample.slider_position
+        self.slider_velocity = sample.slider_velocity
+        self.coil_voltage = sample.coil_voltage
+        self.slider_command = sample.slider_command
+        self.enabled = sample.enabled
+        self.flags = sample.flags | flags
+
+
 class ControlPath:
     """The whole control path of ``sim`` + estimator + controller by calls, in one thread.
 
@@ -170,6 +191,11 @@ class ControlPath:
     tick, published later: their DDS write is most of their cost), in order. Published from
     another thread (a service or the controller's watchdog timer, in the executor's thread)
     they go at once.
+
+    In real time while the sim's ``fast_lane`` is on (:meth:`_fast`), the chain runs on the
+    cores' own objects (the rig's sample, the observer's estimate, the controller's
+    command), and the three messages are built only after the command is in the sim, for
+    observers (a topic with a matched reader), then published as above.
 
     With a ``relay`` (:class:`maglev_ros.relay.Relay`, ``composed --relay``) and the sim's
     ``publish_by_relay`` on, those copies and the sim's ``ground_truth`` are written by the
@@ -194,15 +220,16 @@ class ControlPath:
         self.threaded = getattr(sim, "mode", "lockstep") == "lockstep"
         self.slack = None if self.threaded else getattr(sim, "slack_queue", None)
         self._sim = sim            # its publish_in_slack decides, call by call (settable)
+        self._frame_id = str(getattr(sim, "values", {}).get("frame_id", ""))
         self._ticker = getattr(sim, "ticking_thread_id", None)
         self.relay = relay
         if relay is not None:
             sim.relay = relay      # (its /diagnostics report the relay_* counters)
         defer = None if self.slack is None else self._copy_later
         relayed = None if relay is None else self._relayed_copy
-        _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,
-                      "--direct (sim)", defer, relayed)
-        connect_direct(estimator, controller, defer, relayed)
+        self._copy_raw = _wrap_publish(sim, "raw_sample", self._queue.put if self.threaded else self._step,
+                                       "--direct (sim)", defer, relayed)
+        self._copy_estimate = connect_direct(estimator, controller, defer, relayed)
         to_sim = _take_callback(sim, "actuator_command", "--direct (sim)")
         to_estimator = _take_callback(estimator, "actuator_command", "--direct (sim)")
 
@@ -210,7 +237,16 @@ class ControlPath:
             to_sim(msg)          # the plant first (in lockstep it steps here)
             to_estimator(msg)    # the estimator's command bookkeeping
 
-        _wrap_publish(controller, "actuator_command", command, "--direct (sim)", defer, relayed)
+        self._copy_command = _wrap_publish(controller, "actuator_command", command, "--direct (sim)",
+                                           defer, relayed)
+        self._est, self._ctl = estimator, controller
+        self._readers = tuple(_publisher(node, topic, "--direct (sim)").get_subscription_count
+                              for node, topic in ((sim, "raw_sample"), (estimator, "state_estimate"),
+                                                  (controller, "actuator_command")))
+        if not self.threaded and all(hasattr(n, m) for n, m in (
+                (sim, "sample_hook"), (sim, "answer"), (estimator, "step_sample"),
+                (controller, "step_estimate"))):
+            sim.sample_hook = self._fast     # (used while the sim's fast_lane is on)
         if self.slack is not None:
             for topic in self.DEFERRED:
                 pub = _publisher(controller, topic, "--direct (sim)")
@@ -312,6 +348,41 @@ class ControlPath:
             print(f"composed: control path failed: {type(exc).__name__}: {exc}", file=sys.stderr,
                   flush=True)
 
+    def _fast(self, sample, flags: int, stamp) -> None:
+        """Real time, the sim's ``fast_lane``: the chain by calls on the cores' own objects,
+        in the sim's ticking thread. The rig's sample goes to the estimator's observer as it
+        is (with its stamp's time, as the message would give it), the observer's estimate to
+        the controller's core, the command to the sim: no ROS message is built before the
+        command is in. Then, for observers only, the three messages and their DDS copies (for
+        a topic with a matched reader; slack and relay as for the messages' path), the
+        controller's status and progress, and the estimator's bookkeeping."""
+        from std_msgs.msg import Header
+
+        self._last_sample_stamp = stamp
+        if self.error is not None or self._stop.is_set():
+            return
+        try:
+            with self.lock:
+                view = _LaneSample(sample, flags, stamp)
+                est = self._est.step_sample(view, sample.period)
+                cmd = self._ctl.step_estimate(est)
+                self._sim.answer(cmd, view.seq)
+                self._est.note_command(view.seq)
+                raw, estimate, command = self._readers
+                header = Header(stamp=stamp, frame_id=self._frame_id)
+                if raw():
+                    self._copy_raw(self._sim.sample_message(sample, flags, stamp))
+                if estimate():
+                    self._copy_estimate(self._est.estimate_message(header, est))
+                if command():
+                    self._copy_command(self._ctl.command_message(header, view.seq, cmd))
+                self._ctl.after_command(header)
+                self._est.finish_sample(view, est)
+        except Exception as exc:  # noqa: BLE001 - as in _run
+            self.error = exc
+            print(f"composed: control path failed: {type(exc).__name__}: {exc}", file=sys.stderr,
+                  flush=True)
+
     def _run(self) -> None:
         import queue
 
@@ -387,7 +458,7 @@ def _publisher(producer, topic: str, what: str):
     return pub
 
 
-def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None) -> None:
+def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None) -> Callable:
     """``producer``'s ``topic`` publish calls ``first(msg)``, then publishes on DDS if any
     reader is matched (the topics are volatile: a reader that is not matched yet would
     not get the message either; a Fast DDS write costs ~6 µs even with no reader, ~1 µs
@@ -395,7 +466,8 @@ def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None
     makes ``later(msg)``, which may take the DDS publish over (queue it for later: True)
     before ``first`` runs, so that queued copies keep the order the topics were made in.
     ``relay``: ``relay(pub)`` makes ``send(msg)``, which may take it over after ``first``
-    (another process writes it: True)."""
+    (another process writes it: True). Returns (and sets as ``pub.copy``) ``copy(msg)``:
+    the same DDS copy without ``first``."""
     pub = _publisher(producer, topic, what)
     from rclpy.qos import DurabilityPolicy
 
@@ -413,7 +485,14 @@ def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None
         if not queued and not (send is not None and send(msg)) and readers():
             publish(msg)
 
+    def copy(msg):
+        if not (later is not None and later(msg)) and not (send is not None and send(msg)) \
+                and readers():
+            publish(msg)
+
     pub.publish = publish_after
+    pub.copy = copy        # the DDS copy alone, without the hand-off (the fast lane's)
+    return copy
 
 
 def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:

@@ -109,23 +109,39 @@ def _make_node_class():
 
         # -- callbacks -------------------------------------------------------------------
         def _on_estimate(self, msg: StateEstimate) -> None:
+            est = _Estimate(msg)
+            cmd = self.step_estimate(est)
+            self.cmd_pub.publish(self.command_message(msg.header, est.seq, cmd))
+            self.after_command(msg.header)
+
+        def step_estimate(self, est):
+            """The core's command for one estimate (``seq``, ``t`` = its sample's stamp (s),
+            ``state``, ``valid``, ``fault``, ``fault_detail``, ``slider_position``, ``current``:
+            a state_estimate seen as the core's estimate, or the observer's own Estimate in the
+            composed control path's fast lane)."""
             # the later of the arrival (node clock) and the sample's own stamp: composed with
             # the sim, the control path outruns the executor thread that moves /clock, and
             # a node clock that lags the estimates must not look like estimates that stopped
-            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            stamp = est.t
             self._last_rx = max(self._now(), stamp)
             self._last_stamp = stamp
-            cmd = self.core.update(self.dt, _Estimate(msg), msg.current)
+            return self.core.update(self.dt, est, est.current)
+
+        def command_message(self, header, seq: int, cmd) -> ActuatorCommand:
+            """The actuator_command message of the core's command ``cmd`` for sample ``seq``."""
             out = ActuatorCommand()
-            out.header = msg.header
-            out.seq = msg.seq
+            out.header = header
+            out.seq = seq
             out.coil_voltage = float(cmd.coil_voltage)
             out.slider_velocity = [float(cmd.slider_velocity[0]), float(cmd.slider_velocity[1])]
             out.enable = bool(cmd.enable)
-            self.cmd_pub.publish(out)
+            return out
+
+        def after_command(self, header) -> None:
+            """After a command went out: the decimated status and the move's progress."""
             self._count += 1
-            self._publish_status(msg.header, force=self._count % int(self.values["status_decimation"]) == 0)
-            self._publish_progress(msg.header)
+            self._publish_status(header, force=self._count % int(self.values["status_decimation"]) == 0)
+            self._publish_progress(header)
 
         def _on_watchdog(self) -> None:
             if self._last_rx is None:

@@ -119,19 +119,38 @@ class EstimatorNode(Node):
 
     # -- callbacks ----------------------------------------------------------------
     def _on_sample(self, msg: RawSample) -> None:
-        period = float(msg.period) if msg.period > 0.0 else self.dt
+        sample = _MsgSample(msg)
+        est = self.step_sample(sample, msg.period)
+        self.pub.publish(self.estimate_message(msg.header, est))
+        self.finish_sample(sample, est)
+
+    def step_sample(self, sample, period: float):
+        """The observer's answer to one sample (``SampleLike``: a raw_sample seen as the core's
+        sample, or the composed control path's own): returns the core's Estimate."""
+        period = float(period) if period > 0.0 else self.dt
         if abs(period - self.dt) > 1e-6 * self.dt:
             self.get_logger().warning(f"estimator: sample period {period} s != {self.dt} s: filter rebuilt")
             self.dt = period
             self.observer = Observer(self.params, self.config, self.dt)
             self.rebuilds += 1
-        if self.last_seq is not None and msg.seq != self.last_seq + 1:
+        if self.last_seq is not None and sample.seq != self.last_seq + 1:
             self.seq_gaps += 1
-        self.last_seq = msg.seq
-        est = self.observer.update(self.dt, _MsgSample(msg))
+        self.last_seq = sample.seq
+        return self.observer.update(self.dt, sample)
+
+    def finish_sample(self, sample, est) -> None:
+        """The bookkeeping after an estimate went out (counters, calibration average)."""
+        self.samples += 1
+        self.last_sample_wall = time.monotonic()
+        self.last_estimate = est
+        if self._cal_avg is not None:
+            self._calibration_sample(sample, est)
+
+    def estimate_message(self, header, est) -> StateEstimate:
+        """The state_estimate message of the core's Estimate ``est`` (its sample's header)."""
         out = StateEstimate()
-        out.header = msg.header
-        out.seq = msg.seq
+        out.header = header
+        out.seq = est.seq
         out.state = est.state
         out.state_std = est.state_std
         out.current = est.current
@@ -143,14 +162,9 @@ class EstimatorNode(Node):
         out.valid = est.valid
         out.fault = est.fault
         out.fault_detail = est.fault_detail
-        self.pub.publish(out)
-        self.samples += 1
-        self.last_sample_wall = time.monotonic()
-        self.last_estimate = est
-        if self._cal_avg is not None:
-            self._calibration_sample(msg, est)
+        return out
 
-    def _calibration_sample(self, msg: RawSample, est) -> None:
+    def _calibration_sample(self, msg, est) -> None:
         with self._lock:
             avg = self._cal_avg
             if avg is None:
@@ -168,9 +182,13 @@ class EstimatorNode(Node):
             fut.set_result(finished)
 
     def _on_command(self, msg: ActuatorCommand) -> None:
+        self.note_command(int(msg.seq))
+
+    def note_command(self, seq: int) -> None:
+        """A command answered sample ``seq`` (diagnostics only)."""
         self.commands += 1
         if self.last_seq is not None:
-            self.command_lag = int(self.last_seq) - int(msg.seq)
+            self.command_lag = int(self.last_seq) - seq
 
     def _on_status(self, msg: ControllerStatus) -> None:
         self.status = msg

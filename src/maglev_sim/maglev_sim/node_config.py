@@ -72,6 +72,11 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
               "controller_status, move_progress, ground_truth) are written by the relay, not in the "
               "tick (false: as without a relay); settable while running (bench relay: the A/B in "
               "one graph)"),
+    NodeParam("fast_lane", True, "realtime, composed with the estimator and controller "
+              "(--compose all): each sample reaches the observer and the controller by calls, "
+              "without ROS messages, and the command is in the sim before any message is built; "
+              "the messages are built after it, only for observers (false: through the messages); "
+              "settable while running (bench fastlane: the A/B in one graph)"),
     NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
     NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
               "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",

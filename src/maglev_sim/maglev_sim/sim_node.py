@@ -67,7 +67,9 @@ Clock modes (parameter ``mode``):
     took before), and waits at most 100 periods. Composed with a relay
     process (``composed --relay``, :mod:`maglev_ros.relay`) and
     ``publish_by_relay`` on, those copies are written by the relay instead
-    (``relay_*`` in ``/diagnostics``).
+    (``relay_*`` in ``/diagnostics``). Composed, with ``fast_lane`` on, a sample
+    goes to the control path's :attr:`SimNode.sample_hook` as the rig's object
+    (no raw_sample message), and the command comes back by :meth:`SimNode.answer`.
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
@@ -225,6 +227,10 @@ class SimNode(Node):
         # DDS copies go there while this is on
         self.publish_by_relay = bool(v["publish_by_relay"])
         self.relay = None
+        self.fast_lane = bool(v["fast_lane"])
+        #: ``hook(sample, flags, stamp)`` instead of the raw_sample message while ``fast_lane``
+        #: is on (composed.ControlPath sets it: the chain by calls)
+        self.sample_hook = None
 
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
@@ -289,6 +295,9 @@ class SimNode(Node):
         if name == "publish_by_relay":     # (no relay: nothing changes)
             self.publish_by_relay = bool(value)
             return
+        if name == "fast_lane":            # (no hook, i.e. not composed: nothing changes)
+            self.fast_lane = bool(value)
+            return
         if name in _LINK_NAMES:
             with self._lock:
                 self.link.configure(self.link.config.replace(**{name: value}))
@@ -307,9 +316,13 @@ class SimNode(Node):
 
     # --- callbacks ---------------------------------------------------------------------
     def _on_command(self, msg: ActuatorCommand) -> None:
-        cmd = Command(float(msg.coil_voltage),
-                      (float(msg.slider_velocity[0]), float(msg.slider_velocity[1])), bool(msg.enable))
-        seq = int(msg.seq)
+        self.answer(Command(float(msg.coil_voltage),
+                            (float(msg.slider_velocity[0]), float(msg.slider_velocity[1])),
+                            bool(msg.enable)), int(msg.seq))
+
+    def answer(self, cmd: Command, seq: int) -> None:
+        """The command ``cmd`` answering sample ``seq`` (the actuator_command callback; the
+        composed control path's fast lane calls it directly)."""
         with self._wake:
             if seq == self._awaiting and not self._answered:
                 if self._lockstep_running:
@@ -517,6 +530,14 @@ class SimNode(Node):
             self.gc.collect(slack_ns)     # (behind: none, as before; see SlackCollector)
 
     def _publish_sample(self, sample, flags: int, stamp) -> None:
+        hook = self.sample_hook
+        if hook is not None and self.fast_lane:
+            hook(sample, flags, stamp)
+            return
+        self.sample_pub.publish(self.sample_message(sample, flags, stamp))
+
+    def sample_message(self, sample, flags: int, stamp) -> RawSample:
+        """The raw_sample message of ``sample`` (a rig Sample) with extra ``flags``."""
         msg = RawSample()
         msg.header.stamp = stamp
         msg.header.frame_id = self.values["frame_id"]
@@ -530,7 +551,7 @@ class SimNode(Node):
         msg.slider_command = sample.slider_command
         msg.enabled = sample.enabled
         msg.flags = sample.flags | flags
-        self.sample_pub.publish(msg)
+        return msg
 
     def _handle_reset_request(self) -> bool:
         """Serve a pending sim/reset (caller holds the lock); True if one was served."""

@@ -48,8 +48,12 @@ SWITCHES = {
                     "a composition 'all' (the sim's slack carries the observers' copies only there)"),
     "relay": Switch("publish_by_relay", "all_events_fifo_relay", "by_relay", "in_tick",
                     "a composition 'all' with a relay"),
+    "fastlane": Switch("fast_lane", "all_events_fifo", "fast_lane", "messages",
+                       "a composition 'all' (the chain by calls only there)"),
 }
 SETTLE_S = 1.0
+#: a window's figures from the sim's histograms (since the reset: the window's own)
+WINDOW_KEYS = ("work_p50_us", "work_p99_us", "latency_p50_us", "latency_p99_us")
 
 
 def _fresh_counters(probe, timeout: float = 5.0, after_seq: int = -1) -> dict | None:
@@ -133,7 +137,7 @@ def run(options: dict | None = None, which: str = "slack") -> dict:
                     return out
                 w = {"on_time_fraction": on_time_fraction(c0, c1)}
                 if reset:      # (the work histogram since the reset: this window's)
-                    w.update({k: c1[k] for k in ("work_p50_us", "work_p99_us") if k in c1})
+                    w.update({k: c1[k] for k in WINDOW_KEYS if k in c1})
                 windows[value].append(w)
                 order.append((value, w["on_time_fraction"]))
         diffs = []
@@ -145,7 +149,7 @@ def run(options: dict | None = None, which: str = "slack") -> dict:
             ws = windows[value]
             out[key] = {"on_time_fraction": median([w["on_time_fraction"] for w in ws]),
                         "windows": [w["on_time_fraction"] for w in ws]}
-            for k in ("work_p50_us", "work_p99_us"):
+            for k in WINDOW_KEYS:
                 if all(k in w for w in ws):
                     out[key][k] = median([w[k] for w in ws])
                     out[key][k + "_windows"] = [w[k] for w in ws]
