@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from maglev_ros.stamps import stamp_seconds
 
 from . import identify as idf
 
@@ -240,7 +241,7 @@ def write_columns(path: os.PathLike | str, data: Mapping[str, Any], comment: str
 
 
 def _stamp(msg) -> float:
-    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+    return stamp_seconds(msg.header.stamp)
 
 
 def _topic(topics, base):

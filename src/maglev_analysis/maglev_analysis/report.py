@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from maglev_ros.stamps import stamp_seconds
 
 from . import bagio
 from . import metrics as M
@@ -98,7 +99,7 @@ def _find(topics, base: str, namespace: str | None) -> str | None:
 
 
 def _stamp(msg) -> float:
-    return msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+    return stamp_seconds(msg.header.stamp)
 
 
 def _collect(bag, topic, fields_fn, store):

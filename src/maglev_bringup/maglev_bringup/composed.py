@@ -59,6 +59,8 @@ import sys
 import threading
 from typing import Callable, Sequence
 
+from maglev_ros.stamps import stamp_seconds
+
 from .pingpong import install_stop_handlers, make_executor, spin_until
 
 KNOWN = {
@@ -112,16 +114,16 @@ def _hand_off(producer, topic: str, consumer, lock=None, what: str = "--direct",
     return _wrap_publish(producer, topic, locked, what, defer, relay)
 
 
-def connect_direct(estimator, controller, defer=None, relay=None) -> None:
+def connect_direct(estimator, controller, defer=None, relay=None) -> Callable:
     """Feed the estimator's ``state_estimate`` publications to the controller's callback
     directly, and the controller's ``controller_status`` to the estimator's (composed with
     the sim, a status delivered by DDS woke the executor thread inside the control path,
     every 10th period, and took the GIL from it). ``defer``, ``relay``: see
     :func:`_wrap_publish` (the status is relayed after its hand-off; its slack deferral is
-    :class:`ControlPath`'s)."""
-    _hand_off(estimator, "state_estimate", controller, defer=defer, relay=relay)
+    :class:`ControlPath`'s). Returns the estimate's ``copy`` (:func:`_wrap_publish`)."""
+    copy = _hand_off(estimator, "state_estimate", controller, defer=defer, relay=relay)
     _hand_off(controller, "controller_status", estimator, relay=relay)
-    return _publisher(estimator, "state_estimate", "--direct").copy
+    return copy
 
 
 def serialize_callbacks(node, lock) -> int:
@@ -158,7 +160,7 @@ class _LaneSample:
 
     def __init__(self, sample, flags: int, stamp) -> None:
         self.seq = sample.seq
-        self.t = stamp.sec + 1e-9 * stamp.nanosec
+        self.t = stamp_seconds(stamp)
         self.current = sample.current
         self.hall = sample.hall
         self.slider_position = sample.slider_position
@@ -221,6 +223,9 @@ class ControlPath:
         self.slack = None if self.threaded else getattr(sim, "slack_queue", None)
         self._sim = sim            # its publish_in_slack decides, call by call (settable)
         self._frame_id = str(getattr(sim, "values", {}).get("frame_id", ""))
+        from std_msgs.msg import Header
+
+        self._header = Header     # (the fast lane's; imported once, not per tick)
         self._ticker = getattr(sim, "ticking_thread_id", None)
         self.relay = relay
         if relay is not None:
@@ -271,7 +276,7 @@ class ControlPath:
     def last_sample_time(self) -> float | None:
         """Stamp (s) of the latest sample the sim published, None before the first."""
         s = self._last_sample_stamp
-        return None if s is None else s.sec + 1e-9 * s.nanosec
+        return None if s is None else stamp_seconds(s)
 
     def _deferring(self) -> Callable[[], bool]:
         """Whether a publish now goes to the sim's slack: called in the sim's ticking thread
@@ -356,8 +361,6 @@ class ControlPath:
         command is in. Then, for observers only, the three messages and their DDS copies (for
         a topic with a matched reader; slack and relay as for the messages' path), the
         controller's status and progress, and the estimator's bookkeeping."""
-        from std_msgs.msg import Header
-
         self._last_sample_stamp = stamp
         if self.error is not None or self._stop.is_set():
             return
@@ -369,7 +372,7 @@ class ControlPath:
                 self._sim.answer(cmd, view.seq)
                 self._est.note_command(view.seq)
                 raw, estimate, command = self._readers
-                header = Header(stamp=stamp, frame_id=self._frame_id)
+                header = self._header(stamp=stamp, frame_id=self._frame_id)
                 if raw():
                     self._copy_raw(self._sim.sample_message(sample, flags, stamp))
                 if estimate():
@@ -466,8 +469,8 @@ def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None
     makes ``later(msg)``, which may take the DDS publish over (queue it for later: True)
     before ``first`` runs, so that queued copies keep the order the topics were made in.
     ``relay``: ``relay(pub)`` makes ``send(msg)``, which may take it over after ``first``
-    (another process writes it: True). Returns (and sets as ``pub.copy``) ``copy(msg)``:
-    the same DDS copy without ``first``."""
+    (another process writes it: True). Returns ``copy(msg)``: the
+    same DDS copy without ``first``."""
     pub = _publisher(producer, topic, what)
     from rclpy.qos import DurabilityPolicy
 
@@ -479,19 +482,21 @@ def _wrap_publish(producer, topic: str, first, what: str, defer=None, relay=None
     later = None if defer is None else defer(pub)
     send = None if relay is None else relay(pub)
 
+    def now(msg):             # the DDS copy, here and now (unless the relay takes it)
+        if not (send is not None and send(msg)) and readers():
+            publish(msg)
+
     def publish_after(msg):
         queued = later is not None and later(msg)
         first(msg)
-        if not queued and not (send is not None and send(msg)) and readers():
-            publish(msg)
+        if not queued:
+            now(msg)
 
-    def copy(msg):
-        if not (later is not None and later(msg)) and not (send is not None and send(msg)) \
-                and readers():
-            publish(msg)
+    def copy(msg):            # the same without the hand-off (the fast lane's)
+        if not (later is not None and later(msg)):
+            now(msg)
 
     pub.publish = publish_after
-    pub.copy = copy        # the DDS copy alone, without the hand-off (the fast lane's)
     return copy
 
 

@@ -72,6 +72,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
+from maglev_ros.stamps import stamp_seconds
 
 from .offline import SIMULATED_RIG_ESTIMATOR
 
@@ -464,6 +465,18 @@ def sim_counters(values: Mapping[str, str]) -> dict[str, float] | None:
         if k in values:
             out[k] = float(values[k])
     return out
+
+
+def statistics_reset_seq(answer) -> int | None:
+    """The seq in ``sim/reset_statistics``' answer ``(success, message)`` ("... reset at seq
+    N ..."): a status of a later seq counts from the reset on. None if it failed or names none."""
+    if answer is None or not answer[0]:
+        return None
+    words = str(answer[1]).split()
+    try:
+        return int(words[words.index("seq") + 1])
+    except (ValueError, IndexError):
+        return None
 
 
 def on_time_fraction(start: Mapping[str, float] | None, end: Mapping[str, float]) -> float:
@@ -1001,7 +1014,7 @@ class RigClient:
     # -- callbacks ---------------------------------------------------------------
     @staticmethod
     def _stamp(header) -> float:
-        return header.stamp.sec + 1e-9 * header.stamp.nanosec
+        return stamp_seconds(header.stamp)
 
     def _on_truth(self, msg) -> None:
         with self._gt_lock:

@@ -16,6 +16,7 @@ from typing import Any
 
 from maglev_ros.params import declare_parameters
 from maglev_ros.run import print_help, spin_node, wants_help
+from maglev_ros.stamps import stamp_seconds
 
 from .node_config import SPECS
 
@@ -44,7 +45,7 @@ class _Estimate:
 
     def __init__(self, msg: Any) -> None:
         self.seq = msg.seq
-        self.t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.t = stamp_seconds(msg.header.stamp)
         self.state = msg.state
         self.valid = msg.valid
         self.fault = msg.fault

@@ -32,6 +32,7 @@ from maglev_msgs.srv import Calibrate
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
+from maglev_ros.stamps import stamp_seconds
 
 from . import calibration as cal
 from . import health
@@ -57,7 +58,7 @@ class _MsgSample:
 
     def __init__(self, msg: RawSample) -> None:
         self.seq = msg.seq
-        self.t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        self.t = stamp_seconds(msg.header.stamp)
         self.current = msg.current
         self.hall = msg.hall
         self.slider_position = msg.slider_position
@@ -164,7 +165,7 @@ class EstimatorNode(Node):
         out.fault_detail = est.fault_detail
         return out
 
-    def _calibration_sample(self, msg, est) -> None:
+    def _calibration_sample(self, sample, est) -> None:
         with self._lock:
             avg = self._cal_avg
             if avg is None:
@@ -172,7 +173,7 @@ class EstimatorNode(Node):
             if not est.valid:
                 self._cal_abort = f"estimate invalid during calibration: {est.fault_detail}"
             else:
-                avg.add(msg.current, msg.hall)
+                avg.add(sample.current, sample.hall)
             if self._cal_abort or avg.n >= self._cal_needed:
                 self._finish_calibration(True)
 

@@ -72,22 +72,11 @@ def _fresh_counters(probe, timeout: float = 5.0, after_seq: int = -1) -> dict | 
     return _sim_counters(probe)
 
 
-def _reset_seq(answer) -> int | None:
-    """The seq in ``sim/reset_statistics``' answer ("... reset at seq N ..."), None if none."""
-    if answer is None or not answer[0]:
-        return None
-    words = answer[1].split()
-    try:
-        return int(words[words.index("seq") + 1])
-    except (ValueError, IndexError):
-        return None
-
-
 def run(options: dict | None = None, which: str = "slack") -> dict:
     """``which``: a key of :data:`SWITCHES`. ``options``: ``configs`` (the last is used;
     default the switch's), ``rounds`` (A-B pairs, default 4), ``duration`` (s per window,
     default 6)."""
-    from maglev_bringup.graph import on_time_fraction
+    from maglev_bringup.graph import on_time_fraction, statistics_reset_seq
 
     if which not in SWITCHES:
         raise ValueError(f"which = {which!r}: expected one of {', '.join(SWITCHES)}")
@@ -127,7 +116,7 @@ def run(options: dict | None = None, which: str = "slack") -> dict:
                     return out
                 progress(f"{which}: pair {k + 1}/{pairs}, {sw.parameter} = {str(value).lower()}")
                 time.sleep(SETTLE_S)
-                reset_seq = _reset_seq(probe.trigger("sim_reset_statistics"))
+                reset_seq = statistics_reset_seq(probe.trigger("sim_reset_statistics"))
                 reset = reset_seq is not None
                 c0 = _fresh_counters(probe, after_seq=reset_seq if reset else -1)
                 time.sleep(window - SETTLE_S)

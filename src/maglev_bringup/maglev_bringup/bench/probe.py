@@ -18,6 +18,7 @@ import time
 from typing import Any, Sequence
 
 import numpy as np
+from maglev_ros.stamps import stamp_seconds
 
 _COUNT = 0
 
@@ -155,7 +156,7 @@ class Probe:
 
     def _on_truth(self, msg) -> None:
         s = msg.state
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        t = stamp_seconds(msg.header.stamp)
         with self.lock:
             self.gt.append(msg.seq, t, s[0], s[2], s[4], msg.pole_contact, msg.on_support, s[6])
 

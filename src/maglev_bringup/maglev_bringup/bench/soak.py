@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from maglev_ros.stamps import stamp_seconds
+
 from .common import finite, load_average, median, unique_ns
 from .graphrun import GraphRun, levitate
 from .lockstep import CONFIGS
@@ -53,7 +55,7 @@ class ErrorTap:
 
     def _on_truth(self, msg) -> None:
         s = msg.state
-        t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+        t = stamp_seconds(msg.header.stamp)
         with self.lock:
             self.truth[msg.seq] = (t, s[0], s[2], s[4])
             self.order.append(msg.seq)

@@ -349,16 +349,14 @@ class Session:
     def _reset_statistics(self) -> None:
         """Real time: the sim's latency histograms from now on (not the graph's start-up:
         discovery, the first calls), and its counters from a status made after the reset."""
-        import re
-
+        from maglev_bringup.graph import statistics_reset_seq
         from std_srvs.srv import Trigger
 
         c = self.client
         r = c.call("reset_statistics", Trigger.Request(), min(10.0, self.left()))
-        m = re.search(r"at seq (\d+)", r.message) if r is not None and r.success else None
-        if m is None:
+        seq = statistics_reset_seq(None if r is None else (r.success, r.message))
+        if seq is None:
             raise DemoError("sim/reset_statistics did not answer: no deadline statistics")
-        seq = int(m.group(1))
         if not c.wait_for(lambda: (c.sim_counters() or {}).get("seq", -1) > seq,
                           min(5.0, self.left())):
             raise DemoError(f"no simulator status after the statistics reset at seq {seq}")
