@@ -20,6 +20,8 @@
     levitation_law: lqg
     # Horizontal vibration control through the slider (false: slider commands 0, Fig. 4.9).
     vibration_control: true
+    # The state feedback as one compiled (numba) call (false: numpy, the same law); at run time too.
+    compiled: true
     lqi:
       # Weight of the current-error integral w, Q_e(10,10) of (6.7): integral pole about -0.84 rad/s.
       q_integral: 50.0

@@ -39,6 +39,9 @@
     output_model: linear
     # Steady-state gain (true) or covariance propagated every sample (false).
     steady_state: true
+    # The steady-state linear filter's per-sample products as one compiled (numba) call
+    # (false: numpy, the same equations); at run time too.
+    compiled: true
     # After a raw-sensor fault, drop that channel (precomputed reduced gain) and go on.
     isolate_faulty_sensor: true
     augmented:

@@ -94,10 +94,11 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 @pytest.mark.parametrize("which,on_key,off_key,parameter", [
     ("slack", "in_slack", "in_tick", "publish_in_slack"),
     ("relay", "by_relay", "in_tick", "publish_by_relay"),
-    ("fastlane", "fast_lane", "messages", "fast_lane")])
+    ("fastlane", "fast_lane", "messages", "fast_lane"),
+    ("compiled", "compiled", "numpy", "compiled")])
 def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsys, which, on_key,
                                                                    off_key, parameter):
-    """``bench slack`` / ``relay`` / ``fastlane``: one graph, the parameter switched window by
+    """``bench slack`` / ``relay`` / ``fastlane`` / ``compiled``: one graph, the parameter switched window by
     window (A B B A), each window's on-time fraction, tick work and latency from the sim's
     counters; the pairs' differences are theirs."""
     assert cli.main(["bench", which, "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
@@ -111,6 +112,8 @@ def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsy
         w = ab[key]
         assert 0 < w["work_p50_us"] <= w["work_p99_us"] and len(w["work_p50_us_windows"]) == 2, w
         assert 0 < w["latency_p50_us"] <= w["latency_p99_us"], w
+    text = report.markdown({"machine": {"cpu": "x", "cores": 2}, which: ab})
+    assert f"## {parameter} A/B in one graph" in text and f"| {which} minus " in text, text
 
 
 def test_bench_slack_refuses_a_graph_without_the_composed_path():
@@ -127,7 +130,7 @@ def test_bench_slack_refuses_a_graph_without_the_composed_path():
     with pytest.raises(ValueError, match="config = 'all_events_fifo': expected a composition 'all' "
                                          "with a relay"):
         relay.run({"configs": ["all_events_fifo"]})
-    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay, fastlane"):
+    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay, fastlane, compiled"):
         paired.run({}, "nosuch")
 
 

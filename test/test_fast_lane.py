@@ -40,6 +40,8 @@ def test_the_fast_lane_answers_as_the_messages_path(ros_env, config_dir):
         class _Sim:                               # SimNode.sample_message's only need
             values = {"frame_id": "magnet"}
 
+        statuses = []                             # the lane's status, its header made on demand
+        ctl_b.status_pub.publish = lambda m, _p=ctl_b.status_pub.publish: (statuses.append(m), _p(m))
         rig = Rig(load_params(default_params_path()))
         rig.reset(seed=3)
         modes = set()
@@ -53,7 +55,14 @@ def test_the_fast_lane_answers_as_the_messages_path(ros_env, config_dir):
             est = est_b.step_sample(view, sample.period)
             cmd = ctl_b.step_estimate(est)
             est_b.note_command(view.seq)
-            ctl_b.after_command(Header(stamp=stamp, frame_id="magnet"))
+            n_status = len(statuses)
+            if k % 2:                             # the sample's Header, or a function making it
+                ctl_b.after_command(Header(stamp=stamp, frame_id="magnet"))
+            else:
+                ctl_b.after_command(lambda: Header(stamp=stamp, frame_id="magnet"))
+            if len(statuses) > n_status:
+                assert statuses[-1].header.stamp == stamp and statuses[-1].header.frame_id == "magnet"
+                assert statuses[-1].seq == sample.seq
             est_b.finish_sample(view, est)
             msg_est, msg_cmd = estimates[-1], commands[-1]
             assert msg_est.seq == est.seq == msg_cmd.seq == sample.seq
@@ -70,6 +79,7 @@ def test_the_fast_lane_answers_as_the_messages_path(ros_env, config_dir):
         assert abs(est_b.last_estimate.state[0]) < 2e-4     # levitating near the nominal gap
         assert (est_b.samples, est_b.seq_gaps) == (est_a.samples, est_a.seq_gaps) == (2500, 0)
         assert est_b.commands == 2500 and est_b.command_lag == 0
+        assert len(statuses) >= 250                  # every 10th period, and each mode change
     finally:
         for n in nodes:
             n.destroy_node()

@@ -54,7 +54,7 @@ def test_python_package_layout(repo_root, package):
 def test_model_package_depends_on_no_ros(repo_root):
     manifest = parse_package(str(repo_root / 'src' / 'maglev_model' / 'package.xml'))
     dependencies = {d.name for d in manifest.exec_depends + manifest.build_depends}
-    assert dependencies == {'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-control'}
+    assert dependencies == {'python3-numpy', 'python3-scipy', 'python3-yaml', 'python3-control', 'python3-numba'}
 
 
 def imported_modules(path):

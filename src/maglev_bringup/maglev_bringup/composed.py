@@ -208,6 +208,10 @@ class ControlPath:
 
     #: the controller's observer topics, published in the sim's slack (real time)
     DEFERRED = ("controller_status", "move_progress")
+    #: the fast lane reads whether raw_sample, state_estimate and actuator_command have a
+    #: reader every this many periods (~3 µs a read in the graph, three a period otherwise):
+    #: a reader matched in real time gets its copies from at most this many periods on
+    READER_REFRESH = 20
 
     def __init__(self, sim, estimator, controller, relay=None):
         import queue
@@ -248,6 +252,8 @@ class ControlPath:
         self._readers = tuple(_publisher(node, topic, "--direct (sim)").get_subscription_count
                               for node, topic in ((sim, "raw_sample"), (estimator, "state_estimate"),
                                                   (controller, "actuator_command")))
+        self._reader_counts = (0, 0, 0)
+        self._lane_periods = 0
         if not self.threaded and all(hasattr(n, m) for n, m in (
                 (sim, "sample_hook"), (sim, "answer"), (estimator, "step_sample"),
                 (controller, "step_estimate"))):
@@ -359,8 +365,9 @@ class ControlPath:
         is (with its stamp's time, as the message would give it), the observer's estimate to
         the controller's core, the command to the sim: no ROS message is built before the
         command is in. Then, for observers only, the three messages and their DDS copies (for
-        a topic with a matched reader; slack and relay as for the messages' path), the
-        controller's status and progress, and the estimator's bookkeeping."""
+        a topic with a matched reader, as read every :attr:`READER_REFRESH` periods; slack and
+        relay as for the messages' path), the controller's status and progress, and the
+        estimator's bookkeeping."""
         self._last_sample_stamp = stamp
         if self.error is not None or self._stop.is_set():
             return
@@ -371,14 +378,20 @@ class ControlPath:
                 cmd = self._ctl.step_estimate(est)
                 self._sim.answer(cmd, view.seq)
                 self._est.note_command(view.seq)
-                raw, estimate, command = self._readers
-                header = self._header(stamp=stamp, frame_id=self._frame_id)
-                if raw():
+                if self._lane_periods % self.READER_REFRESH == 0:
+                    self._reader_counts = tuple(readers() for readers in self._readers)
+                self._lane_periods += 1
+                raw, estimate, command = self._reader_counts
+                if raw:
                     self._copy_raw(self._sim.sample_message(sample, flags, stamp))
-                if estimate():
-                    self._copy_estimate(self._est.estimate_message(header, est))
-                if command():
-                    self._copy_command(self._ctl.command_message(header, view.seq, cmd))
+                if estimate or command:
+                    header = self._header(stamp=stamp, frame_id=self._frame_id)
+                    if estimate:
+                        self._copy_estimate(self._est.estimate_message(header, est))
+                    if command:
+                        self._copy_command(self._ctl.command_message(header, view.seq, cmd))
+                else:     # (a Header costs ~7 µs in the graph: made only for a message that goes out)
+                    header = lambda: self._header(stamp=stamp, frame_id=self._frame_id)  # noqa: E731
                 self._ctl.after_command(header)
                 self._est.finish_sample(view, est)
         except Exception as exc:  # noqa: BLE001 - as in _run

@@ -73,7 +73,7 @@ def _make_node_class():
             self._logged_faults = 0   # fault reasons already logged (modes.faults is cleared on reset)
             self._last_move_state: tuple | None = None
             self._count = 0
-            self._last_rx = None  # node-clock time of the last estimate
+            self._last_rx = None  # node-clock time of the last estimate (its stamp with sample_clock)
             self._last_stamp = None  # its sample's stamp (s)
             # composed with the rig (ControlPath): () -> stamp (s) of the latest sample the
             # rig published, or None; the watchdog then counts the rig's samples, not the wall
@@ -104,6 +104,8 @@ def _make_node_class():
                 self.core.set_law(str(value))
             elif name == "vibration_control":
                 self.core.set_vibration_control(bool(value))
+            elif name == "compiled":
+                self.core.compiled = bool(value)
 
         def _now(self) -> float:
             return self.get_clock().now().nanoseconds * 1e-9
@@ -124,7 +126,8 @@ def _make_node_class():
             # the sim, the control path outruns the executor thread that moves /clock, and
             # a node clock that lags the estimates must not look like estimates that stopped
             stamp = est.t
-            self._last_rx = max(self._now(), stamp)
+            # (with the sample clock the watchdog reads stamps only: no node-clock read per period)
+            self._last_rx = stamp if self.sample_clock is not None else max(self._now(), stamp)
             self._last_stamp = stamp
             return self.core.update(self.dt, est, est.current)
 
@@ -139,7 +142,9 @@ def _make_node_class():
             return out
 
         def after_command(self, header) -> None:
-            """After a command went out: the decimated status and the move's progress."""
+            """After a command went out: the decimated status and the move's progress.
+            ``header``: the sample's Header, or a function that makes it (called only for a
+            message that goes out: most periods publish neither)."""
             self._count += 1
             self._publish_status(header, force=self._count % int(self.values["status_decimation"]) == 0)
             self._publish_progress(header)
@@ -197,7 +202,7 @@ def _make_node_class():
             self._last_mode = st.mode
             msg = ControllerStatus()
             if header is not None:
-                msg.header = header
+                msg.header = header() if callable(header) else header
             else:
                 msg.header.stamp = self.get_clock().now().to_msg()
             msg.seq = st.seq
@@ -239,7 +244,7 @@ def _make_node_class():
             if p.move_id == 0:
                 return
             msg = MoveProgress()
-            msg.header = header
+            msg.header = header() if callable(header) else header
             msg.move_id = int(p.move_id)
             msg.state = int(p.state)
             msg.fraction = float(p.fraction)

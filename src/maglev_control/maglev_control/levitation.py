@@ -51,6 +51,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from maglev_model.compiled import kernel
 from maglev_model.params import ModelParams
 from maglev_model.signals import N_INPUTS, N_STATES, State
 from maglev_model.validation import (
@@ -109,6 +110,9 @@ class LevitationConfig:
     innovation_time: float = 1.0  #: s of a sustained innovation fault (cause not isolated) -> landing
     watchdog_periods: int = 20  #: no estimate for this many periods -> controlled landing
     watchdog_cut_periods: int = 200  #: ... for this many -> coil off
+    #: the state feedback as one compiled (numba) call (:func:`maglev_model.compiled.feedback`);
+    #: False: numpy, the same equation
+    compiled: bool = True
     modes: ModeConfig = field(default_factory=ModeConfig)
     conveyor: Any = None  #: ConveyorConfig, or None for its defaults
 
@@ -128,6 +132,7 @@ class LevitationConfig:
         check_int("watchdog.periods", self.watchdog_periods, low=1)
         check_int("watchdog.cut_periods", self.watchdog_cut_periods, low=self.watchdog_periods)
         object.__setattr__(self, "feedforward", check_bool("feedforward", self.feedforward))
+        object.__setattr__(self, "compiled", check_bool("compiled", self.compiled))
         check_nonnegative("liftoff.precharge_gain", self.precharge_gain, "V/A")
 
     @property
@@ -158,7 +163,8 @@ class LevitationConfig:
                   "feedforward": ("feedforward", bool), "liftoff.precharge_gain": ("precharge_gain", float), "fault.invalid_count": ("invalid_count", int),
                   "fault.innovation_time": ("innovation_time", float),
                   "watchdog.periods": ("watchdog_periods", int),
-                  "watchdog.cut_periods": ("watchdog_cut_periods", int)}
+                  "watchdog.cut_periods": ("watchdog_cut_periods", int),
+                  "compiled": ("compiled", bool)}
         for key, (attr, typ) in simple.items():
             if key in f:
                 v = f[key]
@@ -262,7 +268,25 @@ class LevitationController:
         self._pending_law: str | None = None
         self._xr = np.zeros(N_STATES)
         self._ur = np.zeros(N_INPUTS)
+        self._c = np.zeros(N_INPUTS)
+        # the compiled law's gains, contiguous; LQG's integral gain is zero
+        g = self.gains
+        self._kernel_gains = {
+            "lqg": tuple(np.ascontiguousarray(a, dtype=float) for a in (g.lqg_Kx, g.lqg_Ku, np.zeros(N_INPUTS))),
+            "lqi": tuple(np.ascontiguousarray(a, dtype=float) for a in (g.lqi_Kx, g.lqi_Ku, g.lqi_Kw))}
+        self.compiled = config.compiled
         self.reset()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the state feedback runs as one compiled call (settable; numpy without numba)."""
+        return self._kernel is not None
+
+    @compiled.setter
+    def compiled(self, value: bool) -> None:
+        on = check_bool("compiled", value)
+        self._finite = kernel("all_finite") if on else None
+        self._kernel = kernel("feedback") if on else None
 
     # -- state ------------------------------------------------------------------------
     def reset(self) -> None:
@@ -355,7 +379,8 @@ class LevitationController:
         x = np.asarray(estimate.state, dtype=float)
         i_meas = float(measured_current)
         modes = self.modes
-        finite = x.shape == (N_STATES,) and bool(np.isfinite(x).all()) and math.isfinite(i_meas)
+        finite = x.shape == (N_STATES,) and math.isfinite(i_meas) and (
+            self._finite(x) if self._kernel is not None else bool(np.isfinite(x).all()))
         precharge = modes.mode == Mode.LIFTOFF and modes.present.precharge is not None
         if modes.coil_on and not precharge:
             if not finite:
@@ -398,14 +423,17 @@ class LevitationController:
             _, e_next = equilibrium_feedforward(self.params, ahead)
             ur[0] = e_next - self.E1
         i_ref = self.I_eq + xr[State.I]
-        dx = x - xr
         law = self.law
         if self._pending_law is not None:
-            law = self._switch_law(self._pending_law, dx)
-        if law == "lqi":
-            c = ur - g.lqi_Kx @ dx - g.lqi_Ku @ self._d_prev - g.lqi_Kw * self.w
+            law = self._switch_law(self._pending_law, x - xr)
+        if self._kernel is not None:     # the same, compiled, in one call
+            Kx, Ku, kw = self._kernel_gains[law]
+            c = self._c
+            self._kernel(Kx, Ku, kw, self.w if law == "lqi" else 0.0, x, xr, ur, self._d_prev, c)
+        elif law == "lqi":
+            c = ur - g.lqi_Kx @ (x - xr) - g.lqi_Ku @ self._d_prev - g.lqi_Kw * self.w
         else:
-            c = ur - g.lqg_Kx @ dx - g.lqg_Ku @ self._d_prev
+            c = ur - g.lqg_Kx @ (x - xr) - g.lqg_Ku @ self._d_prev
         e_abs = self.E1 + float(c[0])
         # limits
         lo, hi = self.config.coil_voltage_limits

@@ -2,7 +2,7 @@
 
 Kept apart from the node so that tests and tools can read them without the
 message packages. Design parameters are read-only (the gains are designed at
-start); ``levitation_law`` and ``vibration_control`` change at run time.
+start); ``levitation_law``, ``vibration_control`` and ``compiled`` change at run time.
 """
 from __future__ import annotations
 
@@ -82,6 +82,8 @@ SPECS = (
               choices=LAWS),
     ParamSpec("vibration_control", _L.vibration_control,
               "horizontal vibration control through the slider (false: slider commands 0)"),
+    ParamSpec("compiled", _L.compiled,
+              "state feedback as one compiled (numba) call; false: numpy, the same law (changes at run time)"),
     ParamSpec("lqi.q_integral", _L.q_integral, "LQI weight of the current-error integral, Q_e(10,10) (6.7)",
               "1/(A s)^2", 0.0, 1.0e9, read_only=True),
     ParamSpec("lqi.integral_limit", _L.integral_limit, "clamp of the current-error integral (anti-windup)",

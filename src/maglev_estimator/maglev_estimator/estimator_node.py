@@ -15,6 +15,7 @@ import math
 import sys
 import threading
 import time
+from dataclasses import replace
 from typing import Any
 
 import yaml
@@ -72,7 +73,7 @@ class _MsgSample:
 class EstimatorNode(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("estimator", **kwargs)
-        self.values = declare_parameters(self, SPECS)
+        self.values = declare_parameters(self, SPECS, self._on_parameter)
         self._build_core()                       # ParameterError/ValueError -> the node does not start
         self._lock = threading.Lock()
         self._init_state()
@@ -91,6 +92,11 @@ class EstimatorNode(Node):
         self.get_logger().info(
             f"estimator: profile {self.config.profile}, augmented {self.config.augmented}, "
             f"period {self.dt * 1e3:g} ms, plant {self.plant_path}")
+
+    def _on_parameter(self, name: str, value: Any) -> None:
+        if name == "compiled":      # (a rebuilt filter keeps it: the config has it too)
+            self.config = replace(self.config, compiled=bool(value))
+            self.observer.compiled = bool(value)
 
     # -- set-up helpers (called once from __init__) -------------------------------
     def _build_core(self) -> None:

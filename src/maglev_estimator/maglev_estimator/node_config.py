@@ -37,6 +37,8 @@ SPECS = (
     ParamSpec("output_model", "linear", "innovation against C_p (linear) or (3.16) at the prior (nonlinear)",
               choices=("linear", "nonlinear"), read_only=True),
     ParamSpec("steady_state", True, "steady-state gain (false: covariance propagated every sample)", read_only=True),
+    ParamSpec("compiled", True, "steady-state linear filter's per-sample products as one compiled (numba) call; "
+              "false: numpy, the same equations (changes at run time)"),
     ParamSpec("isolate_faulty_sensor", True, "drop a faulty current/Hall channel and go on with the others",
               read_only=True),
     ParamSpec("augmented.enabled", False, "Hall-bias and coil-voltage disturbance states (drift without re-calibration)",

@@ -39,6 +39,7 @@ from typing import Any, Mapping, Protocol, Sequence
 
 import numpy as np
 
+from maglev_model.compiled import kernel
 from maglev_model.hall import hall_nonlinear, hall_steady_voltages
 from maglev_model.linear import discretize_matrices, linear_model
 from maglev_model.params import ModelParams
@@ -138,6 +139,9 @@ class ObserverConfig:
     q_bias: float = 1.0e-8  #: Hall-bias random walk intensity (V^2/s)
     q_voltage: float = 1.0e-3  #: coil-voltage disturbance random walk intensity (V^2/s)
     isolate_faulty_sensor: bool = True
+    #: the steady-state linear filter's per-sample products as one compiled (numba) call
+    #: (:func:`maglev_model.compiled.kalman_step`); False: numpy, the same equations
+    compiled: bool = True
     initial_std: tuple[float, ...] = (1e-3, 1e-2, 1e-3, 1e-2, 1e-3, 1e-2, 0.1, 1e-2, 1e-2)
     initial_bias_std: float = 0.02  #: V, time-varying filter only
     initial_voltage_std: float = 0.5  #: V, time-varying filter only
@@ -181,7 +185,8 @@ class ObserverConfig:
             "q_discretisation": f.get("kalman.q_discretisation", "van_loan"),
             "profile": profile,
         }
-        for name in ("hall_model", "hall_steady", "output_model", "steady_state", "isolate_faulty_sensor"):
+        for name in ("hall_model", "hall_steady", "output_model", "steady_state", "isolate_faulty_sensor",
+                     "compiled"):
             if name in f:
                 kw[name] = f[name]
         if "augmented.enabled" in f:
@@ -405,7 +410,19 @@ class Observer:
         self._u = np.zeros(N_INPUTS)
         self._y = np.zeros(N_OUTPUTS)
         self._use_outputs(tuple(range(N_OUTPUTS)))
+        self.compiled = config.compiled
         self.reset()
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the steady-state linear filter runs as one compiled call (settable)."""
+        return self._kernel is not None
+
+    @compiled.setter
+    def compiled(self, value: bool) -> None:
+        # (without numba, or for the time-varying or non-linear filter: the numpy path)
+        usable = bool(value) and self.config.steady_state and self.config.output_model == "linear"
+        self._kernel = kernel("kalman_step") if usable else None
 
     # -- configuration of the active output set -----------------------------------
     def _use_outputs(self, outputs: tuple[int, ...]) -> None:
@@ -423,6 +440,9 @@ class Observer:
         self.C = d.C
         self.M = d.kalman.M
         self.S_inv = np.linalg.inv(d.kalman.S)
+        # the compiled step's operands, contiguous (one numba specialisation, no copies)
+        self._kernel_args = tuple(np.ascontiguousarray(a, dtype=float)
+                                  for a in (self.Ad, self.Bd, self.C, self.M, self.S_inv))
         self.Qd = d.Qd
         self.Rd = d.Rd
         self._std_post = d.kalman.sigma_post.copy()
@@ -479,10 +499,6 @@ class Observer:
             self._use_outputs(tuple(j for j in range(N_OUTPUTS) if j != drop))
         nx = self._nx
         x, xp, u, y = self._x[:nx], self._xp[:nx], self._u, self._y
-        # prior: x_k|k-1 = Ad x + Bd u_{k-1}
-        np.dot(self.Ad, x, out=xp)
-        if self._have_u:
-            xp += self.Bd @ u
         # measurement deviations
         y[Output.I] = current - self.I_eq
         H1 = self.H1
@@ -502,7 +518,38 @@ class Observer:
                 self.config.isolate_faulty_sensor):
             drop = _RAW_OUTPUTS[self.sensors.suspect]
             gate = self._gated[drop]
+        if gate is None and self._kernel is not None:   # the same, compiled, in one call
+            Ad, Bd, C, M, S_inv = self._kernel_args
+            nis = self._kernel(Ad, Bd, C, M, S_inv, x, xp, u, self._have_u,
+                               y if self._full else y[self._idx], self._nu)
+        else:
+            nis = self._correct(x, xp, u, y, gate)
+        # remember the input applied over [t_k, t_k+1) for the next prediction
+        u[0] = float(sample.coil_voltage) - self.E1
+        if nx < self.n:
+            u[0] += self._w_frozen
+        sc = sample.slider_command
+        u[1] = sc[0]
+        u[2] = sc[1]
+        self._have_u = True
+        # health
+        tripped = self.nis_monitor.update(nis)
+        if tripped and self.fault == FAULT_NONE:
+            self.fault = FAULT_INNOVATION
+            self.fault_detail = (f"NIS above {self.nis_monitor.threshold:.1f} in >= {self.nis_monitor.count}"
+                                 f" of {self.nis_monitor.window} samples at t = {t:.3f} s")
+        elif not tripped and self.fault == FAULT_INNOVATION:
+            self.fault, self.fault_detail = FAULT_NONE, ""
+        return self._estimate(sample, nis, tripped)
+
+    def _correct(self, x: np.ndarray, xp: np.ndarray, u: np.ndarray, y: np.ndarray, gate) -> float:
+        """Prior, innovation, gain and posterior with numpy (every variant); returns the NIS."""
+        # prior: x_k|k-1 = Ad x + Bd u_{k-1}
+        np.dot(self.Ad, x, out=xp)
+        if self._have_u:
+            xp += self.Bd @ u
         # innovation
+        nx = self._nx
         if self.config.output_model == "nonlinear":
             yhat = self._output_nonlinear(xp)
         else:
@@ -528,23 +575,7 @@ class Observer:
             nis = float(nu @ np.linalg.solve(S, nu))
         np.dot(M, nu, out=x)
         x += xp
-        # remember the input applied over [t_k, t_k+1) for the next prediction
-        u[0] = float(sample.coil_voltage) - self.E1
-        if nx < self.n:
-            u[0] += self._w_frozen
-        sc = sample.slider_command
-        u[1] = sc[0]
-        u[2] = sc[1]
-        self._have_u = True
-        # health
-        tripped = self.nis_monitor.update(nis)
-        if tripped and self.fault == FAULT_NONE:
-            self.fault = FAULT_INNOVATION
-            self.fault_detail = (f"NIS above {self.nis_monitor.threshold:.1f} in >= {self.nis_monitor.count}"
-                                 f" of {self.nis_monitor.window} samples at t = {t:.3f} s")
-        elif not tripped and self.fault == FAULT_INNOVATION:
-            self.fault, self.fault_detail = FAULT_NONE, ""
-        return self._estimate(sample, nis, tripped)
+        return nis
 
     def _output_nonlinear(self, xp: np.ndarray) -> np.ndarray:
         """Outputs predicted by (3.16) at the prior (deviations), 7 values."""

@@ -35,12 +35,14 @@ from .realtime import CONFIGS, _sim_counters, probe_priority, start_latency_prob
 
 @dataclass(frozen=True)
 class Switch:
-    """One paired A/B: the sim parameter, the default configuration, the JSON keys."""
+    """One paired A/B: the parameter, the default configuration, the JSON keys, the nodes."""
     parameter: str
     config: str
     on: str            # key of the windows with the parameter on
     off: str
     what: str          # for the error: where the parameter acts
+    nodes: tuple = ("sim",)    # the nodes that have the parameter (set together)
+    values: tuple = (True, False)   # the parameter's value in the "on" and the "off" windows
 
 
 SWITCHES = {
@@ -50,6 +52,9 @@ SWITCHES = {
                     "a composition 'all' with a relay"),
     "fastlane": Switch("fast_lane", "all_events_fifo", "fast_lane", "messages",
                        "a composition 'all' (the chain by calls only there)"),
+    "compiled": Switch("compiled", "all_events_fifo", "compiled", "numpy",
+                       "a composition 'all' (the bench's shipped real-time graph)",
+                       nodes=("estimator", "controller")),
 }
 SETTLE_S = 1.0
 #: a window's figures from the sim's histograms (since the reset: the window's own)
@@ -110,11 +115,13 @@ def run(options: dict | None = None, which: str = "slack") -> dict:
         order = []
         for k in range(pairs):
             for value in ((False, True) if k % 2 == 0 else (True, False)):   # A B B A ...
-                res = probe.set_sim_parameter(sw.parameter, value)
-                if res is None or not res[0]:
-                    out["error"] = f"setting {sw.parameter} = {value} failed: {res}"
-                    return out
-                progress(f"{which}: pair {k + 1}/{pairs}, {sw.parameter} = {str(value).lower()}")
+                for node in sw.nodes:
+                    res = probe.set_parameter(node, sw.parameter, sw.values[0 if value else 1])
+                    if res is None or not res[0]:
+                        out["error"] = (f"setting {node} {sw.parameter} = {sw.values[0 if value else 1]} "
+                                        f"failed: {res}")
+                        return out
+                progress(f"{which}: pair {k + 1}/{pairs}, {sw.parameter} = {sw.values[0 if value else 1]}")
                 time.sleep(SETTLE_S)
                 reset_seq = statistics_reset_seq(probe.trigger("sim_reset_statistics"))
                 reset = reset_seq is not None

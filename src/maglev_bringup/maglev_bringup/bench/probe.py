@@ -99,6 +99,8 @@ class Probe:
             "set_mode": self.node.create_client(SetMode, "controller/set_mode"),
             "inject_disturbance": self.node.create_client(InjectDisturbance, "sim/inject_disturbance"),
             "sim_set_parameters": self.node.create_client(SetParameters, "sim/set_parameters"),
+            "estimator_set_parameters": self.node.create_client(SetParameters, "estimator/set_parameters"),
+            "controller_set_parameters": self.node.create_client(SetParameters, "controller/set_parameters"),
             "sim_get_parameters": self.node.create_client(GetParameters, "sim/get_parameters"),
             "sim_reset_statistics": self.node.create_client(Trigger, "sim/reset_statistics"),
         }
@@ -227,10 +229,15 @@ class Probe:
 
     def set_sim_parameter(self, name: str, value: Any, timeout: float = 10.0):
         """Set one parameter of the ``sim`` node; returns (successful, reason) or None on time-out."""
+        return self.set_parameter("sim", name, value, timeout)
+
+    def set_parameter(self, node: str, name: str, value: Any, timeout: float = 10.0):
+        """Set one parameter of ``node`` (``sim``, ``estimator``, ``controller``); returns
+        (successful, reason) or None on time-out."""
         from rclpy.parameter import Parameter
 
         req = self.types["SetParameters"].Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-        res = self.call("sim_set_parameters", req, timeout)
+        res = self.call(f"{node}_set_parameters", req, timeout)
         if res is None:
             return None
         r = res.results[0]

@@ -130,13 +130,19 @@ def markdown(results: dict) -> str:
         for r in mr["runs"]:
             lines.append(f"| {r.get('rigs')} | {_pct(r.get('worst_on_time_fraction'))} | "
                          f"{_f(r.get('levitated'))} | {_f(r.get('cpu_total'))} |")
-    for which, on_key, label in (("slack", "in_slack", "observers' copies in the slack"),
-                                 ("relay", "by_relay", "observers' copies by the relay")):
-        lines += _paired_table(results.get(which) or {}, which, on_key, label)
+    from .paired import SWITCHES
+
+    for which, label, off_label in (("slack", "observers' copies in the slack", "in the tick"),
+                                    ("relay", "observers' copies by the relay", "in the tick"),
+                                    ("fastlane", "the chain by calls (fast lane)", "through the messages"),
+                                    ("compiled", "compiled per-sample products", "numpy")):
+        sw = SWITCHES[which]
+        lines += _paired_table(results.get(which) or {}, which, sw.on, label, sw.off, off_label)
     return "\n".join(lines) + "\n"
 
 
-def _paired_table(ab: dict, which: str, on_key: str, label: str) -> list[str]:
+def _paired_table(ab: dict, which: str, on_key: str, label: str, off_key: str,
+                  off_label: str) -> list[str]:
     """The rows of one paired A/B (:mod:`.paired`)."""
     if not ab.get("ok"):
         return ["", f"## {ab.get('parameter', which)} A/B: error: {ab['error']}"] if ab.get("error") else []
@@ -144,12 +150,12 @@ def _paired_table(ab: dict, which: str, on_key: str, label: str) -> list[str]:
              f"of {_f(ab.get('window_s'))} s windows, A B B A ...)", "",
              "| setting | on time (median) | tick work p50 / p99 (µs, median) | windows |",
              "|---|---|---|---|"]
-    for key, name in ((on_key, label), ("in_tick", "in the tick")):
+    for key, name in ((on_key, label), (off_key, off_label)):
         v = ab.get(key) or {}
         lines.append(f"| {name} | {_pct(v.get('on_time_fraction'))} | {_f(v.get('work_p50_us'))} / "
                      f"{_f(v.get('work_p99_us'))} | " + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
     diffs = [100.0 * d for d in ab.get("paired_differences", [])]   # points
     med = ab.get("median_difference")
-    lines.append(f"| {which} minus tick, pair by pair | median {_f(None if med is None else 100.0 * med)} "
+    lines.append(f"| {which} minus {off_label}, pair by pair | median {_f(None if med is None else 100.0 * med)} "
                  "points | | " + ", ".join(_f(d) for d in diffs) + " |")
     return lines

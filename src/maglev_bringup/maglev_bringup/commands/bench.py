@@ -19,6 +19,9 @@ sub-benchmarks by name (default: all, in this order):
               observers' DDS copies written by a relay process, or in the tick)
 ``fastlane``  the same for ``fast_lane`` on ``all_events_fifo`` (the chain by calls on
               the cores' objects, or through the messages)
+``compiled``  the same for the estimator's and the controller's ``compiled`` on
+              ``all_events_fifo`` (the observer's and the law's per-sample products as
+              compiled calls, or numpy)
 
 ``--json`` prints one JSON object: ``machine`` plus one key per benchmark
 (``floor``, ``realtime_1khz``, ``lockstep``, ``sim``, ``recorder``,
@@ -40,7 +43,7 @@ HELP = "benchmark the graph: rclpy floor, real time at 1 kHz, lockstep, simulato
 
 KEYS = {"floor": "floor", "realtime": "realtime_1khz", "lockstep": "lockstep", "sim": "sim",
         "recorder": "recorder", "multirig": "multirig", "slack": "slack", "relay": "relay",
-        "fastlane": "fastlane"}
+        "fastlane": "fastlane", "compiled": "compiled"}
 #: run when no name is given
 DEFAULT_NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig")
 
@@ -56,7 +59,7 @@ TARGETS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAME",
-                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all but slack, relay and fastlane)")
+                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all but slack, relay, fastlane and compiled)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--markdown", metavar="FILE", help="write a markdown table of the results")
     parser.add_argument("--quick", action="store_true", help="fewer variants, shorter runs (smoke test)")
@@ -134,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     for name in names:
         opts = dict(options)
-        if name in ("realtime", "lockstep", "slack", "relay", "fastlane") and args.configs is None:
+        if name in ("realtime", "lockstep", "slack", "relay", "fastlane", "compiled") and args.configs is None:
             opts.pop("configs", None)
         if name == "multirig":
             opts.pop("configs", None)
