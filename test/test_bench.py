@@ -650,6 +650,9 @@ def test_a_stall_of_the_real_time_rig_loses_no_sample():
         assert probe.wait_for(lambda: _sim_counters(probe) is not None
                               and _est_counters(probe).get("samples", 0) > 500, 60.0), run.log_tail("rig")
         (s0, e0) = counters()
+        # composed, the sim is built last and the control path wired right after it: its
+        # first periods are answered (built first, ~700 went without a command at start)
+        assert s0["missing_commands"] < 100, s0
         pid = run.pids()["rig"]
         for _ in range(3):
             os.kill(pid, signal.SIGSTOP)

@@ -586,6 +586,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     relay = None
     code = 0
     try:
+        if args.direct and "sim" in args.nodes:
+            # the sim last: its thread ticks from its construction on (in real time), and the
+            # control path is wired right after it; built first, it ran ~700 periods without
+            # a command while the estimator's and the controller's designs were made
+            factories = [f for f in factories if f[0] != "sim"] + [f for f in factories if f[0] == "sim"]
         try:
             for name, factory in factories:
                 local = (["--params-file", params[name]] if name in params else [])

@@ -285,8 +285,13 @@ class LevitationController:
     @compiled.setter
     def compiled(self, value: bool) -> None:
         on = check_bool("compiled", value)
-        self._finite = kernel("all_finite") if on else None
-        self._kernel = kernel("feedback") if on else None
+        finite, feedback = (kernel("all_finite"), kernel("feedback")) if on else (None, None)
+        if feedback is not None:   # compiled (or loaded from numba's cache) now, not in a period
+            x = np.zeros(N_STATES)
+            finite(x)
+            feedback(*self._kernel_gains["lqg"], 0.0, x, x.copy(), np.zeros(N_INPUTS), np.zeros(N_INPUTS),
+                     np.zeros(N_INPUTS))
+        self._finite, self._kernel = finite, feedback
 
     # -- state ------------------------------------------------------------------------
     def reset(self) -> None:

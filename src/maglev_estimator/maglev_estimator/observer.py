@@ -422,7 +422,12 @@ class Observer:
     def compiled(self, value: bool) -> None:
         # (without numba, or for the time-varying or non-linear filter: the numpy path)
         usable = bool(value) and self.config.steady_state and self.config.output_model == "linear"
-        self._kernel = kernel("kalman_step") if usable else None
+        step = kernel("kalman_step") if usable else None
+        if step is not None:   # compiled (or loaded from numba's cache) now, not in the first sample
+            n, p = self._kernel_args[0].shape[0], self._kernel_args[2].shape[0]
+            step(*self._kernel_args, np.zeros(n), np.zeros(n), np.zeros(N_INPUTS), True, np.zeros(p),
+                 np.zeros(p))
+        self._kernel = step
 
     # -- configuration of the active output set -----------------------------------
     def _use_outputs(self, outputs: tuple[int, ...]) -> None:
