@@ -41,17 +41,6 @@ def _spin_until(executor, done, timeout=10.0):
     return done()
 
 
-def _until_matched(ros, twin) -> bool:
-    """The twin has matched the reader, and its hand-over grace (MATCH_GRACE_S) is over."""
-    from maglev_ros.relay import MATCH_GRACE_S
-
-    if not _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1):
-        return False
-    twin.publish(_sample(-1))                  # (the twin sees its reader: the grace starts)
-    time.sleep(MATCH_GRACE_S + 0.01)
-    return True
-
-
 def _sample(k):
     from maglev_msgs.msg import RawSample
 
@@ -71,7 +60,7 @@ def test_a_reader_gets_the_owners_messages_from_the_relays_node(ros, poll_s):
     relay = Relay("owner_relay", ros["ns"], poll_s=poll_s)
     try:
         twin = relay.publisher(ros["pub"])
-        assert _until_matched(ros, twin)
+        assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
         assert all(twin.publish(_sample(k)) for k in range(50))
         assert _spin_until(ros["executor"], lambda: len(got) == 50), len(got)
         assert [m.seq for m in got] == list(range(50))          # in order, none lost
@@ -106,7 +95,7 @@ def test_a_reader_not_matched_to_the_twin_yet_gets_the_original_publish(ros):
     """The relay's node is discovered after the owner's: until the twin has as many readers
     as the original, a copy is handed back (the caller publishes it), not skipped."""
     from maglev_msgs.msg import RawSample
-    from maglev_ros.relay import MATCH_GRACE_S, Relay
+    from maglev_ros.relay import Relay
 
     relay = Relay("owner_relay", ros["ns"])
     os.kill(relay.process.pid, signal.SIGSTOP)   # its counts stay at 0: it matches no one
@@ -122,13 +111,8 @@ def test_a_reader_not_matched_to_the_twin_yet_gets_the_original_publish(ros):
         assert relay.summary()["relay_unmatched"] == "1"
         os.kill(relay.process.pid, signal.SIGCONT)
         assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
-        # matched from the twin's side: still handed back for MATCH_GRACE_S (the reader's
-        # side of discovery may lag), then through the relay
-        t_matched = time.monotonic()
-        assert twin.publish(_sample(2)) is False and relay.stats.unmatched == 2
-        time.sleep(max(0.0, t_matched + MATCH_GRACE_S + 0.01 - time.monotonic()))
-        assert twin.publish(_sample(3)) is True
-        assert _spin_until(ros["executor"], lambda: [m.seq for m in got] == [3]), [m.seq for m in got]
+        assert twin.publish(_sample(2)) is True
+        assert _spin_until(ros["executor"], lambda: [m.seq for m in got] == [2]), [m.seq for m in got]
         assert relay.stats.sent == 1
     finally:
         os.kill(relay.process.pid, signal.SIGCONT)
@@ -143,7 +127,7 @@ def test_a_dead_relay_hands_messages_back_and_a_full_pipe_drops_without_blocking
     relay = Relay("owner_relay", ros["ns"])
     try:
         twin = relay.publisher(ros["pub"])
-        assert _until_matched(ros, twin)
+        assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
         os.kill(relay.process.pid, signal.SIGSTOP)   # it reads nothing: the pipe fills
         n = 0                                  # (a write that waited for room would hang here)
         while relay.stats.dropped == 0 and n < 100_000:
@@ -168,7 +152,7 @@ def test_a_message_longer_than_one_atomic_pipe_write_is_handed_back(ros):
     relay = Relay("owner_relay", ros["ns"])
     try:
         twin = relay.publisher(pub)
-        assert _until_matched(ros, twin)
+        assert _spin_until(ros["executor"], lambda: twin.get_subscription_count() == 1)
         assert twin.publish(String(data="x" * (ATOMIC_WRITE // 2))) is True
         assert twin.publish(String(data="x" * ATOMIC_WRITE)) is False
         assert relay.stats.refused == 1 and relay.stats.sent == 1

@@ -66,11 +66,6 @@ CREATE = 0xFFFF
 MAX_PUBLISHERS = 64
 #: s: how often the relay refreshes its publishers' reader counts
 COUNT_PERIOD_S = 0.05
-#: s: after the twin gained a reader, copies are still handed back this long: the twin's
-#: writer has matched the reader, but the reader may not have matched the writer yet (the
-#: two sides of discovery are independent), and what it misses beyond the writer's history
-#: depth is lost (seen: one copy of 2500 at the hand-over)
-MATCH_GRACE_S = 0.1
 #: s: the relay reads its pipe this often (it sleeps, and is never woken by a write: a
 #: wake-up of a process on the other core from the tick costs the tick itself)
 POLL_S = 0.001
@@ -217,9 +212,8 @@ class RelayPublisher:
     (discovery of the relay's node takes its time: ~1-2 s here after the relay starts,
     and again for each new reader) would get nothing from the relay: while the twin has
     fewer readers than the original, :meth:`publish` hands the message back (the caller
-    publishes it itself), and for :data:`MATCH_GRACE_S` after the twin gained one. The
-    original's count is read at most every :data:`COUNT_PERIOD_S` (it costs 1-3 µs; the
-    tick asks for every copy)."""
+    publishes it itself). The original's count is read at most every
+    :data:`COUNT_PERIOD_S` (it costs 1-3 µs; the tick asks for every copy)."""
 
     def __init__(self, relay: Relay, index: int, topic: str, local=None):
         from rclpy.serialization import serialize_message
@@ -229,8 +223,6 @@ class RelayPublisher:
         self._local = None if local is None else local.get_subscription_count
         self._local_n = 0
         self._local_next_ns = 0
-        self._twin_n = 0               # the twin's count last seen, and when it last rose
-        self._grace_end_ns = 0
 
     def get_subscription_count(self) -> int:
         """Readers matched to the relay's twin (as the relay last saw them)."""
@@ -256,14 +248,9 @@ class RelayPublisher:
             stats.refused += 1
             return False
         n = relay.counts[self.index]
-        if n != self._twin_n:
-            if n > self._twin_n:
-                self._grace_end_ns = time.monotonic_ns() + int(MATCH_GRACE_S * 1e9)
-            self._twin_n = n
-        if n < self.local_readers() or (self._grace_end_ns and time.monotonic_ns() < self._grace_end_ns):
+        if n < self.local_readers():
             stats.unmatched += 1
             return False
-        self._grace_end_ns = 0
         if not n:
             stats.skipped += 1
             return True
