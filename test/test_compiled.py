@@ -131,6 +131,21 @@ def test_compiled_observer_and_law_answer_as_numpy_in_closed_loop(law):
     assert worst_x < 1e-13 and worst_c < 1e-12, (worst_x, worst_c)   # (measured: 4e-16, 9e-16)
 
 
+def test_compiled_must_be_a_bool_in_both_cores():
+    from maglev_control.levitation import LevitationConfig
+    from maglev_estimator.observer import Observer, ObserverConfig
+    from maglev_model.validation import ParameterTypeError
+
+    with pytest.raises(ParameterTypeError, match="compiled = 'no': expected true or false"):
+        ObserverConfig(compiled="no")
+    with pytest.raises(ParameterTypeError, match="compiled = 1: expected true or false"):
+        LevitationConfig(compiled=1)
+    obs = Observer(load_params(default_params_path()))
+    with pytest.raises(ParameterTypeError, match="compiled = 'off': expected true or false"):
+        obs.compiled = "off"
+    assert obs.compiled                      # unchanged
+
+
 def test_compiled_falls_back_where_there_is_no_steady_linear_filter():
     from maglev_estimator.observer import Observer, ObserverConfig
 

@@ -45,6 +45,7 @@ from maglev_model.linear import discretize_matrices, linear_model
 from maglev_model.params import ModelParams
 from maglev_model.signals import N_INPUTS, N_OUTPUTS, N_STATES, Output, State
 from maglev_model.synthesis import DiscreteKalman, kalman_continuous, kalman_discrete
+from maglev_model.validation import check_bool
 
 from .design import process_noise_covariance
 
@@ -152,6 +153,7 @@ class ObserverConfig:
         object.__setattr__(self, "q_diag", _vector("kalman.q_diag", self.q_diag, N_STATES))
         object.__setattr__(self, "r_diag", _vector("kalman.r_diag", self.r_diag, N_OUTPUTS, positive=True))
         object.__setattr__(self, "initial_std", _vector("initial_std", self.initial_std, N_STATES, positive=True))
+        object.__setattr__(self, "compiled", check_bool("compiled", self.compiled))
         choices = {"q_discretisation": ("van_loan", "euler"),
                    "hall_model": ("nonlinear_linearised", "per_sensor"),
                    "hall_steady": HALL_STEADY_SOURCES,
@@ -421,7 +423,7 @@ class Observer:
     @compiled.setter
     def compiled(self, value: bool) -> None:
         # (without numba, or for the time-varying or non-linear filter: the numpy path)
-        usable = bool(value) and self.config.steady_state and self.config.output_model == "linear"
+        usable = check_bool("compiled", value) and self.config.steady_state and self.config.output_model == "linear"
         step = kernel("kalman_step") if usable else None
         if step is not None:   # compiled (or loaded from numba's cache) now, not in the first sample
             n, p = self._kernel_args[0].shape[0], self._kernel_args[2].shape[0]

@@ -115,13 +115,13 @@ def run(options: dict | None = None, which: str = "slack") -> dict:
         order = []
         for k in range(pairs):
             for value in ((False, True) if k % 2 == 0 else (True, False)):   # A B B A ...
+                setting = sw.values[0 if value else 1]
                 for node in sw.nodes:
-                    res = probe.set_parameter(node, sw.parameter, sw.values[0 if value else 1])
+                    res = probe.set_parameter(node, sw.parameter, setting)
                     if res is None or not res[0]:
-                        out["error"] = (f"setting {node} {sw.parameter} = {sw.values[0 if value else 1]} "
-                                        f"failed: {res}")
+                        out["error"] = f"setting {node} {sw.parameter} = {setting} failed: {res}"
                         return out
-                progress(f"{which}: pair {k + 1}/{pairs}, {sw.parameter} = {sw.values[0 if value else 1]}")
+                progress(f"{which}: pair {k + 1}/{pairs}, {sw.parameter} = {setting}")
                 time.sleep(SETTLE_S)
                 reset_seq = statistics_reset_seq(probe.trigger("sim_reset_statistics"))
                 reset = reset_seq is not None
