@@ -579,7 +579,9 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
                    if s in cur["raw_sample"] and s in cur["state_estimate"])
         assert len(set(cur["raw_sample"]) & set(seqs)) > 0.9 * len(seqs)
         in_order = sum(raw[s] <= est[s] <= cmd[s] for s in seqs) / len(seqs)
-        if in_slack or fast:
+        if relay and fast:                 # (the copies of a period can straddle the relay's
+            assert in_order >= 0.95        # hand-overs: one by the tick, the next by the relay)
+        elif in_slack or fast:
             assert in_order == 1.0
         else:
             assert in_order < 0.5          # the command's copy went out inside the chain
