@@ -16,25 +16,29 @@
       - controller_status
       - move_progress
       - /diagnostics
-    # rosbag2 storage of the files: mcap | sqlite3.
-    storage: mcap
     # Directory in which the bag directory is created (relative to the cwd).
     output_dir: bags
     # Bag directory name; "" = maglev_<YYYYmmdd_HHMMSS>.
     bag_name: ""
-    # Close the current file after this much message data (MiB); 0 = off.
+    # Close the current MCAP file and start the next one after this much
+    # message data (MiB); 0 = off.
     split_size: 0.0
-    # Close the current file after this receive-time span (s); 0 = off.
+    # ... or after this receive-time span (s; simulated time in lockstep);
+    # 0 = off. One file per minute: an hour is 60 files.
     split_duration: 60.0
-    # Close the current file after this wall time (s) so that metadata.yaml on
-    # disk covers everything older: the bound on what a SIGKILL loses. 0 = off.
-    flush_period: 1.0
+    # Write the MCAP chunk in progress to the file when this much wall time
+    # has passed since the last chunk, or its messages span this much receive
+    # time (s). A file cut short is readable up to its last complete chunk, so
+    # this bounds what a SIGKILL or power loss loses (./maglev bag recover
+    # rebuilds the file).
+    chunk_period: 0.5
     # Messages held between the subscription callbacks and the writer thread;
     # a full queue drops (counted on /diagnostics) instead of blocking.
     queue_size: 50000
     # History depth of each recorder subscription (RELIABLE, KEEP_LAST).
     qos_depth: 1000
-    # fsync every closed file and metadata.yaml (survives power loss).
+    # fsync every written chunk, closed file and metadata.yaml (the chunk
+    # bound holds against power loss too).
     fsync: true
     # Period (s) of the graph look-up for topics whose type is not known yet.
     discovery_period: 1.0

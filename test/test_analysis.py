@@ -141,7 +141,7 @@ def write_synthetic_bag(path, run, topics=("raw_sample", "ground_truth", "state_
                                              "actuator_command", "controller_status", "move_progress")):
     store = bagio.typestore()
     T = store.types
-    w = SplitBagWriter(path, store, flush_period=0.0)
+    w = SplitBagWriter(path, store)
     h = {name: w.add_topic(f"/{name}", f"maglev_msgs/msg/{cls}") for name, cls in (
         ("raw_sample", "RawSample"), ("ground_truth", "GroundTruth"), ("state_estimate", "StateEstimate"),
         ("actuator_command", "ActuatorCommand"), ("controller_status", "ControllerStatus"),

@@ -166,7 +166,7 @@ def test_identify_horizontal_from_bag(params, tmp_path):
     d = P.PROCEDURES["horizontal"].simulate(params, seed=2)
     store = bagio.typestore()
     T = store.types
-    w = SplitBagWriter(tmp_path / "vib", store, flush_period=0.0)
+    w = SplitBagWriter(tmp_path / "vib", store)
     h = w.add_topic("/rig/ground_truth", "maglev_msgs/msg/GroundTruth")
     for k, (t, y) in enumerate(zip(d["t"], d["y"])):
         sec = int(t)

@@ -1,58 +1,70 @@
-"""A rosbag2 writer that splits into files and keeps the bag readable (no rclpy).
+"""A rosbag2 writer of MCAP files, one per split, crash-safe by its chunks (no rclpy).
 
-One recording is one rosbag2 directory::
+One recording is one rosbag2 directory (format version 9)::
 
-    <bag>/metadata.yaml          rewritten (atomically) each time a file closes
-    <bag>/<bag>_0.mcap           closed files, each a complete MCAP (or .db3)
+    <bag>/metadata.yaml      rewritten (atomically) each time a file closes
+    <bag>/<bag>_0.mcap       closed files: complete MCAP (summary, chunk index)
     <bag>/<bag>_1.mcap
-    <bag>/.open/<bag>_2/...      the file being written (not yet in metadata)
+    <bag>/<bag>_2.mcap       the file being written (not yet in metadata.yaml)
 
-The file being written is closed and a new one started when any of these
-holds (0 disables a rule):
+A file is closed and the next one started when a split rule fires (0
+disables a rule):
 
-- ``split_size``: bytes of message data in the file reach the limit;
 - ``split_duration``: the receive-time span of the file reaches the limit (s);
-- ``flush_period``: wall time since the file was opened reaches the limit (s)
-  and it holds at least one message. This is the crash bound: ``metadata.yaml``
-  always lists every closed file, so a process killed without a chance to
-  close (SIGKILL, power loss) loses only the open file, i.e. at most the last
-  ``flush_period`` seconds (plus what was still queued). The open file's
-  complete 1 MiB MCAP chunks can still be recovered with
-  :func:`maglev_analysis.bagio.salvage`.
+- ``split_size``: bytes of message data in the file reach the limit.
 
-Each file is written by ``rosbags.rosbag2.Writer`` (rosbag2 format version 9)
-with the message definition and RIHS01 hash of the type store, and
-``metadata.yaml`` lists all files, so ``ros2 bag info``/``play`` and
-``rosbags.rosbag2.Reader`` read the directory as one multi-file bag.
+Crash bound. Each file is written by ``mcap.writer.Writer``: messages are
+collected into a chunk in memory, and a complete chunk (compressed, with its
+CRC and message indexes) is appended to the file. A file cut short (SIGKILL,
+power loss) is readable up to its last complete chunk
+(:func:`maglev_analysis.bagio.recover`). The writer ends the chunk in
+progress, writes it and hands it to the operating system (``fsync`` too when
+asked) as soon as either
+
+- the wall time since the last chunk was written, or
+- the receive-time span of the messages in the chunk
+
+reaches ``chunk_period``; the library also ends a chunk at
+:data:`CHUNK_SIZE` bytes. So a SIGKILL loses at most the last
+``chunk_period`` of messages (of wall time, and of recorded time when the
+recorder runs on the simulated clock), plus what the writer thread had not
+taken from its queue yet.
+
+Schemas are the ``ros2msg`` definitions that rosbags generates from the type
+store (the ``.msg`` files) and channels carry the RIHS01 type hash, so
+``rosbags.rosbag2.Reader``, the ``mcap`` readers and Foxglove decode the
+files, one at a time or as one bag through ``metadata.yaml``.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 from collections.abc import Callable, Sequence
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
-from rosbags.rosbag2 import StoragePlugin, Writer
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
 from rosbags.rosbag2.metadata import dump_qos_v9
 
-_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+from maglev_model.validation import check_nonnegative, check_range
 
+__all__ = ["CHUNK_SIZE", "SplitBagWriter", "SplitStats", "bag_info_dict", "write_metadata",
+           "yaml_text"]
 
-class _FastYAML:
-    """Stand-in for ruamel's YAML in ``rosbags.rosbag2.writer`` (libyaml, ~10x faster)."""
+#: Largest chunk (bytes of uncompressed records) before the mcap writer ends it.
+CHUNK_SIZE = 1 << 20
 
-    def __init__(self, typ: str | None = None, **_kw: Any) -> None:
-        self.default_flow_style = False
+#: Chunk compression of the files (zstd: every MCAP reader, Foxglove and rosbags read it).
+COMPRESSION = CompressionType.ZSTD
 
-    def dump(self, data: Any, stream: Any) -> None:
-        stream.write(yaml.dump(data, Dumper=_DUMPER, default_flow_style=False, sort_keys=False))
+#: Profile and library of the MCAP header (rosbag2's own profile).
+PROFILE = "ros2"
+LIBRARY = "maglev_analysis.bagwriter (mcap)"
 
 
 def _scalar(v: Any) -> str:
@@ -106,47 +118,71 @@ def yaml_text(obj: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
-@contextmanager
-def _fast_yaml():
-    """Let rosbags' Writer dump its metadata with libyaml while closing a file.
 
-    rosbags 0.11 formats metadata.yaml with pure-Python ruamel (tens of ms
-    per file); the writer thread is the only user of rosbags in the
-    recorder, so swapping the module global for the close is safe.
+
+def qos_text(qos: Sequence[Any]) -> str:
+    """The ``offered_qos_profiles`` channel metadata of rosbag2 (YAML of the v9 profiles)."""
+    return yaml.safe_dump(dump_qos_v9(list(qos)), default_flow_style=False).strip()
+
+
+def topic_metadata(topic: str, msgtype: str, rihs01: str, qos: Sequence[Any] = ()) -> dict[str, Any]:
+    """One ``topic_metadata`` entry of ``metadata.yaml`` (rosbag2 version 9)."""
+    return {"name": topic, "type": msgtype, "serialization_format": "cdr",
+            "offered_qos_profiles": dump_qos_v9(list(qos)), "type_description_hash": rihs01}
+
+
+def bag_info_dict(files: Sequence[dict[str, Any]], topics: Sequence[tuple[dict[str, Any], int]],
+                  custom_data: dict[str, str] | None = None) -> dict[str, Any]:
+    """The ``rosbag2_bagfile_information`` of a bag.
+
+    Parameters
+    ----------
+    files : one dict per file, in order: ``path`` (relative), ``starting_time``
+        ``{nanoseconds_since_epoch}``, ``duration`` ``{nanoseconds}``, ``message_count``.
+    topics : ``(topic_metadata, message_count)`` per topic.
+    custom_data : string key/values kept in the metadata (the recorder's counters).
+
+    Returns
+    -------
+    dict : start, duration (ns) and message count over the files with messages.
     """
-    import rosbags.rosbag2.writer as rw
+    with_msgs = [f for f in files if f.get("message_count", 0) > 0]
+    if with_msgs:
+        start = min(f["starting_time"]["nanoseconds_since_epoch"] for f in with_msgs)
+        end = max(f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"]
+                  for f in with_msgs)
+    else:
+        start, end = 0, 0
+    return {
+        "version": 9,
+        "storage_identifier": "mcap",
+        "relative_file_paths": [f["path"] for f in files],
+        "duration": {"nanoseconds": int(end - start)},
+        "starting_time": {"nanoseconds_since_epoch": int(start)},
+        "message_count": int(sum(f.get("message_count", 0) for f in files)),
+        "topics_with_message_count": [{"topic_metadata": meta, "message_count": int(count)}
+                                      for meta, count in topics],
+        "compression_format": "",
+        "compression_mode": "",
+        "files": list(files),
+        "custom_data": dict(custom_data) if custom_data else None,
+        "ros_distro": "jazzy",
+    }
 
-    old = getattr(rw, "YAML", None)
-    if old is None:
-        yield
-        return
-    rw.YAML = _FastYAML
-    try:
-        yield
-    finally:
-        rw.YAML = old
 
-__all__ = ["SplitBagWriter", "SplitStats", "STORAGES"]
-
-#: storage parameter value -> (rosbags plugin, file suffix)
-STORAGES: dict[str, tuple[StoragePlugin, str]] = {
-    "mcap": (StoragePlugin.MCAP, ".mcap"),
-    "sqlite3": (StoragePlugin.SQLITE3, ".db3"),
-}
-
-STAGING = ".open"
-
-
-@dataclass
-class SplitStats:
-    """Counters of a :class:`SplitBagWriter` (read by the recorder's diagnostics)."""
-
-    messages: int = 0  #: messages written (all files, including the open one)
-    bytes: int = 0  #: message payload bytes written
-    files_closed: int = 0
-    messages_closed: int = 0  #: messages in closed files (safe against SIGKILL)
-    last_close_wall: float = 0.0  #: time.time() of the last file close
-    last_close_stamp_ns: int = 0  #: largest receive stamp in closed files
+def write_metadata(directory: os.PathLike | str, info: dict[str, Any], fsync: bool = True) -> None:
+    """Write ``metadata.yaml`` atomically (temporary file, fsync, rename)."""
+    directory = Path(directory)
+    text = yaml_text({"rosbag2_bagfile_information": info})
+    tmp = directory / "metadata.yaml.tmp"
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        if fsync:
+            fh.flush()
+            os.fsync(fh.fileno())
+    os.replace(tmp, directory / "metadata.yaml")
+    if fsync:
+        _fsync_path(directory, directory=True)
 
 
 def _fsync_path(path: Path, directory: bool = False) -> None:
@@ -163,206 +199,205 @@ def _fsync_path(path: Path, directory: bool = False) -> None:
         os.close(fd)
 
 
+@dataclass
+class SplitStats:
+    """Counters of a :class:`SplitBagWriter` (read by the recorder's diagnostics)."""
+
+    messages: int = 0  #: messages written (all files, including the open one)
+    bytes: int = 0  #: message payload bytes written
+    files_closed: int = 0
+    chunks: int = 0  #: chunks ended by the time rule (the size rule's are not counted)
+    messages_closed: int = 0  #: messages in closed files
+    messages_on_disk: int = 0  #: messages in written chunks (what a SIGKILL leaves)
+    last_chunk_wall: float = 0.0  #: time.time() when the last chunk was written
+
+
+class _OpenFile:
+    """The file being written: its mcap writer, channel ids and counters."""
+
+    def __init__(self, path: Path, fsync: bool) -> None:
+        self.path = path
+        self.stream = open(path, "xb")
+        self.writer = McapWriter(self.stream, chunk_size=CHUNK_SIZE, compression=COMPRESSION)
+        self.writer.start(profile=PROFILE, library=LIBRARY)
+        self.fsync = fsync
+        self.channels: dict[int, int] = {}  # topic handle -> channel id
+        self.schemas: dict[str, int] = {}  # msgtype -> schema id
+        self.counts: dict[int, int] = {}  # topic handle -> messages
+        self.messages = 0
+        self.bytes = 0
+        self.first_ns: int | None = None
+        self.last_ns = 0
+        self.chunk_messages = 0  # messages since the last chunk was written
+        self.chunk_first_ns = 0
+
+    def sync(self) -> None:
+        self.writer.flush()  # ends the chunk in progress and flushes the stream
+        if self.fsync:
+            os.fsync(self.stream.fileno())
+        self.chunk_messages = 0
+
+    def finish(self) -> None:
+        self.writer.finish()
+        self.stream.flush()
+        if self.fsync:
+            os.fsync(self.stream.fileno())
+        self.stream.close()
+
+
 class SplitBagWriter:
-    """Write one rosbag2 bag as a sequence of closed files (see module doc).
+    """Write one rosbag2 bag as a sequence of MCAP files (see the module doc).
 
     Parameters
     ----------
     path : directory of the bag (must not exist).
     store : rosbags type store knowing every type that will be added.
-    storage : "mcap" (default) or "sqlite3".
-    split_size : bytes per file, 0 = no size rule.
+    split_size : bytes of message data per file, 0 = no size rule.
     split_duration : seconds of receive time per file, 0 = no duration rule.
-    flush_period : seconds of wall time per file (the crash bound), 0 = off.
-    fsync : fsync each closed file and the metadata (survives power loss).
-    clock : monotonic clock for the flush rule (tests inject one).
+    chunk_period : s; a chunk is written when this much wall time has passed
+        since the last one or its messages span this much receive time: the
+        bound on what a SIGKILL loses.
+    fsync : fsync each written chunk, closed file and the metadata (the same
+        bound against power loss).
+    clock : monotonic clock (s) of the chunk rule (tests inject one).
     """
 
-    def __init__(self, path: os.PathLike | str, store: Any, storage: str = "mcap",
-                 split_size: int = 0, split_duration: float = 0.0, flush_period: float = 1.0,
-                 fsync: bool = True, clock: Callable[[], float] = time.monotonic) -> None:
-        if storage not in STORAGES:
-            raise ValueError(f"storage = {storage!r}: expected one of {sorted(STORAGES)}")
-        for name, value in (("split_size", split_size), ("split_duration", split_duration),
-                            ("flush_period", flush_period)):
-            if value < 0:
-                raise ValueError(f"{name} = {value!r}: expected >= 0 (0 disables)")
+    def __init__(self, path: os.PathLike | str, store: Any, split_size: int = 0,
+                 split_duration: float = 0.0, chunk_period: float = 0.5, fsync: bool = True,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        check_nonnegative("split_size", split_size, "bytes")
+        check_nonnegative("split_duration", split_duration, "s")
+        check_range("chunk_period", chunk_period, 0.0, 60.0, "s", low_inclusive=False)
         self.path = Path(path)
         if self.path.exists():
             raise FileExistsError(f"{self.path} exists already, not overwriting")
         self.store = store
-        self.storage = storage
-        self.plugin, self.suffix = STORAGES[storage]
         self.split_size = int(split_size)
         self.split_duration_ns = int(split_duration * 1e9)
-        self.flush_period = float(flush_period)
+        self.chunk_period = float(chunk_period)
         self.fsync = fsync
         self.clock = clock
         self.stats = SplitStats()
         self.custom_data: dict[str, str] = {}
-        self._topics: list[tuple[str, str, tuple]] = []
+        self._topics: list[tuple[str, str, tuple, str, str]] = []  # topic, type, qos, msgdef, rihs01
         self._files: list[dict[str, Any]] = []
-        self._topic_meta: dict[str, dict[str, Any]] = {}
-        self._topic_counts: dict[str, int] = {}
-        self._writer: Writer | None = None
-        self._conns: dict[int, Any] = {}
+        self._topic_counts: dict[int, int] = {}
+        self._file: _OpenFile | None = None
         self._index = 0
         self._closed = False
-        self._split_messages = 0
-        self._split_bytes = 0
-        self._split_first_ns: int | None = None
-        self._split_last_ns = 0
-        self._split_opened = self.clock()
+        self._last_chunk = self.clock()
         self.path.mkdir(parents=True)
-        (self.path / STAGING).mkdir()
         self._write_metadata()  # an empty but valid bag from the start
-        # the first file is opened by the first write (in the thread that
-        # writes: the sqlite3 storage may only be used from one thread)
 
     # -- topics ---------------------------------------------------------------
     def add_topic(self, topic: str, msgtype: str, qos: Sequence[Any] = ()) -> int:
-        """Register a topic; returns its handle for :meth:`write`."""
-        for handle, (t, m, _q) in enumerate(self._topics):
-            if t == topic and m == msgtype:
+        """Register a topic; returns its handle for :meth:`write`.
+
+        Raises ``KeyError`` when the type store does not know ``msgtype``.
+        """
+        for handle, entry in enumerate(self._topics):
+            if entry[0] == topic and entry[1] == msgtype:
                 return handle
-        self.store.hash_rihs01(msgtype)  # KeyError now rather than at the next split
-        self._topics.append((topic, msgtype, tuple(qos)))
+        rihs01 = self.store.hash_rihs01(msgtype)
+        msgdef, _ = self.store.generate_msgdef(msgtype, ros_version=2)
+        self._topics.append((topic, msgtype, tuple(qos), msgdef, rihs01))
         handle = len(self._topics) - 1
-        if self._writer is not None:
-            self._add_connection(handle)
+        if self._file is not None:
+            self._add_channel(self._file, handle)
         return handle
 
     @property
     def topics(self) -> list[tuple[str, str]]:
-        return [(t, m) for t, m, _ in self._topics]
+        return [(t[0], t[1]) for t in self._topics]
 
-    def _add_connection(self, handle: int) -> None:
-        topic, msgtype, qos = self._topics[handle]
-        assert self._writer is not None
-        self._conns[handle] = self._writer.add_connection(
-            topic, msgtype, typestore=self.store, offered_qos_profiles=list(qos))
+    def _add_channel(self, f: _OpenFile, handle: int) -> None:
+        topic, msgtype, qos, msgdef, rihs01 = self._topics[handle]
+        sid = f.schemas.get(msgtype)
+        if sid is None:
+            sid = f.schemas[msgtype] = f.writer.register_schema(msgtype, "ros2msg", msgdef.encode())
+        f.channels[handle] = f.writer.register_channel(
+            topic, "cdr", sid, {"offered_qos_profiles": qos_text(qos), "topic_type_hash": rihs01})
+        f.counts[handle] = 0
 
-    # -- splits ---------------------------------------------------------------
-    def _split_name(self, index: int) -> str:
-        return f"{self.path.name}_{index}"
+    # -- files ------------------------------------------------------------------
+    def file_name(self, index: int) -> str:
+        """Name of the ``index``-th file of the bag (``<bag>_<index>.mcap``)."""
+        return f"{self.path.name}_{index}.mcap"
 
-    def _open_split(self) -> None:
-        name = self._split_name(self._index)
-        writer = Writer(self.path / STAGING / name, version=9, storage_plugin=self.plugin)
-        writer.open()
-        self._writer = writer
-        self._conns = {}
+    def _open_file(self) -> _OpenFile:
+        f = _OpenFile(self.path / self.file_name(self._index), self.fsync)
         for handle in range(len(self._topics)):
-            self._add_connection(handle)
-        self._split_messages = 0
-        self._split_bytes = 0
-        self._split_first_ns: int | None = None
-        self._split_last_ns = 0
-        self._split_opened = self.clock()
+            self._add_channel(f, handle)
+        self._file = f
+        return f
 
-    def _close_split(self, keep: bool = True) -> None:
-        writer, self._writer = self._writer, None
-        if writer is None:
+    def _close_file(self) -> None:
+        f, self._file = self._file, None
+        if f is None:
             return
-        name = self._split_name(self._index)
-        staging = self.path / STAGING / name
-        if not keep:
-            writer.abort()
-            shutil.rmtree(staging, ignore_errors=True)
-            return
-        with _fast_yaml():
-            writer.close()
-        source = staging / f"{name}{self.suffix}"
-        target = self.path / source.name
-        if self.fsync:
-            _fsync_path(source)
-        os.replace(source, target)
-        shutil.rmtree(staging, ignore_errors=True)
-        for handle, conn in self._conns.items():
-            topic, msgtype, qos = self._topics[handle]
-            self._topic_meta.setdefault(topic, {
-                "name": topic, "type": msgtype, "serialization_format": "cdr",
-                "offered_qos_profiles": dump_qos_v9(list(qos)),
-                "type_description_hash": conn.digest})
-            count = writer.counts.get(conn.id, 0)
-            self._topic_counts[topic] = self._topic_counts.get(topic, 0) + count
-        first = self._split_first_ns if self._split_first_ns is not None else 0
+        f.finish()
+        for handle, count in f.counts.items():
+            self._topic_counts[handle] = self._topic_counts.get(handle, 0) + count
+        first = f.first_ns if f.first_ns is not None else 0
         self._files.append({
-            "path": target.name,
+            "path": f.path.name,
             "starting_time": {"nanoseconds_since_epoch": int(first)},
-            "duration": {"nanoseconds": int(max(0, self._split_last_ns - first))},
-            "message_count": int(self._split_messages)})
+            "duration": {"nanoseconds": int(max(0, f.last_ns - first))},
+            "message_count": int(f.messages)})
         self.stats.files_closed += 1
-        self.stats.messages_closed += self._split_messages
-        self.stats.last_close_wall = time.time()
-        self.stats.last_close_stamp_ns = max(self.stats.last_close_stamp_ns, self._split_last_ns)
+        self.stats.messages_closed += f.messages
+        self.stats.messages_on_disk = self.stats.messages_closed
         self._index += 1
         self._write_metadata()
 
     def _write_metadata(self) -> None:
-        files = self._files
-        with_msgs = [f for f in files if f.get("message_count", 0) > 0]
-        if with_msgs:
-            start = min(f["starting_time"]["nanoseconds_since_epoch"] for f in with_msgs)
-            end = max(f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"]
-                      for f in with_msgs)
-        else:
-            start, end = 0, 0
-        info = {
-            "version": 9,
-            "storage_identifier": self.storage,
-            "relative_file_paths": [f["path"] for f in files],
-            "duration": {"nanoseconds": int(end - start)},
-            "starting_time": {"nanoseconds_since_epoch": int(start)},
-            "message_count": int(sum(f.get("message_count", 0) for f in files)),
-            "topics_with_message_count": [
-                {"topic_metadata": meta, "message_count": int(self._topic_counts.get(name, 0))}
-                for name, meta in self._topic_meta.items()
-            ],
-            "compression_format": "",
-            "compression_mode": "",
-            "files": files,
-            "custom_data": dict(self.custom_data) or None,
-            "ros_distro": "rosbags",
-        }
-        text = yaml_text({"rosbag2_bagfile_information": info})
-        tmp = self.path / "metadata.yaml.tmp"
-        with open(tmp, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            if self.fsync:
-                fh.flush()
-                os.fsync(fh.fileno())
-        os.replace(tmp, self.path / "metadata.yaml")
-        if self.fsync:
-            _fsync_path(self.path, directory=True)
+        topics = [(topic_metadata(t, m, rihs, q), self._topic_counts.get(h, 0))
+                  for h, (t, m, q, _d, rihs) in enumerate(self._topics) if h in self._topic_counts]
+        write_metadata(self.path, bag_info_dict(self._files, topics, self.custom_data), self.fsync)
 
     def rotate(self) -> None:
         """Close the open file (if it holds messages); the next write opens the next one."""
-        if self._closed or self._split_messages == 0:
-            return
-        self._close_split()
-        self._split_messages = 0
-        self._split_bytes = 0
-        self._split_first_ns = None
-        self._split_last_ns = 0
+        if not self._closed and self._file is not None and self._file.messages:
+            self._close_file()
 
-    def due(self, now: float | None = None) -> bool:
+    def due(self) -> bool:
         """True when a split rule asks to close the open file."""
-        if self._split_messages == 0:
+        f = self._file
+        if f is None or not f.messages:
             return False
-        if self.split_size and self._split_bytes >= self.split_size:
+        if self.split_size and f.bytes >= self.split_size:
             return True
-        if (self.split_duration_ns and self._split_first_ns is not None
-                and self._split_last_ns - self._split_first_ns >= self.split_duration_ns):
-            return True
+        return bool(self.split_duration_ns and f.first_ns is not None
+                    and f.last_ns - f.first_ns >= self.split_duration_ns)
+
+    def chunk_due(self, now: float | None = None) -> bool:
+        """True when the chunk rule asks to write the chunk in progress."""
+        f = self._file
+        if f is None or not f.chunk_messages:
+            return False
         now = self.clock() if now is None else now
-        return bool(self.flush_period and now - self._split_opened >= self.flush_period)
+        return (now - self._last_chunk >= self.chunk_period
+                or f.last_ns - f.chunk_first_ns >= self.chunk_period * 1e9)
 
     def poll(self, now: float | None = None) -> bool:
-        """Rotate when due; returns True when a file was closed."""
-        if self.due(now):
+        """Apply the rules: write the chunk when due, close the file when due.
+
+        Returns True when a file was closed. Call it often (the recorder's
+        writer thread calls it after every batch and at least every 50 ms).
+        """
+        now = self.clock() if now is None else now
+        if self.due():
+            self._last_chunk = now
             self.rotate()
             return True
+        if self.chunk_due(now):
+            self._file.sync()
+            self._last_chunk = now
+            self.stats.chunks += 1
+            self.stats.messages_on_disk = self.stats.messages
+            self.stats.last_chunk_wall = time.time()
+        elif self._file is None or not self._file.chunk_messages:
+            self._last_chunk = now  # nothing pending: the period starts with the next message
         return False
 
     # -- data -----------------------------------------------------------------
@@ -370,31 +405,32 @@ class SplitBagWriter:
         """Write one serialized message received at ``stamp_ns`` (ns since epoch)."""
         if self._closed:
             raise RuntimeError(f"{self.path}: writer is closed")
-        if self._writer is None:
-            self._open_split()
-        self._writer.write(self._conns[handle], int(stamp_ns), data)
-        self._split_messages += 1
-        self._split_bytes += len(data)
-        if self._split_first_ns is None:
-            self._split_first_ns = int(stamp_ns)
-        self._split_last_ns = max(self._split_last_ns, int(stamp_ns))
+        f = self._file or self._open_file()
+        stamp_ns = int(stamp_ns)
+        f.writer.add_message(f.channels[handle], stamp_ns, data, stamp_ns)
+        f.counts[handle] += 1
+        f.messages += 1
+        f.bytes += len(data)
+        if f.first_ns is None:
+            f.first_ns = stamp_ns
+        f.last_ns = max(f.last_ns, stamp_ns)
+        if not f.chunk_messages:
+            f.chunk_first_ns = stamp_ns
+        f.chunk_messages += 1
         self.stats.messages += 1
         self.stats.bytes += len(data)
 
     def close(self) -> None:
-        """Close the open file and write the final metadata (idempotent).
-
-        Call it from the thread that wrote (sqlite3 storage is bound to it).
-        """
+        """Close the open file and write the final metadata (idempotent)."""
         if self._closed:
             return
-        if self._writer is None and not self._files:
-            self._open_split()  # an empty but valid bag
-        keep = self._split_messages > 0 or not self._files
-        self._close_split(keep=keep)
+        if self._file is not None and not self._file.messages and self._files:
+            f, self._file = self._file, None  # an empty last file is not kept
+            f.finish()
+            f.path.unlink()
+        self._close_file()
         self._write_metadata()
         self._closed = True
-        shutil.rmtree(self.path / STAGING, ignore_errors=True)
 
     @property
     def closed(self) -> bool:

@@ -4,7 +4,7 @@ Subscriptions are *raw* (``create_subscription(..., raw=True)``): the
 callback receives the CDR bytes as they came off the wire and only puts
 ``(topic, receive time, bytes)`` into a bounded queue; a writer thread
 drains the queue into :class:`maglev_analysis.bagwriter.SplitBagWriter`
-(rosbags ``Writer``, MCAP by default, sqlite3 on request). No message is
+(MCAP files written by the ``mcap`` library, one per split). No message is
 deserialized or re-serialized in Python, and a slow disk never blocks the
 executor: when the queue is full the message is dropped and counted. Drops,
 queue depth and bag state are published on ``/diagnostics`` (target: zero
@@ -23,8 +23,9 @@ graph (checked every ``discovery_period``).
 Shutdown: SIGINT and SIGTERM are handled explicitly (``maglev_ros.run``):
 the node stops taking messages, the writer drains the queue, closes the
 open file and writes ``metadata.yaml``. Against SIGKILL/power loss the open
-file is closed every ``flush_period`` seconds (see docs/recording.md for
-the measured bound).
+file's chunk in progress is written every ``chunk_period`` seconds, so a
+killed recording loses at most that much once ``./maglev bag recover`` has
+rebuilt it (see docs/recording.md for the measured bound).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.run import print_help, spin_node, wants_help
 
 from . import bagio
-from .bagwriter import STORAGES, SplitBagWriter
+from .bagwriter import SplitBagWriter
 
 #: Types of the topics of docs/architecture.md, by (relative) name.
 KNOWN_TYPES: dict[str, str] = {
@@ -91,8 +92,6 @@ SPECS = [
     ParamSpec("topics", DEFAULT_TOPICS,
               "topics to record: 'name' (type known or discovered) or 'name:pkg/msg/Type'",
               read_only=True, check=_check_topics),
-    ParamSpec("storage", "mcap", "rosbag2 storage of the bag files", choices=sorted(STORAGES),
-              read_only=True),
     ParamSpec("output_dir", "bags", "directory in which the bag directory is created",
               read_only=True),
     ParamSpec("bag_name", "", "bag directory name; '' = maglev_<YYYYmmdd_HHMMSS>", read_only=True),
@@ -100,14 +99,14 @@ SPECS = [
               "MiB", 0.0, 1.0e6),
     ParamSpec("split_duration", 60.0, "close the current file after this receive-time span, 0 = off",
               "s", 0.0, 86400.0),
-    ParamSpec("flush_period", 1.0,
-              "close the current file (metadata on disk) after this wall time: bound on what a "
-              "SIGKILL loses, 0 = off", "s", 0.0, 3600.0),
+    ParamSpec("chunk_period", 0.5,
+              "write the MCAP chunk in progress after this wall time or receive-time span: the "
+              "bound on what a SIGKILL loses", "s", 0.01, 10.0),
     ParamSpec("queue_size", 50000, "messages held between the subscriptions and the writer thread",
               "", 10, 10000000, read_only=True),
     ParamSpec("qos_depth", 1000, "history depth of each recorder subscription", "", 1, 100000,
               read_only=True),
-    ParamSpec("fsync", True, "fsync every closed file and the metadata (survives power loss)",
+    ParamSpec("fsync", True, "fsync every written chunk, closed file and the metadata (power loss)",
               read_only=True),
     ParamSpec("discovery_period", 1.0, "how often topics of unknown type are looked up", "s",
               0.05, 60.0, read_only=True),
@@ -116,10 +115,11 @@ SPECS = [
 ]
 
 SUMMARY = """\
-Record topics into a rosbag2 bag (rosbags writer, mcap or sqlite3) without
-deserializing them. Stops cleanly on SIGINT/SIGTERM (metadata written);
-closes a file every flush_period seconds so a SIGKILL loses at most that.
-The bag is <output_dir>/<bag_name>/ with files <bag_name>_<n>.mcap.
+Record topics into a rosbag2 bag of MCAP files without deserializing them.
+Stops cleanly on SIGINT/SIGTERM (metadata written); writes its chunk every
+chunk_period seconds so that a SIGKILL loses at most that (after
+./maglev bag recover). The bag is <output_dir>/<bag_name>/ with one file
+<bag_name>_<n>.mcap per split_duration or split_size.
 """
 
 
@@ -189,9 +189,9 @@ class Recorder(Node):
         self.bag_path = Path(v["output_dir"]).expanduser() / name
         try:
             self.writer = SplitBagWriter(
-                self.bag_path, self.store, storage=v["storage"],
+                self.bag_path, self.store,
                 split_size=int(v["split_size"] * 1024 * 1024), split_duration=v["split_duration"],
-                flush_period=v["flush_period"], fsync=bool(v["fsync"]))
+                chunk_period=v["chunk_period"], fsync=bool(v["fsync"]))
         except FileExistsError as exc:
             raise ValueError(f"bag_name = {name!r}: expected a new bag directory ({exc})") from exc
         except OSError as exc:
@@ -229,8 +229,8 @@ class Recorder(Node):
             self.writer.split_size = int(value * 1024 * 1024)
         elif name == "split_duration":
             self.writer.split_duration_ns = int(value * 1e9)
-        elif name == "flush_period":
-            self.writer.flush_period = float(value)
+        elif name == "chunk_period":
+            self.writer.chunk_period = float(value)
 
     # -- subscriptions ------------------------------------------------------------
     def _qos_for(self, topic: str) -> QoSProfile:
@@ -335,8 +335,8 @@ class Recorder(Node):
     def _write_loop(self) -> None:
         """Writer thread: drain the queue into the bag; on stop, drain and close it.
 
-        The bag is opened, rotated and closed in this thread only (the
-        sqlite3 storage is bound to the thread that opened it).
+        The bag's files are opened, chunked, rotated and closed in this
+        thread only.
         """
         get = self.queue.get
         while True:
@@ -399,9 +399,9 @@ class Recorder(Node):
             status.message = "recording"
         st = self.writer.stats
         values = dict(c, max_queued=self.max_queue, files_closed=st.files_closed,
-                      messages_safe=st.messages_closed, bytes=st.bytes,
-                      seconds_since_flush=round(time.time() - st.last_close_wall, 3)
-                      if st.last_close_wall else -1, pending_topics=len(self.pending))
+                      messages_on_disk=st.messages_on_disk, bytes=st.bytes,
+                      seconds_since_chunk=round(time.time() - st.last_chunk_wall, 3)
+                      if st.last_chunk_wall else -1, pending_topics=len(self.pending))
         status.values = [KeyValue(key=k, value=str(val)) for k, val in values.items()]
         for t in self.topics.values():
             status.values.append(KeyValue(key=f"topic {t.name}",

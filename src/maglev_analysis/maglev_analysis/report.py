@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from maglev_ros.stamps import stamp_seconds
 
-from . import bagio
+from . import bagio, bagtools
 from . import metrics as M
 
 __all__ = ["Run", "analyze", "extra_metrics", "load_run", "plot_run", "summary_metrics", "to_jsonable"]
@@ -117,9 +117,13 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
 
     ``namespace`` picks a rig when the bag holds several; ``move_distance``
     (m, along y) overrides the distance of the moves when the bag's
-    ``controller_status`` cannot tell it.
+    ``controller_status`` cannot tell it. A bag directory with files cut
+    short raises :class:`maglev_analysis.bagtools.BagNeedsRecovery` (a
+    ``ValueError`` naming ``./maglev bag recover``).
     """
     bag = str(path)
+    if Path(bag).is_dir():
+        bagtools.check_complete(bag)
     store = bagio.typestore()
     counts = bagio.topic_counts(bag)
     names = {b: _find(counts, b, namespace) for b in TOPICS}
