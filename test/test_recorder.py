@@ -9,6 +9,7 @@ import json
 import os
 import re
 import signal
+import subprocess
 import sys
 import time
 import warnings
@@ -85,10 +86,10 @@ def _read_seqs(bag, topic='/raw_sample'):
     return seqs, stamps
 
 
-def _check_metadata(bag: Path, storage='mcap'):
+def _check_metadata(bag: Path):
     info = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     assert info['version'] == 9
-    assert info['storage_identifier'] == storage
+    assert info['storage_identifier'] == 'mcap'
     for rel in info['relative_file_paths']:
         assert (bag / rel).is_file(), rel
     assert [f['path'] for f in info['files']] == info['relative_file_paths']
@@ -135,13 +136,12 @@ class FakeClock:
         return self.t
 
 
-@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_recorder_split_writer_rules(tmp_path, storage):
+def test_recorder_split_writer_rules(tmp_path):
+    """Files split by receive time and by size; metadata.yaml lists every closed file."""
     store = bagio.typestore()
     clock = FakeClock()
     bag = tmp_path / 'bag'
-    w = SplitBagWriter(bag, store, storage=storage, split_size=0, split_duration=0.5,
-                       flush_period=0.2, clock=clock)
+    w = SplitBagWriter(bag, store, split_size=0, split_duration=0.5, chunk_period=0.2, clock=clock)
     h = w.add_topic('/raw_sample', RS)
     n = 0
     # 1) duration rule: 1 message per ms of receive time
@@ -150,78 +150,104 @@ def test_recorder_split_writer_rules(tmp_path, storage):
         w.poll()
     files_after_duration = w.stats.files_closed
     assert files_after_duration == 2  # 0.5 s spans of receive time
-    # 2) flush rule: wall clock passes, file closed although small
-    w.write(h, 3 * 10**9, _raw_sample(store, n)); n += 1
-    clock.t += 0.25
-    assert w.poll()
-    assert w.stats.files_closed == files_after_duration + 1
-    # an empty file is not rotated by the flush rule
-    clock.t += 1.0
-    assert not w.poll()
-    # 3) size rule
+    # 2) size rule (constant stamps: the duration rule does not fire)
+    w.rotate()
     w.split_size = 50_000
     size0 = w.stats.files_closed
     for k in range(600):
         w.write(h, 4 * 10**9, _raw_sample(store, n)); n += 1
         w.poll()
-    assert w.stats.files_closed - size0 >= 600 * 150 // 50_000
+    assert w.stats.files_closed - size0 == 1  # 338 RawSamples of 148 bytes reach 50 000
     # metadata on disk covers every closed file while the writer is open
-    info = _check_metadata(bag, storage)
+    info = _check_metadata(bag)
     assert info['message_count'] == w.stats.messages_closed
+    assert [f['message_count'] for f in info['files'][:2]] == [501, 501]
     h2 = w.add_topic('/other', 'std_msgs/msg/String')
     w.write(h2, 5 * 10**9, store.serialize_cdr(store.types['std_msgs/msg/String'](data='x'),
                                                 'std_msgs/msg/String'))
     w.close()
-    info = _check_metadata(bag, storage)
+    info = _check_metadata(bag)
     assert info['message_count'] == n + 1
-    assert not (bag / '.open').exists()
+    assert sorted(p.name for p in bag.glob('*.mcap')) == sorted(info['relative_file_paths'])
     seqs, _ = _read_seqs(bag)
     assert seqs == list(range(n))
     assert bagio.topic_counts(bag) == {'/raw_sample': n, '/other': 1}
 
 
-def test_recorder_bag_valid_before_first_flush(tmp_path):
-    """metadata.yaml exists from the start: a recorder killed early leaves an empty, valid bag."""
-    w = SplitBagWriter(tmp_path / 'early', bagio.typestore(), flush_period=1.0)
+def _on_disk(bag):
+    """What a SIGKILL would leave: a copy of the directory as it is now (file cut where it ends)."""
+    import shutil
+    copy = bag.with_name(bag.name + '_killed')
+    shutil.copytree(bag, copy)
+    return copy
+
+
+def test_recorder_chunk_rule_bounds_what_a_kill_leaves(tmp_path):
+    """A chunk reaches the file once chunk_period of wall time or of receive time has passed."""
+    from maglev_analysis import bagtools
+    store = bagio.typestore()
+    clock = FakeClock()
+    bag = tmp_path / 'bag'
+    w = SplitBagWriter(bag, store, split_duration=60.0, chunk_period=0.5, clock=clock, fsync=False)
+    h = w.add_topic('/raw_sample', RS)
+    # wall-time rule: 10 messages, nothing written until 0.5 s of wall time passed
+    for k in range(10):
+        w.write(h, 10**9 + k * 10**6, _raw_sample(store, k))
+        clock.t += 0.04
+        w.poll()
+    assert w.stats.messages_on_disk == 0
+    clock.t += 0.2
+    w.poll()
+    assert w.stats.messages_on_disk == 10 and w.stats.chunks == 1
+    # receive-time rule (the simulated clock runs faster than the wall): 1 ms stamps,
+    # no wall time passing: a chunk every 0.5 s of stamps
+    for k in range(10, 1510):
+        w.write(h, 10**9 + k * 10**6, _raw_sample(store, k))
+        w.poll()
+    assert w.stats.chunks == 3  # seqs 0-9 (wall time), 10-510, 511-1011 (receive time)
+    on_disk = w.stats.messages_on_disk
+    assert on_disk == 1012
+    killed = _on_disk(bag)
+    assert not bagtools.bag_state(killed).complete
+    r = bagtools.recover(killed)
+    assert r['recovered'][0]['messages'] == on_disk
+    seqs, stamps = _read_seqs(killed)
+    assert seqs == list(range(on_disk))
+    assert (10**9 + 1509 * 10**6) - stamps[-1] < 0.5e9
+    w.close()
+
+
+def test_recorder_bag_valid_before_first_split(tmp_path):
+    """metadata.yaml exists from the start: an early kill leaves an empty, valid bag."""
+    w = SplitBagWriter(tmp_path / 'early', bagio.typestore())
     w.add_topic('/raw_sample', RS)
     assert bagio.topic_counts(tmp_path / 'early') == {}
     w.write(0, 10**9, _raw_sample(bagio.typestore(), 0))
-    assert _check_metadata(tmp_path / 'early')['message_count'] == 0  # not flushed yet
+    assert _check_metadata(tmp_path / 'early')['message_count'] == 0  # not closed yet
     w.close()
     assert _check_metadata(tmp_path / 'early')['message_count'] == 1
 
 
-def test_recorder_salvage_truncated_mcap(tmp_path):
-    """What a SIGKILL leaves of an open file: complete MCAP chunks are recoverable."""
-    from rosbags.rosbag2 import StoragePlugin, Writer
-    store = bagio.typestore()
-    src = tmp_path / 'src'
-    with Writer(src, version=9, storage_plugin=StoragePlugin.MCAP) as w:
-        c = w.add_connection('/raw_sample', RS, typestore=store)
-        for k in range(20000):  # ~4 MiB: several 1 MiB chunks
-            w.write(c, 10**9 + k * 10**6, _raw_sample(store, k))
-    mcap = next(src.glob('*.mcap'))
-    data = mcap.read_bytes()
-    cut = tmp_path / 'cut'
-    cut.mkdir()
-    (cut / 'cut.mcap').write_bytes(data[: int(len(data) * 0.7)])  # no summary, no footer
-    n = bagio.salvage(cut, tmp_path / 'recovered')
-    assert 0 < n < 20000
-    seqs, _ = _read_seqs(tmp_path / 'recovered')
-    assert seqs == list(range(n))
+def test_recorder_writer_bad_arguments(tmp_path):
+    from maglev_model.validation import ParameterError
+    with pytest.raises(ParameterError, match=r'chunk_period = 0\.0: expected a finite value > 0\.0'):
+        SplitBagWriter(tmp_path / 'a', bagio.typestore(), chunk_period=0.0)
+    with pytest.raises(ParameterError, match=r'split_duration = -1\.0'):
+        SplitBagWriter(tmp_path / 'b', bagio.typestore(), split_duration=-1.0)
+    assert not (tmp_path / 'a').exists() and not (tmp_path / 'b').exists()
 
 
 def test_recorder_help_and_bad_parameter(repo_root, ros_env, tmp_path):
-    import subprocess
     exe = repo_root / 'install/maglev_analysis/lib/maglev_analysis/recorder'
     out = subprocess.run([exe, '--help'], env=ros_env, capture_output=True, text=True, timeout=30)
     assert out.returncode == 0
-    for name in ('topics', 'storage', 'split_size', 'split_duration', 'flush_period', 'queue_size'):
+    for name in ('topics', 'split_size', 'split_duration', 'chunk_period', 'queue_size'):
         assert name in out.stdout
-    out = subprocess.run(_recorder_cmd(repo_root, tmp_path, 'x', 'storage:=zip'),
+    out = subprocess.run(_recorder_cmd(repo_root, tmp_path, 'x', 'chunk_period:=20.0'),
                          env=_graph_env(ros_env, 91), capture_output=True, text=True, timeout=30)
     assert out.returncode == 1
-    assert 'storage' in out.stderr and 'zip' in out.stderr
+    assert 'chunk_period' in out.stderr and '20' in out.stderr, out.stderr
+    assert not (tmp_path / 'x').exists()
     (tmp_path / 'exists').mkdir()
     out = subprocess.run(_recorder_cmd(repo_root, tmp_path, 'exists'), env=_graph_env(ros_env, 91),
                          capture_output=True, text=True, timeout=30)
@@ -253,11 +279,10 @@ def _wait_exit(proc, timeout):
 
 
 @pytest.mark.graph
-@pytest.mark.parametrize('storage', ['mcap', 'sqlite3'])
-def test_recorder_graph_1khz_counts_sigint(repo_root, ros_env, ros_process, tmp_path, storage):
-    env = _graph_env(ros_env, 92 if storage == 'mcap' else 93)
+def test_recorder_graph_1khz_counts_sigint(repo_root, ros_env, ros_process, tmp_path):
+    env = _graph_env(ros_env, 92)
     n = 3000
-    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'run', f'storage:={storage}'), env=env)
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'run'), env=env)
     assert rec.wait_for_output('recording', timeout=20), rec.output()
     pub = _run_publisher(ros_process, env, n, 1000.0)
     assert _wait_exit(pub, 30) == 0, pub.output()
@@ -266,7 +291,7 @@ def test_recorder_graph_1khz_counts_sigint(repo_root, ros_env, ros_process, tmp_
     assert _wait_exit(rec, 20) == 0, rec.output()
     assert '0 dropped' in rec.output() and 'bag closed' in rec.output(), rec.output()
     bag = tmp_path / 'run'
-    info = _check_metadata(bag, storage)
+    info = _check_metadata(bag)
     counts = {t['topic_metadata']['name']: t['message_count'] for t in info['topics_with_message_count']}
     assert counts['/raw_sample'] == n
     hashes = {t['topic_metadata']['name']: t['topic_metadata']['type_description_hash']
@@ -342,11 +367,11 @@ def test_recorder_graph_sigterm_keeps_everything(repo_root, ros_env, ros_process
 
 
 @pytest.mark.graph
-def test_recorder_graph_sigkill_loses_at_most_flush_period(repo_root, ros_env, ros_process, tmp_path):
-    flush = 1.0
+def test_recorder_graph_sigkill_loses_at_most_one_second_after_recover(repo_root, ros_env, ros_process,
+                                                                         tmp_path):
+    """SIGKILL mid-file, ./maglev bag recover: every message older than 1 s before the kill is there."""
     env = _graph_env(ros_env, 96)
-    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'kill', "topics:=['raw_sample']",
-                                    f'flush_period:={flush}'), env=env)
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'kill', "topics:=['raw_sample']"), env=env)
     assert rec.wait_for_output('recording', timeout=20), rec.output()
     pub = _run_publisher(ros_process, env, 20000, 1000.0)
     assert pub.wait_for_output('sent 3300', timeout=30), pub.output()
@@ -354,9 +379,45 @@ def test_recorder_graph_sigkill_loses_at_most_flush_period(repo_root, ros_env, r
     t_kill = time.time()
     _wait_exit(rec, 10)
     bag = tmp_path / 'kill'
-    info = _check_metadata(bag)  # metadata of the closed files is there
-    assert info['message_count'] > 0
+    assert _check_metadata(bag)['message_count'] == 0  # the one file was never closed
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    out = subprocess.run([repo_root / 'maglev', 'analyze', bag], capture_output=True, text=True,
+                         timeout=300, env=ros_env)
+    assert out.returncode == 2 and f'./maglev bag recover {bag}' in out.stderr, out.stderr
+    assert 'Traceback' not in out.stderr
+    out = subprocess.run([repo_root / 'maglev', 'bag', 'recover', bag], capture_output=True, text=True,
+                         timeout=300, env=ros_env)
+    assert out.returncode == 0, out.stderr
+    assert 'kill_0.mcap' in out.stdout and 'lost: the last' in out.stdout, out.stdout
+    for name, data in before.items():  # the originals untouched, the old metadata kept
+        assert (bag / (name + '.orig' if name == 'metadata.yaml' else name)).read_bytes() == data, name
     seqs, stamps = _read_seqs(bag)
-    assert seqs == list(range(len(seqs)))  # nothing missing before the last flush
+    assert seqs == list(range(len(seqs)))  # nothing missing before the last chunk
     lost = t_kill - stamps[-1] / 1e9
-    assert lost <= flush + 0.3, lost  # documented bound: flush_period + poll + close (+ load margin)
+    assert lost <= 1.0, lost
+    # against the publisher's own record: every seq it sent more than 1 s before the kill
+    sent = [k for k, t in _publisher_times(pub.output()) if t <= t_kill - 1.0]
+    assert sent and seqs[-1] >= max(sent), (max(sent), seqs[-1])
+
+
+@pytest.mark.graph
+def test_recorder_graph_splits_by_duration(repo_root, ros_env, ros_process, tmp_path):
+    """split_duration 5 s over 12 s of 1 kHz: three files, every message in the bag, none dropped."""
+    env = _graph_env(ros_env, 97)
+    n = 12000
+    rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'split', "topics:=['raw_sample']",
+                                    'split_duration:=5.0'), env=env)
+    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    pub = _run_publisher(ros_process, env, n, 1000.0)
+    assert _wait_exit(pub, 60) == 0, pub.output()
+    time.sleep(0.5)
+    os.killpg(rec.pgid, signal.SIGINT)
+    assert _wait_exit(rec, 20) == 0, rec.output()
+    assert ' 0 dropped' in rec.output(), rec.output()
+    bag = tmp_path / 'split'
+    info = _check_metadata(bag)
+    assert info['relative_file_paths'] == ['split_0.mcap', 'split_1.mcap', 'split_2.mcap']
+    spans = [f['duration']['nanoseconds'] / 1e9 for f in info['files']]
+    assert all(5.0 <= d < 5.5 for d in spans[:2]) and spans[2] < 2.5, spans
+    seqs, _ = _read_seqs(bag)
+    assert seqs == list(range(n))
