@@ -116,8 +116,9 @@ class Context:
 def _bag_samples(bag: Path, ns: str) -> tuple[dict[str, np.ndarray] | None, str | None]:
     """The bag's raw_sample stream: seq, receive stamp (ns), flags, coil_voltage, enabled."""
     try:
-        from maglev_analysis import bagio
+        from maglev_analysis import bagio, bagtools
 
+        bagtools.recover(bag)  # a killed recorder's last file: its complete chunks (no-op otherwise)
         rows = [(int(m.seq), int(stamp), int(m.flags), float(m.coil_voltage), bool(m.enabled))
                 for _topic, stamp, m in bagio.read_messages(bag, [f"/{ns}/raw_sample"])]
     except Exception as exc:  # noqa: BLE001
