@@ -394,6 +394,7 @@ def test_recorder_graph_sigkill_loses_at_most_one_second_after_recover(repo_root
     seqs, stamps = _read_seqs(bag)
     assert seqs == list(range(len(seqs)))  # nothing missing before the last chunk
     lost = t_kill - stamps[-1] / 1e9
+    print(f'SIGKILL: the newest recovered message {lost:.3f} s older than the kill')
     assert lost <= 1.0, lost
     # against the publisher's own record: every seq it sent more than 1 s before the kill
     sent = [k for k, t in _publisher_times(pub.output()) if t <= t_kill - 1.0]

@@ -38,8 +38,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _time(ns: int) -> str:
-    if not ns:
-        return "-"
+    if ns < 365 * 86400 * 10**9:  # within a year of the epoch: the simulated clock
+        return f"{ns / 1e9:.3f} s (simulated time)"
     return datetime.fromtimestamp(ns / 1e9, tz=timezone.utc).strftime("%Y-%m-%d %H:%M:%S.%f")[:-3] + " UTC"
 
 
