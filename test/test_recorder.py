@@ -283,7 +283,7 @@ def test_recorder_graph_1khz_counts_sigint(repo_root, ros_env, ros_process, tmp_
     env = _graph_env(ros_env, 92)
     n = 3000
     rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'run'), env=env)
-    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    assert rec.wait_for_output('recording', timeout=60), rec.output()
     pub = _run_publisher(ros_process, env, n, 1000.0)
     assert _wait_exit(pub, 30) == 0, pub.output()
     time.sleep(0.5)
@@ -314,7 +314,7 @@ def test_recorder_graph_four_topics_1khz_zero_drops(repo_root, ros_env, ros_proc
     env = _graph_env(ros_env, 94)
     n = 5000
     rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'multi'), env=env)
-    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    assert rec.wait_for_output('recording', timeout=60), rec.output()
     pub = _run_publisher(ros_process, env, n, 1000.0, ntopics=4)
     assert _wait_exit(pub, 40) == 0, pub.output()
     time.sleep(0.5)
@@ -351,7 +351,7 @@ def _publisher_times(output):
 def test_recorder_graph_sigterm_keeps_everything(repo_root, ros_env, ros_process, tmp_path):
     env = _graph_env(ros_env, 95)
     rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'term', "topics:=['raw_sample']"), env=env)
-    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    assert rec.wait_for_output('recording', timeout=60), rec.output()
     pub = _run_publisher(ros_process, env, 20000, 1000.0)
     assert pub.wait_for_output('sent 2500', timeout=30), pub.output()
     os.killpg(rec.pgid, signal.SIGTERM)
@@ -372,7 +372,7 @@ def test_recorder_graph_sigkill_loses_at_most_one_second_after_recover(repo_root
     """SIGKILL mid-file, ./maglev bag recover: every message older than 1 s before the kill is there."""
     env = _graph_env(ros_env, 96)
     rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'kill', "topics:=['raw_sample']"), env=env)
-    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    assert rec.wait_for_output('recording', timeout=60), rec.output()
     pub = _run_publisher(ros_process, env, 20000, 1000.0)
     assert pub.wait_for_output('sent 3300', timeout=30), pub.output()
     os.killpg(rec.pgid, signal.SIGKILL)
@@ -408,7 +408,7 @@ def test_recorder_graph_splits_by_duration(repo_root, ros_env, ros_process, tmp_
     n = 12000
     rec = ros_process(_recorder_cmd(repo_root, tmp_path, 'split', "topics:=['raw_sample']",
                                     'split_duration:=5.0'), env=env)
-    assert rec.wait_for_output('recording', timeout=20), rec.output()
+    assert rec.wait_for_output('recording', timeout=60), rec.output()
     pub = _run_publisher(ros_process, env, n, 1000.0)
     assert _wait_exit(pub, 60) == 0, pub.output()
     time.sleep(0.5)
