@@ -188,6 +188,9 @@ def test_bagtools_recover_truncated_file(bag, tmp_path, where, listed):
     assert meta['message_count'] == sum(counts.values())
     assert bagio.topic_counts(cut_bag)['/raw_sample'] == expected  # rosbags reads the rebuilt bag
     assert bagtools.bag_state(cut_bag).complete
+    with open(cut_bag / 'run_2.recovered.mcap', 'rb') as fh:  # one channel per topic
+        channels = make_reader(fh).get_summary().channels.values()
+    assert len(channels) == len({c.topic for c in channels}) == (3 if last_ns is not None else 0)
     assert not bagtools.recover(cut_bag)['changed']  # a second run has nothing to do
 
 

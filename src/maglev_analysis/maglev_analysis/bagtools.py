@@ -211,10 +211,11 @@ def _rewrite_cut(src: Path, dst: Path) -> Recovered:
         try:
             for record in reader.records:
                 readable = fh.tell()  # the end of the record (of its chunk) just read
-                if isinstance(record, Schema):
+                # (the summary section repeats the schemas and channels: registered once)
+                if isinstance(record, Schema) and record.id not in schemas:
                     schemas[record.id] = writer.register_schema(record.name, record.encoding,
                                                                 record.data)
-                elif isinstance(record, Channel):
+                elif isinstance(record, Channel) and record.id not in channels:
                     channels[record.id] = (writer.register_channel(
                         record.topic, record.message_encoding, schemas.get(record.schema_id, 0),
                         dict(record.metadata)), record.topic)
