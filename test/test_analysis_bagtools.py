@@ -259,7 +259,7 @@ def test_bagtools_merge_refuses_a_cut_bag(bag, tmp_path):
         bagtools.merge(cut, tmp_path / 'm.mcap')
     assert not (tmp_path / 'm.mcap').exists()
     from maglev_analysis.report import analyze
-    with pytest.raises(bagtools.BagNeedsRecovery, match=r'run_2.mcap: cut short .*Run ./maglev bag recover'):
+    with pytest.raises(bagtools.BagNeedsRecovery, match=r'run_2.mcap: cut short .*Run `./maglev bag recover'):
         analyze(cut)
 
 

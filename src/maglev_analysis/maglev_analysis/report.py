@@ -102,13 +102,15 @@ def _stamp(msg) -> float:
     return stamp_seconds(msg.header.stamp)
 
 
-def _collect(bag, topic, fields_fn, store):
-    rows = []
-    recv = []
-    for _t, stamp, msg in bagio.read_messages(bag, [topic], store=store):
-        rows.append(fields_fn(msg))
-        recv.append(stamp * 1e-9)
-    return rows, np.asarray(recv)
+def _collect(bag, fields: dict, store) -> dict:
+    """One pass over the bag: ``{topic: (rows, receive times (s))}``, a row
+    ``fields[topic](msg)`` per message (the chunks are read once, not once per topic)."""
+    rows: dict = {t: [] for t in fields}
+    recv: dict = {t: [] for t in fields}
+    for topic, stamp, msg in bagio.read_messages(bag, list(fields), store=store):
+        rows[topic].append(fields[topic](msg))
+        recv[topic].append(stamp * 1e-9)
+    return {t: (rows[t], np.asarray(recv[t])) for t in fields}
 
 
 def load_run(path: os.PathLike | str, namespace: str | None = None,
@@ -128,11 +130,28 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
     counts = bagio.topic_counts(bag)
     names = {b: _find(counts, b, namespace) for b in TOPICS}
     data: dict[str, Any] = {}
+    fields = {
+        "raw_sample": lambda m: (
+            m.seq, _stamp(m), m.period, m.current, *m.hall, *m.slider_position, *m.slider_velocity,
+            m.coil_voltage, *m.slider_command, m.enabled, m.flags),
+        "ground_truth": lambda m: (
+            m.seq, _stamp(m), *m.state, *m.disturbance_force, m.pole_contact, m.on_support),
+        "state_estimate": lambda m: (
+            m.seq, _stamp(m), *m.state, m.nis, m.valid),
+        "actuator_command": lambda m: (
+            m.seq, _stamp(m), m.coil_voltage, *m.slider_velocity, m.enable),
+        "controller_status": lambda m: (
+            m.seq, _stamp(m), m.mode, m.move_active, m.move_id, *m.tracking_error, *m.slider_reference,
+            m.gap_reference, m.late_estimates),
+        "move_progress": lambda m: (
+            _stamp(m), m.move_id, m.state, m.fraction, *m.position_error, *m.residual_swing,
+            m.time_left),
+        "/diagnostics": lambda m: m,
+    }
+    got = _collect(bag, {names[k]: f for k, f in fields.items() if names[k]}, store)
 
     if names["raw_sample"]:
-        rows, recv = _collect(bag, names["raw_sample"], lambda m: (
-            m.seq, _stamp(m), m.period, m.current, *m.hall, *m.slider_position, *m.slider_velocity,
-            m.coil_voltage, *m.slider_command, m.enabled, m.flags), store)
+        rows, recv = got[names["raw_sample"]]
         a = np.asarray(rows, dtype=float).reshape(-1, 17)
         data["raw"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv, "period": a[:, 2],
                        "current": a[:, 3], "hall": a[:, 4:8], "slider_position": a[:, 8:10],
@@ -140,23 +159,18 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
                        "slider_command": a[:, 13:15], "enabled": a[:, 15] > 0.5,
                        "flags": a[:, 16].astype(np.int64)}
     if names["ground_truth"]:
-        rows, recv = _collect(bag, names["ground_truth"], lambda m: (
-            m.seq, _stamp(m), *m.state, *m.disturbance_force, m.pole_contact, m.on_support), store)
+        rows, recv = got[names["ground_truth"]]
         data["truth"] = np.asarray(rows, dtype=float).reshape(-1, 18)
     if names["state_estimate"]:
-        rows, recv = _collect(bag, names["state_estimate"], lambda m: (
-            m.seq, _stamp(m), *m.state, m.nis, m.valid), store)
+        rows, recv = got[names["state_estimate"]]
         data["est"] = np.asarray(rows, dtype=float).reshape(-1, 13)
     if names["actuator_command"]:
-        rows, recv = _collect(bag, names["actuator_command"], lambda m: (
-            m.seq, _stamp(m), m.coil_voltage, *m.slider_velocity, m.enable), store)
+        rows, recv = got[names["actuator_command"]]
         a = np.asarray(rows, dtype=float).reshape(-1, 6)
         data["cmd"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv,
                        "coil_voltage": a[:, 2], "slider_velocity": a[:, 3:5], "enable": a[:, 5] > 0.5}
     if names["controller_status"]:
-        rows, recv = _collect(bag, names["controller_status"], lambda m: (
-            m.seq, _stamp(m), m.mode, m.move_active, m.move_id, *m.tracking_error, *m.slider_reference,
-            m.gap_reference, m.late_estimates), store)
+        rows, recv = got[names["controller_status"]]
         a = np.asarray(rows, dtype=float).reshape(-1, 11)
         data["status"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv,
                           "mode": a[:, 2].astype(np.int64), "move_active": a[:, 3] > 0.5,
@@ -164,16 +178,14 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
                           "slider_reference": a[:, 7:9], "gap_reference": a[:, 9],
                           "late_estimates": a[:, 10]}
     if names["move_progress"]:
-        rows, recv = _collect(bag, names["move_progress"], lambda m: (
-            _stamp(m), m.move_id, m.state, m.fraction, *m.position_error, *m.residual_swing,
-            m.time_left), store)
+        rows, recv = got[names["move_progress"]]
         a = np.asarray(rows, dtype=float).reshape(-1, 9)
         data["progress"] = {"stamp": a[:, 0], "recv": recv, "move_id": a[:, 1].astype(np.int64),
                             "state": a[:, 2].astype(np.int64), "fraction": a[:, 3],
                             "position_error": a[:, 4:6], "residual_swing": a[:, 6:8], "time_left": a[:, 8]}
     recorder = None
     if names["/diagnostics"]:
-        for _t, _s, msg in bagio.read_messages(bag, [names["/diagnostics"]], store=store):
+        for msg in got[names["/diagnostics"]][0]:
             for st in msg.status:
                 if st.name.endswith("recorder"):
                     recorder = {kv.key: kv.value for kv in st.values if not kv.key.startswith("topic ")}
