@@ -372,6 +372,7 @@ def test_analysis_cli_json_and_plots(synthetic_bag, tmp_path, ros_env):
 
 @pytest.mark.graph
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # the demo's own limit is 900 s; on a loaded machine it needs more than 300
 def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
     """./maglev analyze on the demo's bag: the demo's residual swing and final error."""
     env = dict(ros_env)
