@@ -132,3 +132,33 @@ def test_estimator_help_and_bad_parameter(repo_root, ros_env, ros_process):
     while bad.returncode is None and time.monotonic() < deadline:
         time.sleep(0.05)
     assert bad.returncode == 1 and "weights_profile" in bad.output(), bad.output()
+
+
+def test_shutdown_during_a_calibration_answers_it(ros_env):
+    """close() during a calibration releases the waiting request with the reason
+    (it called a ``_cal_done`` event that no longer exists: AttributeError)."""
+    import rclpy
+    from maglev_estimator.calibration import MODE_LEVITATE
+    from maglev_estimator.estimator_node import EstimatorNode
+    from maglev_msgs.msg import ControllerStatus
+    from maglev_msgs.srv import Calibrate
+
+    ctx = rclpy.context.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = EstimatorNode(context=ctx, namespace=f"/cal_{time.monotonic_ns() % 10**6}")
+        node.status = ControllerStatus(mode=MODE_LEVITATE, levitation_law="lqi")
+        request = Calibrate.Request(duration=1.0, write=False)
+        pending = node._on_calibrate(request, Calibrate.Response())
+        pending.send(None)                     # started: waits for its samples
+        assert node._cal_avg is not None
+        node.close()
+        with pytest.raises(StopIteration) as done:
+            pending.send(None)
+        response = done.value.value
+        assert not response.success and response.reason == "estimator shutting down"
+        assert node._cal_avg is None
+        node.close()                           # idle: nothing to release
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)

@@ -95,11 +95,32 @@ def test_ltr_trend_of_the_source(params, lqr):
                                          (100.0, 1.0, 1e-3)))}
     final = rows[(100.0, 1e-3, 1.0)]  # the source's choice, Table 4.1
     assert final < rows[(100.0, 1.0, 1.0)] < rows[(1.0, 1.0, 1.0)]
-    assert final == pytest.approx(target, rel=0.15)  # recovered (1.18 against 1.07)
+    assert final == pytest.approx(target, rel=0.02)  # recovered (1.186 against 1.188)
     # lowering q_v instead of q_x helps much less (Fig. 4.7)
     assert rows[(100.0, 1.0, 1e-3)] > 2 * final
     d = ltr_observer(100.0, 1e-3, 1.0, params, DT)
     assert d.Qc[6, 6] == 100.0 and d.Qc[0, 0] == 1e-3 and d.Qc[1, 1] == 1.0
+
+
+def test_ltr_loops_are_the_margin_report_loops(params, lqr, config_dir):
+    """One loop definition: ltr.py's |S| peaks are maglev_control.margins' (within 2 %).
+
+    Both feed the delay memory Ku from the controller's own command; the LQR
+    target read 1.07 in ltr.py and 1.19 in margins.py while ltr.py fed it from
+    the signal at the break.
+    """
+    from maglev_control.margins import margin_table
+
+    weights = load_controller_weights(config_dir / "controller.yaml")
+    table = {(r["design"], r["loop"]): r["sensitivity_peak"]
+             for r in margin_table(params, weights, None, DT, n_grid=2000)}
+    w = np.logspace(-2, np.log10(0.999 * np.pi / DT), 2000)
+    mine_lqr = lqr_sensitivity_peaks(lqr.Ad, lqr.Bd, lqr.Kx, lqr.Ku, DT, w)
+    mine_ltr = input_sensitivity_peaks(ltr_observer(100.0, 1e-3, 1.0, params, DT), lqr.Kx, lqr.Ku, w)
+    for j, loop in enumerate(("e", "uy", "uz")):
+        assert mine_lqr[j] == pytest.approx(table[("lqr", loop)], rel=0.02)
+        assert mine_ltr[j] == pytest.approx(table[("ltr", loop)], rel=0.02)
+    assert mine_lqr[0] == pytest.approx(1.19, abs=0.01)
 
 
 def test_augmented_pair_observable_and_what_breaks_it(params):

@@ -290,7 +290,7 @@ class EstimatorNode(Node):
         with self._lock:
             if self._cal_avg is not None:
                 self._cal_abort = "estimator shutting down"
-                self._cal_done.set()
+        self._finish_calibration(True)
         self.get_logger().info("estimator: stopped")
 
 

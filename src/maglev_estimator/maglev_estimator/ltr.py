@@ -17,8 +17,15 @@ the LQR's loop exactly and hide the observer):
     L(z)      = (I + (Kx Xa + Ku) z^-1)^-1 Kx Xy P(z),   S = (I + L)^-1
 
 The peak of each diagonal entry of S (input channels e, uy, uz) is the
-ISO 14839-3 sensitivity (zone A: < 3). The LQR reference is the same loop
-with the true state: ``L = (Kx (zI - Ad)^-1 Bd + Ku) z^-1``.
+ISO 14839-3 sensitivity (zone A: < 3); ``S_jj`` is the sensitivity of
+channel j broken with the two others closed, as :mod:`maglev_control.margins`
+takes it. The LQR reference is the same loop with the true state, its delay
+memory fed by its own command as well (``c = -Kx x - Ku z^-1 c``):
+
+    L_LQR(z)  = (I + Ku z^-1)^-1 Kx (zI - Ad)^-1 Bd z^-1
+
+Both loops go through :func:`_peaks`, one definition of the loop with the
+command memory inside the controller.
 
 ``maglev_control`` owns the margin report; :func:`input_sensitivity_peaks`
 is the observer side's check and the numbers its report should reproduce.
@@ -45,8 +52,36 @@ def frequency_grid(dt: float, n: int = 800, low: float = 0.1) -> np.ndarray:
     return np.logspace(np.log10(low), np.log10(np.pi / dt * 0.999), n)
 
 
+def _peaks(dt: float, m: int, w: Sequence[float] | None, memory, forward) -> np.ndarray:
+    """Peak |S_jj| of ``L = (I + memory(z^-1) z^-1)^-1 forward(z^-1)`` over the grid.
+
+    ``memory``: what feeds the controller's own command back into it (``Ku``,
+    plus ``Kx Xa`` through the observer); ``forward``: from the signal at the
+    break to the controller's command, ``Kx`` times the state (or the
+    observer's estimate of it) the plant's response gives.
+    """
+    I3 = np.eye(m)
+    peaks = np.zeros(m)
+    for om in (frequency_grid(dt) if w is None else w):
+        zi = np.exp(-1j * om * dt)
+        L = np.linalg.solve(I3 + memory(zi) * zi, forward(zi))
+        peaks = np.maximum(peaks, np.abs(np.diag(np.linalg.inv(I3 + L))))
+    return peaks
+
+
 def input_sensitivity_peaks(filt: FilterDesign, Kx: Any, Ku: Any, w: Sequence[float] | None = None) -> np.ndarray:
-    """Peak |S_jj| per input channel (e, uy, uz) of the LQG loop (module doc)."""
+    """Peak |S_jj| per input channel (e, uy, uz) of the LQG loop (module doc).
+
+    Parameters
+    ----------
+    filt : the observer's discrete design (Ad, Bd, C, M at ``filt.dt``).
+    Kx, Ku : discrete LQR gains on the state (3 x 9) and on the delayed command (3 x 3).
+    w : angular frequencies (rad/s); default :func:`frequency_grid`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,): the peaks for e, uy, uz.
+    """
     Ad, Bd, C, M, dt = filt.Ad, filt.Bd, filt.C, filt.M, filt.dt
     n = Ad.shape[0]
     I = np.eye(n)
@@ -54,32 +89,42 @@ def input_sensitivity_peaks(filt: FilterDesign, Kx: Any, Ku: Any, w: Sequence[fl
     Kxx = np.zeros((Bd.shape[1], n))
     Kxx[:, :N_STATES] = np.asarray(Kx)
     Ku = np.asarray(Ku)
-    I3 = np.eye(Bd.shape[1])
-    peaks = np.zeros(Bd.shape[1])
-    for om in (frequency_grid(dt) if w is None else w):
-        zi = np.exp(-1j * om * dt)
+
+    def G(zi):
+        return I - IMC @ Ad * zi
+
+    def memory(zi):
+        return Kxx @ np.linalg.solve(G(zi), IMC @ Bd * zi) + Ku
+
+    def forward(zi):
         P = C @ np.linalg.solve(I / zi - Ad, Bd) * zi
-        G = I - IMC @ Ad * zi
-        Xa = np.linalg.solve(G, IMC @ Bd * zi)
-        Xy = np.linalg.solve(G, M)
-        L = np.linalg.solve(I3 + (Kxx @ Xa + Ku) * zi, Kxx @ Xy @ P)
-        S = np.linalg.inv(I3 + L)
-        peaks = np.maximum(peaks, np.abs(np.diag(S)))
-    return peaks
+        return Kxx @ np.linalg.solve(G(zi), M) @ P
+
+    return _peaks(dt, Bd.shape[1], w, memory, forward)
 
 
 def lqr_sensitivity_peaks(Ad: Any, Bd: Any, Kx: Any, Ku: Any, dt: float,
                           w: Sequence[float] | None = None) -> np.ndarray:
-    """Peak |S_jj| of the state-feedback loop with the delay (the LTR target)."""
+    """Peak |S_jj| of the state-feedback loop with the delay (the LTR target).
+
+    ``c = -Kx x - Ku z^-1 c``: the delay memory holds the controller's own
+    command, as in the LQG loop and :func:`maglev_control.margins.controller_state_feedback`.
+
+    Parameters
+    ----------
+    Ad, Bd : discrete plant (9 x 9, 9 x 3) at ``dt``.
+    Kx, Ku : discrete LQR gains (3 x 9, 3 x 3).
+    dt : loop period (s).
+    w : angular frequencies (rad/s); default :func:`frequency_grid`.
+
+    Returns
+    -------
+    numpy.ndarray, shape (3,): the peaks for e, uy, uz.
+    """
     Ad, Bd, Kx, Ku = (np.asarray(a) for a in (Ad, Bd, Kx, Ku))
     I = np.eye(Ad.shape[0])
-    I3 = np.eye(Bd.shape[1])
-    peaks = np.zeros(Bd.shape[1])
-    for om in (frequency_grid(dt) if w is None else w):
-        zi = np.exp(-1j * om * dt)
-        L = (Kx @ np.linalg.solve(I / zi - Ad, Bd) + Ku) * zi
-        peaks = np.maximum(peaks, np.abs(np.diag(np.linalg.inv(I3 + L))))
-    return peaks
+    return _peaks(dt, Bd.shape[1], w, lambda zi: Ku,
+                  lambda zi: Kx @ np.linalg.solve(I / zi - Ad, Bd) * zi)
 
 
 @dataclass(frozen=True)
