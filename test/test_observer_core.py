@@ -176,6 +176,30 @@ def test_nis_chi_square_under_h0():
     assert not any(mon.update(v) for v in nis)
 
 
+def test_nis_of_a_gated_sample_is_judged_with_its_own_dof(params):
+    """A sample with one Hall channel gated out has 6 measurements: chi2(6), not chi2(7)."""
+    mon = NisMonitor(NisConfig(window=DT, count=1, recover=DT), dof=7, dt=DT)
+    th6, th7 = nis_threshold(1e-3, 6), nis_threshold(1e-3, 7)
+    assert mon.threshold_for(6) == th6 and mon.threshold == th7 and th6 < th7 - 1.5
+    between = 0.5 * (th6 + th7)
+    assert not mon.update(between) and mon.update(between, 6)
+    # under H0 the gated samples exceed at alpha with the 6-dof threshold (at 0.44 alpha with 7)
+    rng = np.random.default_rng(4)
+    nis = rng.chisquare(6, size=400_000)
+    assert np.mean(nis > mon.threshold_for(6)) == pytest.approx(1e-3, rel=0.15)
+    assert np.mean(nis > th7) < 0.6e-3
+    # the observer hands the monitor the gated sample's dof
+    obs = Observer(params, ObserverConfig(), DT)
+    seen = []
+    update = obs.nis_monitor.update
+    obs.nis_monitor.update = lambda v, dof=None: seen.append(dof) or update(v, dof)
+    I_eq, E1, H1 = params.plant.I_eq, params.plant.E1, np.array(params.hall.H1)
+    obs.update(DT, sample(0, I_eq, H1, E1))
+    obs.update(DT, sample(1, I_eq, [H1[0], H1[1], 10.0, H1[3]], E1))   # h3 at the A/D limit
+    assert seen == [None, 6]
+    assert mon.threshold == th7 and obs.nis_monitor.threshold == th7  # the monitor's own dof kept
+
+
 @pytest.mark.parametrize("kind, value, code", [
     ("stuck", None, FAULT_STUCK), ("saturated", 9.9997, FAULT_SATURATED), ("open", 0.0, FAULT_DISCONNECTED)])
 def test_sensor_diagnostics_tell_faults_apart(kind, value, code):

@@ -138,6 +138,9 @@ class NisMonitor:
     """Per-sample NIS against a chi-square threshold, windowed decision.
 
     ``update(nis)`` returns True while the excess is sustained (invalid).
+    ``update(nis, dof)`` judges one sample of fewer measurements (a channel
+    gated out of that sample only) against the threshold of its own ``dof``,
+    without changing the monitor's; :meth:`threshold_for` gives it.
     """
 
     def __init__(self, config: NisConfig, dof: int, dt: float) -> None:
@@ -151,13 +154,21 @@ class NisMonitor:
             )
         self.recover = int(round(config.recover / dt))
         self.threshold = nis_threshold(config.alpha, self.dof)
+        self._thresholds = {self.dof: self.threshold}
         self._ring = np.zeros(self.window, dtype=bool)
         self.reset()
+
+    def threshold_for(self, dof: int) -> float:
+        """The per-sample threshold for ``dof`` measurements (chi-square, ``config.alpha``)."""
+        th = self._thresholds.get(dof)
+        if th is None:
+            th = self._thresholds[dof] = nis_threshold(self.config.alpha, int(dof))
+        return th
 
     def set_dof(self, dof: int) -> None:
         """Change the number of measurements (after a sensor is dropped)."""
         self.dof = int(dof)
-        self.threshold = nis_threshold(self.config.alpha, self.dof)
+        self.threshold = self.threshold_for(self.dof)
         self.reset()
 
     def reset(self) -> None:
@@ -171,8 +182,9 @@ class NisMonitor:
         """Bound of :func:`nis_false_alarm_probability` for this monitor's design."""
         return nis_false_alarm_probability(self.config.alpha, self.window, self.count, horizon, dt)
 
-    def update(self, nis: float) -> bool:
-        hit = not (nis <= self.threshold)  # NaN counts as an exceedance
+    def update(self, nis: float, dof: int | None = None) -> bool:
+        threshold = self.threshold if dof is None or dof == self.dof else self.threshold_for(dof)
+        hit = not (nis <= threshold)  # NaN counts as an exceedance
         ring = self._ring
         pos = self._pos
         self._hits += int(hit) - int(ring[pos])

@@ -540,7 +540,8 @@ class Observer:
         u[2] = sc[1]
         self._have_u = True
         # health
-        tripped = self.nis_monitor.update(nis)
+        # a gated sample's NIS has one measurement fewer: its own chi-square threshold
+        tripped = self.nis_monitor.update(nis, None if gate is None else len(gate[0]))
         if tripped and self.fault == FAULT_NONE:
             self.fault = FAULT_INNOVATION
             self.fault_detail = (f"NIS above {self.nis_monitor.threshold:.1f} in >= {self.nis_monitor.count}"
