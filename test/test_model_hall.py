@@ -3,6 +3,8 @@
 import dataclasses
 from pathlib import Path
 
+import math
+
 import numpy as np
 import pytest
 
@@ -71,9 +73,18 @@ def test_rows_are_the_jacobian_of_the_nonlinear_model(params):
 
 def test_steady_voltage_of_the_model(params):
     H = hall_steady_voltages(params, "model")
-    np.testing.assert_allclose(H, hall_nonlinear(0.0, 0.0, 0.0, params.plant.I_eq, params))
-    # (3.21) is close to the measured Table 3.3 voltages
-    np.testing.assert_allclose(H, hall_steady_voltages(params, "table_3_3"), rtol=1.5e-2)
+    hp, pl = params.hall, params.plant
+    # (3.21) by hand at the equilibrium current I_eq = X sqrt(m g / k) (not the printed I1)
+    I_eq = (pl.X0 + pl.X1) * math.sqrt(pl.m * pl.g / pl.k)
+    assert pl.I_eq == pytest.approx(I_eq, rel=1e-12)
+    by_hand = (hp.a * I_eq + hp.b) * (hp.p / pl.X1 + hp.s)
+    np.testing.assert_allclose(H, by_hand, rtol=1e-12)
+    assert by_hand == pytest.approx(1.2487, abs=1e-4)
+    # I1 = 0.764 A would give 1.2471 V: 1.6 mV lower, 20 times the tolerance above
+    at_i1 = (hp.a * 0.764 + hp.b) * (hp.p / pl.X1 + hp.s)
+    assert abs(by_hand - at_i1) > 1.5e-3
+    # (3.21) is within 0.7 % of the measured Table 3.3 voltages (1.247-1.257 V: h1 is 0.66 % off)
+    np.testing.assert_allclose(H, hall_steady_voltages(params, "table_3_3"), rtol=7e-3)
     np.testing.assert_array_equal(hall_steady_voltages(params, "table_6_3"), [1.2398, 1.3017, 1.2507, 1.2320])
 
 

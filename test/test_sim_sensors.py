@@ -95,9 +95,12 @@ def test_filter_delays_the_signal_but_keeps_dc(params):
     np.testing.assert_allclose(on.sample().hall, off.sample().hall)   # starts settled
     cmd = Command(4.0, (0.0, 0.0), True)
     r_on, r_off = hall_record(on, 200, cmd), hall_record(off, 200, cmd)
-    # group delay of G5 ~ 2.6131 / (2 pi 5 kHz) = 83 us: the filtered current lags
+    # a signal slow against 5 kHz lags by G5's group delay at DC, 2.6131 / (2 pi 5 kHz) = 83.2 us
+    # (4th-order Butterworth): the least-squares lag of the current's rise (A/D-quantised)
     i_on, i_off = r_on[:, 0], r_off[:, 0]
-    assert np.all(i_on[:20] <= i_off[:20] + 1e-12)
+    rate = np.gradient(i_off, DT)[1:60]
+    lag = float(np.dot(rate, (i_off - i_on)[1:60]) / np.dot(rate, rate))
+    assert lag == pytest.approx(2.6131 / (2 * math.pi * 5e3), rel=0.05)
     np.testing.assert_allclose(i_on[-1], i_off[-1], atol=2e-4)
 
 

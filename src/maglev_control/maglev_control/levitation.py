@@ -25,7 +25,7 @@ Control law (gains designed at start from the model and config, never copied)::
   ``e_r = R i_r + L(x_ref) di_r/dt - Q i_r v_ref / (X + x_ref)^2`` (2.22),
   evaluated at the middle of the period the command acts in. The gains are
   the nominal ones: at the support (1.5 mm) the linear model's k_x, k_i, k_v
-  change by -32 %, -17 %, -28 %, which the LQR's margins absorb (tested in
+  change by -17.2 % each (they scale as X/(X + x)), which the LQR's margins absorb (tested in
   the non-linear simulator);
 - horizontal vibration control: the ``uy``, ``uz`` rows of the same LQR
   drive the slider (``vibration_control``); off: slider commands 0; while a
