@@ -44,7 +44,7 @@ def test_conveyance_scenarios():
     sc = load_scenario("conveyance_150mm_225mms")
     (m,) = sc.moves
     assert (m.distance_y, m.max_speed, m.period) == (0.150, 0.225, 0.0)
-    assert sc.expect["effective_max_speed"] == pytest.approx(0.150 / (2 * 0.4))
+    assert sc.expect["moves.0.max_speed"]["thesis"] == pytest.approx(0.150 / (2 * 0.4))
     sc = load_scenario("conveyance_step_disturbance_two_dof")
     assert sc.moves[0].start == 1.5 and sc.controller["servo_law"] == "two_dof"
     (d,) = sc.disturbances

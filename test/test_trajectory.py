@@ -84,10 +84,22 @@ def test_closed_form_matches_integration():
     a = prof.acceleration(t)
     v_num = np.concatenate([[0.0], np.cumsum(0.5 * (a[1:] + a[:-1]) * np.diff(t))])
     assert np.max(np.abs(v_num - prof.velocity(t))) < 1e-9
+    # position: the integral of that velocity, and the landmarks of (5.21)-(5.22)
+    p_num = np.concatenate([[0.0], np.cumsum(0.5 * (v_num[1:] + v_num[:-1]) * np.diff(t))])
+    assert np.max(np.abs(p_num - prof.position(t))) < 1e-9
+    vm, ta = prof.params.max_speed, prof.params.cruise_time
+    assert prof.position(2 * TY) == pytest.approx(vm * TY, rel=1e-12)             # v symmetric about Ty
+    assert prof.position(2 * TY + ta) == pytest.approx(vm * (TY + ta), rel=1e-12)
+    assert prof.position(prof.duration) == pytest.approx(0.25, rel=1e-12)
+    # sample(): the grid k dt plus the end, each column the integrated profile's value there
     s = prof.sample(1e-3)
     assert set(s) == {"t", "a", "v", "p"}
-    assert s["t"][0] == 0.0 and s["t"][-1] == pytest.approx(prof.duration, abs=1e-15)
-    assert np.allclose(s["p"], prof.position(s["t"]))
+    k = np.arange(int(prof.duration / 1e-3) + 1)
+    np.testing.assert_allclose(s["t"][:k.size], k * 1e-3, rtol=0, atol=1e-15)
+    assert s["t"][-1] == pytest.approx(prof.duration, abs=1e-15) and s["t"].size == k.size + 1
+    # (linear interpolation on the 5 us grid: 1e-5 m/s^2 at the triangle's corners, peak 0.56 m/s^2)
+    for key, ref, tol in (("a", a, 1e-5), ("v", v_num, 1e-8), ("p", p_num, 1e-9)):
+        np.testing.assert_allclose(s[key], np.interp(s["t"], t, ref), rtol=0, atol=tol, err_msg=key)
 
 
 def _oscillator_response(prof, period, t_end):

@@ -9,6 +9,10 @@ duration: 6.0
 period: 1.0e-3
 seed: 0
 initial: levitating
+sim:
+  # the thesis' simulation drives the linear horizontal model (5.23); the simulator's
+  # default restoring force saturates beyond +-3 mm (an assumption, config/sim.yaml)
+  horizontal_model: linear
 controller:
   levitation_law: lqg
   vibration_control: true

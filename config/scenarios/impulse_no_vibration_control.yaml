@@ -18,4 +18,25 @@ disturbances:
   - {kind: impulse, force: [0.10, 0.15, 0.20], start: 1.0, duration: 0.010}
   - {kind: impulse, force: [0.10, 0.15, 0.20], start: 4.5, duration: 0.010}
 expect:
-  horizontal_damping_ratio: 0.004
+  # The product's predictions (the linear discrete LQG loop at 1 kHz, slider commands 0;
+  # ./maglev fidelity), checked by ./maglev simulate. The thesis prints no number here; the
+  # damping ratio (zeta = 0.004) is a row of ./maglev fidelity (free swing of this run).
+  max_abs_x_m:
+    predicted: 0.551e-3
+    rel_tol: 0.10
+    tolerance_reason: "the linear loop has no sensor noise and no force curvature (x/X = 8 %)"
+    source: "Fig. 4.9"
+    quantity: "peak |x|"
+    unit: m
+  ring_down.0.peak_y_m:
+    predicted: 1.489e-3
+    rel_tol: 0.05
+    source: "Fig. 4.9"
+    quantity: "peak |y| after the 1.0 s impulse"
+    unit: m
+  ring_down.0.peak_z_m:
+    predicted: 1.985e-3
+    rel_tol: 0.05
+    source: "Fig. 4.9"
+    quantity: "peak |z| after the 1.0 s impulse"
+    unit: m

@@ -18,6 +18,14 @@ creep speed, final position error; ``--json``: ``{"results": [...], "table":
 [...]}``). ``--list`` names the scenarios. An unknown scenario name exits
 with status 2 and lists the valid ones; a failed graph run exits 3 (after the
 other scenarios ran).
+
+Checks: a scenario's ``expect:`` block (the product's prediction for that
+configuration, its tolerance, the thesis value and why they differ) is
+checked against the run and printed (``checks`` in the JSON: the fields of
+``./maglev fidelity``'s rows, :func:`maglev_analysis.fidelity.expect_checks`).
+A failed check does not change the exit status (the run completed;
+``./maglev fidelity`` is the gate, exit 1); a malformed block exits 2 before
+anything runs.
 """
 
 from __future__ import annotations
@@ -127,6 +135,36 @@ def _graph(name: str, args, sim: dict, ctl: dict, est: dict) -> dict:
     return res.as_dict()
 
 
+def scenario_checks(name: str, result: dict, ctl: dict) -> list[dict]:
+    """The ``checks`` of a run: its scenario's ``expect:`` block against ``result`` (JSON rows)."""
+    from maglev_analysis.fidelity import expect_checks, parse_expect
+    from maglev_sim.scenarios import load_scenario
+
+    sc = load_scenario(name)
+    law = str(ctl.get("levitation_law", dict(sc.controller).get("levitation_law", "")))
+    return [r.as_dict() for r in expect_checks(parse_expect(sc.expect, name), result, law, sc.source)]
+
+
+def check_expect_blocks(names: list[str]) -> None:
+    """Validate every chosen scenario's ``expect:`` block (ParameterError naming the key)."""
+    from maglev_analysis.fidelity import parse_expect
+    from maglev_sim.scenarios import load_scenario
+
+    for name in names:
+        parse_expect(load_scenario(name).expect, name)
+
+
+def _print_checks(checks: list[dict]) -> None:
+    if not checks:
+        return
+    print(f"  checks (expect:): {sum(c['passed'] for c in checks)} of {len(checks)} passed")
+    for c in checks:
+        dev = c["deviation_from_thesis"]["relative"]
+        print(f"    {'ok  ' if c['passed'] else 'FAIL'} {c['quantity']:40s} predicted {_fmt(c['predicted'])}, "
+              f"measured {_fmt(c['measured'])} (tol {_fmt(c['tolerance']['value'])} {c['unit']})"
+              + (f", thesis {_fmt(c['thesis']['value'])} ({dev:+.0%})" if dev is not None else ""))
+
+
 def table_row(result: dict) -> dict:
     """One row of the comparison table from a result dict."""
     m = result.get("metrics", {})
@@ -182,6 +220,7 @@ def _print_one(result: dict) -> None:
         print(f"  {key:28s} {_fmt(value)}")
     for mv in result["moves"]:
         print(f"  move at {mv['t']:.3f} s: {'accepted' if mv['accepted'] else 'refused: ' + mv['reason']}")
+    _print_checks(result.get("checks", []))
 
 
 class _Terminated(Exception):
@@ -227,6 +266,7 @@ def run(args: argparse.Namespace) -> int:
             raise ValueError("--histories: expected without --graph/--compare (offline histories only)")
         if not (args.timeout > 0 and math.isfinite(args.timeout)):
             raise ValueError(f"timeout = {args.timeout!r}: expected a finite value > 0 (s)")
+        check_expect_blocks(chosen)
         if "graph" in paths:  # check every scenario and override before the first graph starts
             for name in chosen:
                 GS.prepare(name, duration=args.duration, seed=args.seed, sim=sim, controller=ctl,
@@ -258,6 +298,7 @@ def run(args: argparse.Namespace) -> int:
                     print(f"simulate: {name} through the graph failed: {exc}", file=sys.stderr)
                     failed.append(name)
                     continue
+                out["checks"] = scenario_checks(name, out, ctl)
                 results.append(out)
                 if len(chosen) > 1 or len(paths) > 1:
                     r = table_row(out)
