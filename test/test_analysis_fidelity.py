@@ -36,16 +36,15 @@ def test_row_is_judged_measured_against_predicted():
 
 
 def test_rows_need_reasons():
-    # a deviation from the thesis above 10 % must name its cause
-    with pytest.raises(F.RowError, match="deviation_reason"):
-        row(thesis=1.0, predicted=1.2, measured=1.2)
+    # a deviation from the thesis above 10 % must name its cause: without, the row fails
+    bare = row(thesis=1.0, predicted=1.2, measured=1.2)
+    assert not bare.passed and "deviation_reason" in bare.problems()[0]
+    assert bare.as_dict()["problems"] and "RULE BROKEN" in F.format_table([bare])
     assert row(thesis=1.0, predicted=1.2, measured=1.2, deviation_reason="1 kHz against 10 kHz").passed
     assert row(thesis=1.0, predicted=1.09, measured=1.09).passed             # 9 %: no reason needed
     # a tolerance wider than 15 % must say why
-    with pytest.raises(F.RowError, match="tolerance_reason"):
-        row(rel_tol=0.2)
-    with pytest.raises(F.RowError, match="tolerance_reason"):
-        row(predicted=1e-6, measured=1e-6, abs_tol=1e-6, thesis=None)
+    assert "tolerance_reason" in row(rel_tol=0.2).problems()[0] and not row(rel_tol=0.2).passed
+    assert not row(predicted=1e-6, measured=1e-6, abs_tol=1e-6, thesis=None).passed
     assert row(rel_tol=0.2, tolerance_reason="noise").tolerance == pytest.approx(0.2)
     assert row(rel_tol=0.15).passed                                          # 15 % is allowed
 
@@ -67,7 +66,7 @@ def test_expect_blocks_parse_and_check():
     (unexplained,) = F.expect_checks(F.parse_expect({"max_abs_x_m": {"predicted": 0.55e-3, "rel_tol": 0.1,
                                                                      "thesis": 0.23e-3}}, "demo"),
                                      {"metrics": {"max_abs_x_m": 0.55e-3}})
-    assert not unexplained.passed and "MISSING" in unexplained.deviation_reason
+    assert not unexplained.passed and "deviation_reason" in unexplained.problems()[0]
     for bad, words in (({"peak_x": 0.23e-3}, "expected a mapping"),
                        ({"peak_x": {"predicted": "a", "rel_tol": 0.1}}, "predicted"),
                        ({"peak_x": {"predicted": 1.0}}, "rel_tol"),
@@ -119,7 +118,7 @@ def test_linear_impulse_prediction_is_the_lqg_at_1khz(ctx):
 def test_design_rows_and_the_free_swing_pass_for_real(ctx):
     rows = F.build_rows(ctx, ["table_2_1", "table_4_1", "free_swing"])
     assert len(rows) >= 19
-    failed = [(r.source, r.quantity, r.predicted, r.measured) for r in rows if not r.passed]
+    failed = [(r.source, r.quantity, r.predicted, r.measured, r.problems()) for r in rows if not r.passed]
     assert not failed
     by = {r.quantity: r for r in rows}
     assert by["k_x = 2 k I^2 / X^3"].predicted == pytest.approx(172.0, rel=0.01)

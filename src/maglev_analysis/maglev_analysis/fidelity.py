@@ -18,7 +18,8 @@ One :class:`Row` per quantity the product reproduces (``./maglev fidelity``):
   module does not import ROS or the loop);
 - ``tolerance``: relative (of ``|predicted|``) and absolute parts, the larger
   applies; a relative part above 15 % (:data:`WIDE_TOLERANCE`) needs a reason;
-- ``passed``: ``|measured - predicted| <= tolerance``;
+- ``passed``: ``|measured - predicted| <= tolerance`` and no rule broken (a
+  missing reason fails the row, ``problems`` says which);
 - ``deviation_from_thesis``: ``(measured - thesis) / |thesis|``; above 10 %
   (:data:`THESIS_DEVIATION_LIMIT`) the row must name the cause (the 1 kHz loop
   against 10 kHz, the LQG against the LQR, the saturating horizontal model...).
@@ -45,7 +46,7 @@ WIDE_TOLERANCE = 0.15
 
 
 class RowError(ValueError):
-    """A row that breaks the rules of the module docstring (a missing reason)."""
+    """A row that cannot be built as the module docstring says (a scenario without its law...)."""
 
 
 @dataclass
@@ -68,10 +69,6 @@ class Row:
     measured_by: str = ""
     note: str = ""
 
-    def __post_init__(self) -> None:
-        problems = self.problems()
-        if problems:
-            raise RowError(f"{self.source} {self.quantity}: " + "; ".join(problems))
 
     @property
     def tolerance(self) -> float:
@@ -80,8 +77,9 @@ class Row:
 
     @property
     def passed(self) -> bool:
+        """Within the tolerance, and no rule broken (:meth:`problems`: a missing reason fails)."""
         return bool(math.isfinite(self.measured) and math.isfinite(self.predicted)
-                    and abs(self.measured - self.predicted) <= self.tolerance)
+                    and abs(self.measured - self.predicted) <= self.tolerance and not self.problems())
 
     @property
     def deviation(self) -> float | None:
@@ -124,6 +122,7 @@ class Row:
             "deviation_from_thesis": {"relative": num(dev) if dev is not None else None,
                                       "reason": self.deviation_reason or None},
             "note": self.note or None,
+            "problems": self.problems(),
         }
 
 
@@ -807,7 +806,9 @@ def rows_drift(ctx: FidelityContext) -> list[Row]:
                         tolerance_reason="5 um absolute: the LQI keeps the gap, ~0 against noise",
                         law=law, predicted_by=by, measured_by=mb))
         rows.append(Row(fig, f"drift of the x estimate after 60 min ({law.upper()})", "m", None, what,
-                        x_hat - x_true, err_m, rel_tol=0.10, abs_tol=5e-6, law=law, predicted_by=by,
+                        x_hat - x_true, err_m, rel_tol=0.10, abs_tol=5e-6,
+                        tolerance_reason="5 um absolute: the 2 s mean of an estimate with 31 um of noise",
+                        law=law, predicted_by=by,
                         measured_by=mb))
     return rows
 
@@ -942,6 +943,8 @@ def format_table(rows: Sequence[Row]) -> str:
 def _notes(rows: Sequence[Row]) -> list[str]:
     notes = []
     for k, r in enumerate(rows, 1):
+        for prob in r.problems():
+            notes.append(f"[{k}] {r.source} {r.quantity}: RULE BROKEN: {prob}")
         dev = r.deviation
         if r.deviation_reason and dev is not None and abs(dev) > THESIS_DEVIATION_LIMIT:
             notes.append(f"[{k}] {r.source} {r.quantity}: {dev:+.0%} from the thesis: {r.deviation_reason}")
@@ -1014,12 +1017,12 @@ def parse_expect(expect: Mapping[str, Any], scenario: str) -> list[dict]:
         if "rel_tol" not in value and "abs_tol" not in value:
             raise ParameterError(f"{where}: expected rel_tol and/or abs_tol")
         spec = {"key": key, **value}
-        try:  # the row rules (reasons) hold for the block itself
-            Row(str(value.get("source", "")), str(value.get("quantity", key)), str(value.get("unit", "")),
-                value.get("thesis"), "", float(pred), float(pred), float(value.get("rel_tol", 0.0)),
-                float(value.get("abs_tol", 0.0)), str(value.get("tolerance_reason", "")), "x")
-        except RowError as exc:
-            raise ParameterError(f"{where}: {exc}") from None
+        # the tolerance rule holds for the block itself (the deviation needs the measurement)
+        probe = Row(str(value.get("source", "")), str(value.get("quantity", key)), str(value.get("unit", "")),
+                    None, "", float(pred), float(pred), float(value.get("rel_tol", 0.0)),
+                    float(value.get("abs_tol", 0.0)), str(value.get("tolerance_reason", "")))
+        if probe.problems():
+            raise ParameterError(f"{where}: " + "; ".join(probe.problems()))
         specs.append(spec)
     return specs
 
@@ -1028,10 +1031,9 @@ def expect_checks(specs: Sequence[Mapping[str, Any]], result: Mapping[str, Any],
                   source: str = "") -> list[Row]:
     """The rows of a scenario's ``expect:`` specs (:func:`parse_expect`) against a run's result dict.
 
-    A quantity the result lacks is measured as ``nan`` (the row fails).
-    A deviation above 10 % without a ``deviation_reason`` fails the row's
-    construction: :func:`parse_expect` cannot see it, so it is reported as
-    the row's failure here (``deviation_reason`` "MISSING").
+    A quantity the result lacks is measured as ``nan`` (the row fails); so
+    does a deviation from the thesis above 10 % without a ``deviation_reason``
+    (:meth:`Row.problems`).
     """
     rows = []
     for s in specs:
@@ -1048,11 +1050,5 @@ def expect_checks(specs: Sequence[Mapping[str, Any]], result: Mapping[str, Any],
                   deviation_reason=str(s.get("deviation_reason", "")), law=law,
                   predicted_by=str(s.get("predicted_by", "the scenario's expect block")),
                   measured_by=f"{result.get('through', 'offline')} run: {s['key']}")
-        try:
-            rows.append(Row(**kw))
-        except RowError as exc:
-            kw["deviation_reason"] = f"MISSING ({exc})"
-            row = Row(**kw)
-            row.measured = math.nan  # a deviation nobody explained fails the check
-            rows.append(row)
+        rows.append(Row(**kw))
     return rows
