@@ -8,7 +8,7 @@ section 7, Figs 4.9, 4.10, 6.9, 6.10) and the lift-off / fault behaviour.
 import numpy as np
 import pytest
 
-offline = pytest.importorskip("maglev_bringup.offline")
+from maglev_bringup import offline
 
 pytestmark = pytest.mark.slow
 
@@ -24,14 +24,18 @@ def test_impulses_with_vibration_control():
     res, m = _run("impulse_vibration_control")
     print("with vibration control:", {k: m[k] for k in ("max_abs_x_m", "max_abs_y_m", "max_abs_z_m",
                                                            "ring_down_time_s")})
-    assert m["max_abs_x_m"] <= 1.0e-3
+    # the LQG at 1 kHz with the delay: 0.551 mm predicted (the thesis' 10 kHz LQR: 0.23 mm)
+    assert m["max_abs_x_m"] == pytest.approx(0.551e-3, rel=0.10)
     assert not m["touched_pole_face"] and res.truth[:, 0].min() > POLE + 1e-3
     assert set(res.mode.tolist()) == {2}  # levitating throughout (the impulses are no fault)
     for axis in ("y", "z"):
+        # 0.969 s predicted by the linear loop (the thesis' LQR: about 0.9 s)
         rd = m["ring_down_time_s"][axis]
-        assert rd is not None and rd <= 2.0, m["ring_down"]
-    # the thesis' peaks (SPEC section 7: about 1.1 mm in y, 1.5 mm in z)
-    assert 0.8e-3 < m["max_abs_y_m"] < 1.4e-3 and 1.2e-3 < m["max_abs_z_m"] < 1.8e-3
+        assert rd == pytest.approx(0.969, rel=0.05), m["ring_down"]
+    # the thesis' peaks (SPEC section 7: about 1.1 mm in y, 1.5 mm in z; 1.15 / 1.53 mm predicted
+    # by the linear discrete LQG loop at 1 kHz)
+    assert m["max_abs_y_m"] == pytest.approx(1.1e-3, rel=0.06) and m["max_abs_z_m"] == pytest.approx(
+        1.5e-3, rel=0.05)
 
 
 def test_impulses_without_vibration_control_keep_ringing():

@@ -47,8 +47,19 @@ def test_report_structure(report):
     assert len(d["kalman_filter_gain"]) == 9 and len(d["kalman_filter_gain"][0]) == 7
     assert d["predicted_sigma"]["x"] == pytest.approx(31e-6, rel=3e-2)
     der = report["derived"]
-    for key in ("k_x", "k_i", "k_v", "I_eq", "E1", "w_n", "period", "zeta", "open_loop_poles"):
-        assert key in der
+    # Table 2.1's derived constants (printed to 3 digits; I_eq from the fitted k, X0)
+    for key, value, rel in (("k_x", 172.0, 0.01), ("k_i", -1.63, 0.005), ("k_v", 1.25, 0.005),
+                            ("L1", 0.131, 0.005), ("I_eq", 0.764, 0.002), ("w_n", 15.70, 1e-3),
+                            ("period", 0.400, 1e-3), ("zeta", 3.99e-3, 0.002)):
+        assert der[key] == pytest.approx(value, rel=rel), key
+    assert der["E1"] == pytest.approx(4.57 * der["I_eq"], rel=1e-12)      # E1 = R I_eq
+    # open loop: the slider lags (-1/T twice), the unstable vertical pair +-sqrt(k_x/m) shifted
+    # by the coil, the lightly damped swing -zeta w_n +- j w_n twice
+    poles = [complex(*p) for p in der["open_loop_poles"]]
+    assert sum(1 for p in poles if abs(p + 1000.0) < 1e-6) == 2
+    swing = [p for p in poles if abs(abs(p.imag) - 15.699) < 1e-2]
+    assert len(swing) == 4 and all(p.real == pytest.approx(-3.99e-3 * 15.70, rel=0.01) for p in swing)
+    assert max(p.real for p in poles) == pytest.approx(der["unstable_pole"])
     assert der["unstable_pole"] == pytest.approx(50.7, rel=3e-3)
     pbh = report["pbh"]
     assert pbh["controllable"] and pbh["observable"]
@@ -60,6 +71,12 @@ def test_command_json(capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["discrete"]["period"] == 1e-3
     assert len(out["continuous"]["observer_poles"]) == 9
+    # the Table 4.1 observer poles, as printed (1 %)
+    re = sorted(p[0] for p in out["continuous"]["observer_poles"])
+    table = sorted([-1.50e4, -4.58e3, -4.58e3, -1.00e3, -954.0, -954.0, -76.1, -76.1, -31.6])
+    assert re == pytest.approx(table, rel=0.01)
+    # the discrete LQR at 1 kHz is stable, its poles inside the unit circle
+    assert 0.9 < out["discrete"]["lqr_max_abs_pole"] < 1.0
 
 
 def test_command_period_and_table(capsys):

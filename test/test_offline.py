@@ -14,8 +14,6 @@ import pytest
 
 from maglev_bringup import offline
 
-pytest.importorskip("maglev_control.levitation", reason="the controller core is not there yet")
-
 
 @pytest.fixture(scope="module")
 def with_vc():
@@ -31,12 +29,15 @@ def test_thesis_impulses_bounds_with_vibration_control(with_vc):
     m = with_vc.metrics
     assert m["max_abs_x_m"] <= 1.0e-3
     assert m["touched_pole_face"] is False
-    for axis in ("y", "z"):
+    # the LQG at 1 kHz: the linear discrete loop predicts 0.551 mm in x, the swing to 10 % in
+    # 0.969 s, peaks 1.146 / 1.529 mm (maglev_analysis.fidelity; the thesis' LQR: 0.9 s, 1.1 / 1.5 mm)
+    assert m["max_abs_x_m"] == pytest.approx(0.551e-3, rel=0.10)
+    for axis, peak in (("y", 1.146e-3), ("z", 1.529e-3)):
         rd = m["ring_down_time_s"][axis]
-        assert rd is not None and rd <= 2.0, m["ring_down"]
+        assert rd == pytest.approx(0.969, rel=0.05), m["ring_down"]
         for r in m["ring_down"]:
-            assert r[axis] is not None and r[axis] <= 2.0, r
-            assert 0.3e-3 < r[f"peak_{axis}_m"] < 3e-3, r  # the impulse did swing the ball
+            assert r[axis] == pytest.approx(0.969, rel=0.05), r
+            assert r[f"peak_{axis}_m"] == pytest.approx(peak, rel=0.05), r
     assert set(m["residual_swing_m"]) == {"y", "z"}
     assert set(m["rms_estimation_error_m"]) == {"x", "y", "z"}
     for key in ("final_position_error_m", "settling_time_s"):
@@ -81,8 +82,28 @@ def test_histories_and_one_sample_latch(with_vc):
     # the impulse shows in the force history at its scheduled samples (10 ms)
     on = r.t[r.force[:, 1] > 0]
     assert on.size == 20 and abs(on[0] - 1.0) < 1e-9 and abs(on[10] - 4.5) < 1e-9
-    # the estimate follows the truth (the loop is wired the right way round)
-    assert max(r.metrics["rms_estimation_error_m"].values()) < 0.5e-3
+    # the estimate follows the truth (the loop is wired the right way round): its error is
+    # the filter's (31-33 um predicted; the impulses' 1.5-2 mm swings add a little in z)
+    for axis, sigma in (("x", 30.7e-6), ("y", 33.0e-6), ("z", 33.0e-6)):
+        assert r.metrics["rms_estimation_error_m"][axis] == pytest.approx(sigma, rel=0.15), axis
+
+
+def test_monte_carlo_estimation_error_is_the_predicted_one():
+    """RMS estimation error over seeds (levitating, before the impulse) against the
+    steady-state filter's predicted posterior sigma: 5 % on the mean, 10 % per seed."""
+    from maglev_estimator.observer import ObserverConfig, design_filter
+    from maglev_model.params import load_params
+
+    cfg = ObserverConfig.from_mapping(offline._node_parameters("estimator", offline.SIMULATED_RIG_ESTIMATOR))
+    sigma = design_filter(load_params(), cfg, 1e-3).sigma_post[[0, 2, 4]]
+    assert sigma == pytest.approx([30.7e-6, 33.0e-6, 33.0e-6], rel=0.01)
+    rms = []
+    for seed in range(4):
+        r = offline.run("impulse_no_vibration_control", duration=0.95, seed=seed, metrics=False)
+        err = r.estimate[100:, [0, 2, 4]] - r.truth[100:, [0, 2, 4]]    # x, y, z after 0.1 s
+        rms.append(np.sqrt(np.mean(err ** 2, axis=0)))
+        np.testing.assert_allclose(rms[-1], sigma, rtol=0.10)
+    np.testing.assert_allclose(np.mean(rms, axis=0), sigma, rtol=0.05)
 
 
 def test_one_sample_delay_is_the_rigs_latch():
