@@ -154,6 +154,16 @@ def test_simulate_command_json():
         assert key in m
     assert out["scenario"] == "impulse_vibration_control"
     assert math.isfinite(out["steps_per_second"])
+    # the scenario's expect: block, checked: the 1 kHz LQG's predictions against this run
+    checks = {c["quantity"]: c for c in out["checks"]}
+    assert set(checks) == {"peak |x|", "peak |y| after the 1.0 s impulse", "peak |z| after the 1.0 s impulse",
+                           "y swing to 10 %", "z swing to 10 %"}
+    for c in out["checks"]:
+        assert c["passed"] is True and c["law"] == "lqg", c
+        assert set(c) >= {"source", "thesis", "predicted", "measured", "tolerance", "deviation_from_thesis"}
+    x = checks["peak |x|"]
+    assert x["measured"] == m["max_abs_x_m"] and x["predicted"] == pytest.approx(0.551e-3)
+    assert x["deviation_from_thesis"]["relative"] > 1.0 and "1 kHz" in x["deviation_from_thesis"]["reason"]
 
 
 def test_simulate_list_and_bad_name():
