@@ -50,6 +50,8 @@ def test_lockstep_graph_levitates_and_damps_the_impulses(lockstep_session):
     assert m["touched_pole_face"] is False
     for axis in ("y", "z"):
         rd = m["ring_down_time_s"][axis]
+        # 2 s, twice the LQG's 0.97 s: the graph runs the default levitation law (issue 19 may
+        # change it); each law's own ring-down is checked offline (test_offline, ./maglev fidelity)
         assert rd is not None and rd <= 2.0, m["ring_down"]
         for r in m["ring_down"]:
             assert r[f"peak_{axis}_m"] > 0.3e-3, r  # the impulses reached the ball
