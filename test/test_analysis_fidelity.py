@@ -126,3 +126,14 @@ def test_design_rows_and_the_free_swing_pass_for_real(ctx):
     for r in rows:
         dev = r.deviation
         assert dev is None or abs(dev) <= F.THESIS_DEVIATION_LIMIT or r.deviation_reason
+
+
+def test_fidelity_command_json_and_bad_group(capsys):
+    from maglev_bringup import cli
+
+    assert cli.main(["fidelity", "--group", "table_2_1", "--json", "-q"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["total"] == len(out["rows"]) == 5 and out["passed"] == 5 and out["failed"] == []
+    assert {r["source"] for r in out["rows"]} == {"Table 2.1"}
+    assert cli.main(["fidelity", "--group", "nosuch"]) == 2
+    assert "expected one of" in capsys.readouterr().err

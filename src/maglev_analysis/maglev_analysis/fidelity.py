@@ -817,7 +817,7 @@ def rows_drift(ctx: FidelityContext) -> list[Row]:
                 if law == "lqg" else "LQI: the estimate drifts, the levitation point is kept")
         rows.append(Row(fig, f"gap change after 60 min of drift ({law.upper()})", "m", None, what, x_true, x_m,
                         rel_tol=0.10, abs_tol=5e-6,
-                        tolerance_reason="5 um absolute: the LQI keeps the gap, ~0 against noise",
+                        tolerance_reason="5 um absolute: a 2 s mean of x against the noise (the LQI's is ~0)",
                         law=law, predicted_by=by, measured_by=mb))
         rows.append(Row(fig, f"drift of the x estimate after 60 min ({law.upper()})", "m", None, what,
                         x_hat - x_true, err_m, rel_tol=0.10, abs_tol=5e-6,
