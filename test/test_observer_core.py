@@ -95,11 +95,32 @@ def test_ltr_trend_of_the_source(params, lqr):
                                          (100.0, 1.0, 1e-3)))}
     final = rows[(100.0, 1e-3, 1.0)]  # the source's choice, Table 4.1
     assert final < rows[(100.0, 1.0, 1.0)] < rows[(1.0, 1.0, 1.0)]
-    assert final == pytest.approx(target, rel=0.15)  # recovered (1.18 against 1.07)
+    assert final == pytest.approx(target, rel=0.02)  # recovered (1.186 against 1.188)
     # lowering q_v instead of q_x helps much less (Fig. 4.7)
     assert rows[(100.0, 1.0, 1e-3)] > 2 * final
     d = ltr_observer(100.0, 1e-3, 1.0, params, DT)
     assert d.Qc[6, 6] == 100.0 and d.Qc[0, 0] == 1e-3 and d.Qc[1, 1] == 1.0
+
+
+def test_ltr_loops_are_the_margin_report_loops(params, lqr, config_dir):
+    """One loop definition: ltr.py's |S| peaks are maglev_control.margins' (within 2 %).
+
+    Both feed the delay memory Ku from the controller's own command; the LQR
+    target read 1.07 in ltr.py and 1.19 in margins.py while ltr.py fed it from
+    the signal at the break.
+    """
+    from maglev_control.margins import margin_table
+
+    weights = load_controller_weights(config_dir / "controller.yaml")
+    table = {(r["design"], r["loop"]): r["sensitivity_peak"]
+             for r in margin_table(params, weights, None, DT, n_grid=2000)}
+    w = np.logspace(-2, np.log10(0.999 * np.pi / DT), 2000)
+    mine_lqr = lqr_sensitivity_peaks(lqr.Ad, lqr.Bd, lqr.Kx, lqr.Ku, DT, w)
+    mine_ltr = input_sensitivity_peaks(ltr_observer(100.0, 1e-3, 1.0, params, DT), lqr.Kx, lqr.Ku, w)
+    for j, loop in enumerate(("e", "uy", "uz")):
+        assert mine_lqr[j] == pytest.approx(table[("lqr", loop)], rel=0.02)
+        assert mine_ltr[j] == pytest.approx(table[("ltr", loop)], rel=0.02)
+    assert mine_lqr[0] == pytest.approx(1.19, abs=0.01)
 
 
 def test_augmented_pair_observable_and_what_breaks_it(params):
@@ -153,6 +174,30 @@ def test_nis_chi_square_under_h0():
     nis = rng.chisquare(7, size=600_000)
     assert np.mean(nis > nis_threshold(1e-3, 7)) == pytest.approx(1e-3, rel=0.15)
     assert not any(mon.update(v) for v in nis)
+
+
+def test_nis_of_a_gated_sample_is_judged_with_its_own_dof(params):
+    """A sample with one Hall channel gated out has 6 measurements: chi2(6), not chi2(7)."""
+    mon = NisMonitor(NisConfig(window=DT, count=1, recover=DT), dof=7, dt=DT)
+    th6, th7 = nis_threshold(1e-3, 6), nis_threshold(1e-3, 7)
+    assert mon.threshold_for(6) == th6 and mon.threshold == th7 and th6 < th7 - 1.5
+    between = 0.5 * (th6 + th7)
+    assert not mon.update(between) and mon.update(between, 6)
+    # under H0 the gated samples exceed at alpha with the 6-dof threshold (at 0.44 alpha with 7)
+    rng = np.random.default_rng(4)
+    nis = rng.chisquare(6, size=400_000)
+    assert np.mean(nis > mon.threshold_for(6)) == pytest.approx(1e-3, rel=0.15)
+    assert np.mean(nis > th7) < 0.6e-3
+    # the observer hands the monitor the gated sample's dof
+    obs = Observer(params, ObserverConfig(), DT)
+    seen = []
+    update = obs.nis_monitor.update
+    obs.nis_monitor.update = lambda v, dof=None: seen.append(dof) or update(v, dof)
+    I_eq, E1, H1 = params.plant.I_eq, params.plant.E1, np.array(params.hall.H1)
+    obs.update(DT, sample(0, I_eq, H1, E1))
+    obs.update(DT, sample(1, I_eq, [H1[0], H1[1], 10.0, H1[3]], E1))   # h3 at the A/D limit
+    assert seen == [None, 6]
+    assert mon.threshold == th7 and obs.nis_monitor.threshold == th7  # the monitor's own dof kept
 
 
 @pytest.mark.parametrize("kind, value, code", [
