@@ -307,6 +307,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "address requires the token printed at start)")
     parser.add_argument("--port", type=int, default=8080,
                         help="TCP port (default 8080; 0 picks a free one)")
+    parser.add_argument("--measure", action="store_true",
+                        help="measure instead: own real-time sim rig + headless Chromium, print "
+                             "click-to-mode and plot latencies and the rig's deadline figures")
 
 
 async def _serve(args: argparse.Namespace, token: str | None) -> int:
@@ -354,6 +357,10 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(exc))
     if not 0 <= args.port <= 65535:
         parser.error(f"port = {args.port}: expected 0..65535")
+    if args.measure:
+        from .measure import main as measure
+
+        return measure()
     token = None if is_loopback(args.host) else secrets.token_urlsafe(18)
     return asyncio.run(_serve(args, token))
 

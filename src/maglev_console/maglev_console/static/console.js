@@ -21,12 +21,15 @@ function resetSeries(name) {
   state.data[name] = { t: [], v: Array.from({ length: n }, () => []) };
 }
 
+// display units: m -> mm for the positions, A and V as they are
+const SCALE = { estimate: MM, truth: MM, slider: MM, reference: MM, coil: 1 };
+
 function appendSeries(name, cols) {
   if (!state.data[name]) resetSeries(name);
-  const d = state.data[name];
+  const d = state.data[name], k = SCALE[name] || 1;
   for (let i = 0; i < cols.t.length; i++) {
     d.t.push(cols.t[i]);
-    for (let j = 0; j < d.v.length; j++) d.v[j].push(cols.v[j][i]);
+    for (let j = 0; j < d.v.length; j++) d.v[j].push(cols.v[j][i] * k);
   }
   const last = d.t.length ? d.t[d.t.length - 1] : -Infinity;
   let cut = 0;
@@ -34,36 +37,35 @@ function appendSeries(name, cols) {
   if (cut) { d.t.splice(0, cut); d.v.forEach((c) => c.splice(0, cut)); }
 }
 
-function table(name, scale) {
+function table(name) {
   const d = state.data[name];
-  if (!d || !d.t.length) return null;
-  return [d.t, ...d.v.map((c) => (scale === 1 ? c : c.map((v) => v * scale)))];
+  return d && d.t.length ? [d.t, ...d.v] : null;
 }
 
 // -- charts ------------------------------------------------------------------------------
-// each chart: its lines as [series, column, scale, label, colour, y scale]
+// each chart: its lines as [series, column, label, colour, y scale, dash]
 const CHARTS = {
   position: { title: "ball position (mm): estimate, ground truth dashed", lines: [
-    ["estimate", 0, MM, "x est", "#1f77b4", "mm"], ["estimate", 1, MM, "y est", "#d62728", "mm"],
-    ["estimate", 2, MM, "z est", "#2ca02c", "mm"],
-    ["truth", 0, MM, "x true", "#1f77b4", "mm", [4, 4]], ["truth", 1, MM, "y true", "#d62728", "mm", [4, 4]],
-    ["truth", 2, MM, "z true", "#2ca02c", "mm", [4, 4]]] },
+    ["estimate", 0, "x est", "#1f77b4", "mm"], ["estimate", 1, "y est", "#d62728", "mm"],
+    ["estimate", 2, "z est", "#2ca02c", "mm"],
+    ["truth", 0, "x true", "#1f77b4", "mm", [4, 4]], ["truth", 1, "y true", "#d62728", "mm", [4, 4]],
+    ["truth", 2, "z true", "#2ca02c", "mm", [4, 4]]] },
   coil: { title: "coil current (A, left) and voltage (V, right)", lines: [
-    ["coil", 0, 1, "current A", "#9467bd", "A"], ["coil", 1, 1, "voltage V", "#ff7f0e", "V"]] },
+    ["coil", 0, "current A", "#9467bd", "A"], ["coil", 1, "voltage V", "#ff7f0e", "V"]] },
   slider: { title: "slider position (mm) and its reference (dashed)", lines: [
-    ["slider", 0, MM, "ys", "#d62728", "mm"], ["slider", 1, MM, "zs", "#2ca02c", "mm"],
-    ["reference", 0, MM, "ys ref", "#d62728", "mm", [4, 4]], ["reference", 1, MM, "zs ref", "#2ca02c", "mm", [4, 4]]] },
+    ["slider", 0, "ys", "#d62728", "mm"], ["slider", 1, "zs", "#2ca02c", "mm"],
+    ["reference", 0, "ys ref", "#d62728", "mm", [4, 4]], ["reference", 1, "zs ref", "#2ca02c", "mm", [4, 4]]] },
 };
 
 function makeChart(key) {
   const spec = CHARTS[key];
   const el = $("plot-" + key);
-  const yScales = [...new Set(spec.lines.map((l) => l[5]))];
+  const yScales = [...new Set(spec.lines.map((l) => l[4]))];
   const opts = {
     title: spec.title, width: Math.max(400, el.clientWidth - 10), height: 220,
     scales: { x: { time: false, range: () => [state.tmax - state.window, state.tmax] } },
-    series: [{ label: "t" }, ...spec.lines.map((l) => ({ label: l[3], stroke: l[4], width: 1.3,
-      dash: l[6], scale: l[5], spanGaps: true, points: { show: false } }))],
+    series: [{ label: "t" }, ...spec.lines.map((l) => ({ label: l[2], stroke: l[3], width: 1.3,
+      dash: l[5], scale: l[4], spanGaps: true, points: { show: false } }))],
     axes: [{ values: (u, ticks) => ticks.map((t) => (t - state.tmax).toFixed(1) + " s") },
       ...yScales.map((s, i) => ({ scale: s, label: s, side: i ? 1 : 3, grid: { show: i === 0 } }))],
     legend: { live: false },
@@ -74,23 +76,15 @@ function makeChart(key) {
 
 function chartData(key) {
   const spec = CHARTS[key];
-  const sources = [...new Set(spec.lines.map((l) => l[0] + "|" + l[2]))];
-  const tables = [], where = {};
-  sources.forEach((src) => {
-    const [name, scale] = src.split("|");
-    const t = table(name, Number(scale));
-    if (t) { where[src] = tables.length; tables.push(t); }
-  });
-  if (!tables.length) return [[], ...spec.lines.map(() => [])];
+  const names = [...new Set(spec.lines.map((l) => l[0]))].filter((n) => table(n));
+  if (!names.length) return [[], ...spec.lines.map(() => [])];
+  const tables = names.map(table);
   const joined = tables.length === 1 ? tables[0] : uPlot.join(tables);
-  // column of each table in the joined data
-  const offsets = []; let off = 1;
-  tables.forEach((t) => { offsets.push(off); off += t.length - 1; });
+  // first column of each series in the joined data
+  const first = {}; let off = 1;
+  names.forEach((n, i) => { first[n] = off; off += tables[i].length - 1; });
   const empty = new Array(joined[0].length).fill(null);
-  return [joined[0], ...spec.lines.map((l) => {
-    const i = where[l[0] + "|" + l[2]];
-    return i === undefined ? empty : joined[offsets[i] + l[1]];
-  })];
+  return [joined[0], ...spec.lines.map((l) => (l[0] in first ? joined[first[l[0]] + l[1]] : empty))];
 }
 
 function draw() {
@@ -105,8 +99,15 @@ function draw() {
   if (stats.plotLatency.length > 5000) stats.plotLatency.splice(0, 1000);
 }
 
+// ms between redraws: 25 Hz (the plots refresh at 20 Hz or more, the page stays light)
+const DRAW_PERIOD = 40;
+let lastDraw = 0;
+
 function scheduleDraw() {
-  if (!state.drawPending) { state.drawPending = true; requestAnimationFrame(draw); }
+  if (state.drawPending) return;
+  state.drawPending = true;
+  const wait = Math.max(0, lastDraw + DRAW_PERIOD - performance.now());
+  setTimeout(() => requestAnimationFrame(() => { lastDraw = performance.now(); draw(); }), wait);
 }
 
 // -- the rig's state ---------------------------------------------------------------------
@@ -152,8 +153,12 @@ function render(snap) {
       + mv.position_error.map((e) => (e * MM).toFixed(2)).join(", ") + " mm, swing "
       + mv.residual_swing.map((e) => (e * MM).toFixed(3)).join(", ") + " mm";
   }
-  renderDeadline(snap);
-  renderDiagnostics(snap.diagnostics);
+  const tables = JSON.stringify([snap.deadline, st && st.late_estimates, snap.diagnostics]);
+  if (tables !== state.tables) {  // the tables change at the nodes' /diagnostics rate
+    state.tables = tables;
+    renderDeadline(snap);
+    renderDiagnostics(snap.diagnostics);
+  }
 }
 
 function renderDeadline(snap) {
