@@ -1,10 +1,14 @@
 """The operator's console in a real browser (headless Chromium through Selenium) against a
 running simulated rig, as a person at the rig would use it.
 
-The rig runs in real time (what a rig does, and what the page's 10 s window and its
-actions are for; lockstep would run the ball as fast as the machine can go). The console
-is started first: it shows that it waits for the rig, then connects when the rig comes up.
-No timing is asserted here (``./maglev console --measure`` prints the latencies).
+The rig runs in lockstep: its physics then does not depend on the load of the machine (a
+real-time rig on a shared, overloaded CI machine misses deadlines until the controller's
+estimate watchdog lands the ball, which would test the machine, not the console), at most
+1000 periods per wall second (``lockstep_max_rate``), so that the page's 10 s window holds
+at least 10 s of wall time and a move takes as long as it would on the rig, or longer. Real time, what a
+rig at a bench runs, is where the latencies are measured (``./maglev console --measure``
+prints them); no timing is asserted here. The console is started first: it shows that it
+waits for the rig, then connects when the rig comes up.
 """
 
 import asyncio
@@ -80,8 +84,8 @@ def test_console_drives_the_simulated_rig_in_a_browser(chromium, ros_process, re
                            "--ns", ns, "--port", "0"])
     assert console.wait_for_output("console: rig", timeout=WAIT), console.output()
     url = re.search(r"at (http://\S+)", console.output()).group(1)
-    graph = G.Graph(G.sim_graph("realtime", "sim", root=repo_root, compose="all", executor="events",
-                                rt_priority=50 if G.realtime_allowed() else 0),
+    graph = G.Graph(G.sim_graph("lockstep", "sim", root=repo_root, compose="all", executor="events",
+                                sim_parameters={"lockstep_max_rate": 1000.0}),
                     namespace=ns, env=ros_env, root=repo_root, log_dir=tmp_path / "logs")
     driver = headless_chromium()
     wait = WebDriverWait(driver, WAIT, poll_frequency=0.05)
@@ -126,12 +130,13 @@ def test_console_drives_the_simulated_rig_in_a_browser(chromium, ros_process, re
             box.send_keys(value)
         driver.find_element("id", "btn-move").click()
         wait.until(lambda d: "RUNNING" in _text(d, "progress-state") or "DONE" in _text(d, "progress-state"))
-        wait.until(lambda d: 20.0 < _plotted(d, "slider", 1)[-1] - ys0 < 80.0)
         driver.save_screenshot(str(tmp_path / "console-move.png"))
         wait.until(lambda d: "DONE" in _text(d, "progress-state"))
         assert "move accepted" in _text(driver, "reply")
         wait.until(lambda d: abs(_plotted(d, "slider", 1)[-1] - ys0 - 100.0) < 0.5,
                    message=f"plotted slider y did not reach {ys0 + 100.0:.1f} mm")
+        # ... through the way between (the 10 s window still holds the whole move)
+        assert any(20.0 < v - ys0 < 80.0 for v in _plotted(driver, "slider", 1))
         assert abs(_plotted(driver, "slider", 2)[-1]) < 0.5  # z held
 
         # a 5 m move: refused with the controller's own reason (beyond the slider's travel)

@@ -38,6 +38,8 @@ ACTIONS = {"liftoff": "set_mode", "land": "set_mode", "estop": "set_mode", "rese
 
 #: s, a rig whose topics were silent this long is shown as "waiting for the rig"
 CONNECTED_AGE = 1.0
+#: s, wait for a service's answer (a loaded machine can take seconds; the page says so if none)
+SERVICE_TIMEOUT = 10.0
 #: s, a node's /diagnostics status older than this is shown as STALE
 STALE_AGE = 5.0
 #: s, window of the on-time fraction computed from the sim's counters
@@ -80,8 +82,16 @@ class ConsoleClient(RigClient):
         from maglev_msgs.srv import Calibrate
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+        light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                            reliability=ReliabilityPolicy.BEST_EFFORT)
+        from maglev_msgs.msg import GroundTruth
+
+        # RigClient reads ground_truth reliably with a deep queue (a test wants every sample):
+        # a console that falls behind would then plot ever older truth, so it reads it
+        # best-effort like the other 1 kHz topics, the newest first
+        for sub in [s for s in self.node.subscriptions if s.topic_name.endswith("/ground_truth")]:
+            self.node.destroy_subscription(sub)
+        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, light)
         self.node.create_subscription(RawSample, "raw_sample", self._on_sample, light)
         self.node.create_subscription(StateEstimate, "state_estimate", self._on_state_estimate, light)
         self.types["Calibrate"] = Calibrate
@@ -200,16 +210,16 @@ class ConsoleClient(RigClient):
                               f"(is the rig running in namespace /{self.namespace}?)")
         if service == "set_mode":
             request = {"liftoff": "levitate"}.get(action, action)
-            r = self.set_mode(request, params.get("law", ""), timeout=5.0)
+            r = self.set_mode(request, params.get("law", ""), timeout=SERVICE_TIMEOUT)
             answer = None if r is None else {"ok": r.success, "reason": r.reason,
                                              "mode": MODE_NAMES[r.mode] if r.mode < 6 else r.mode}
         elif action == "move":
-            r = self.move(params["distance_y"], params["distance_z"], params["max_speed"], timeout=5.0)
+            r = self.move(params["distance_y"], params["distance_z"], params["max_speed"], timeout=SERVICE_TIMEOUT)
             answer = None if r is None else {
                 "ok": r.accepted, "reason": r.reason, "move_id": r.move_id, "duration": r.duration,
                 "max_speed": r.max_speed, "cruise_time": r.cruise_time, "accel_time": r.accel_time}
         elif action == "cancel":
-            r = self.call("cancel_move", self.types["Trigger"].Request(), 5.0)
+            r = self.call("cancel_move", self.types["Trigger"].Request(), SERVICE_TIMEOUT)
             answer = None if r is None else {"ok": r.success, "reason": r.message}
         elif action == "calibrate":
             req = self.types["Calibrate"].Request(duration=params["duration"], write=params["write"])
@@ -220,7 +230,7 @@ class ConsoleClient(RigClient):
                 "backup_file": r.backup_file}
         else:  # impulse, now
             force = [params["force_x"], params["force_y"], params["force_z"]]
-            r = self.inject(force, -1.0, params["duration"], "impulse", timeout=5.0)
+            r = self.inject(force, -1.0, params["duration"], "impulse", timeout=SERVICE_TIMEOUT)
             answer = None if r is None else {"ok": r.accepted, "reason": r.reason}
         if answer is None:
             raise ActionError(f"{self.clients[service].srv_name} did not answer")

@@ -9,7 +9,7 @@ const MM = 1e3;
 const state = { window: 10, names: {}, data: {}, snapshot: null, tmax: -Infinity, drawPending: false,
                 modeShown: null };
 // figures the latency measurement reads (maglev_console.measure): ms on performance.now()
-const stats = { plotLatency: [], clicks: [], modeShown: [] };
+const stats = { plotLatency: [], clicks: [], modeShown: [], frames: 0, redraws: 0 };
 const charts = {};
 window.maglevConsole = { state, stats, charts };
 
@@ -96,6 +96,7 @@ function draw() {
   Object.keys(CHARTS).forEach((key) => charts[key].setData(chartData(key)));
   // plot latency: from the newest sample's stamp to its point drawn (real time: wall clock)
   stats.plotLatency.push(Date.now() / 1000 - newest);
+  stats.redraws++;
   if (stats.plotLatency.length > 5000) stats.plotLatency.splice(0, 1000);
 }
 
@@ -244,6 +245,7 @@ function connect() {
       Object.keys(msg.names).forEach((name) => { resetSeries(name); appendSeries(name, msg.history[name]); });
       $("namespace").textContent = msg.namespace;
     } else if (msg.type === "frame") {
+      stats.frames++;
       msg.restarted.forEach(resetSeries);
       Object.entries(msg.series).forEach(([name, cols]) => appendSeries(name, cols));
       render(msg.state);
