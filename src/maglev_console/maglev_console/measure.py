@@ -3,9 +3,9 @@ rig's deadline figures with the console connected.
 
 Starts a real-time simulated rig (as ``sim_rig --mode realtime``: everything in one
 process, the EventsExecutor, SCHED_FIFO 50 when permitted) and the ``console`` process
-on it, opens the page in headless Chromium and, as an operator would, lifts the ball
-off, moves it 100 mm and back (a screenshot during the first move) and lands it,
-``cycles`` times. It prints:
+on it, opens the page in headless Chromium and clicks, ``cycles`` times, lift-off,
+emergency stop and reset: mode changes the controller makes at once, whatever a loaded
+machine does to the ball. It prints:
 
 - click -> mode shown: from the click on a button to the page showing the mode it
   caused (LIFTOFF, LANDING), on the page's own clock (``performance.now()``);
@@ -30,7 +30,7 @@ from pathlib import Path
 __all__ = ["measure", "main"]
 
 #: s, waits for the page and the rig (a loaded machine starts a real-time graph slowly)
-WAIT = 120.0
+WAIT = 300.0
 
 
 def _fresh_counters(rig, timeout: float = 5.0):
@@ -53,7 +53,7 @@ def _click_latencies(stats: dict) -> list[float]:
     return out
 
 
-def measure(cycles: int = 4, screenshot: Path | None = None, log_dir: Path | None = None) -> dict:
+def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | None = None) -> dict:
     """Run the measurement (module docstring); returns its figures (ms, fractions)."""
     from maglev_bringup.graph import (Graph, NodeSpec, RigClient, on_time_fraction, realtime_allowed,
                                       sim_graph)
@@ -83,33 +83,24 @@ def measure(cycles: int = 4, screenshot: Path | None = None, log_dir: Path | Non
         driver = headless_chromium()
         wait = WebDriverWait(driver, WAIT, poll_frequency=0.02)
         mode = lambda: driver.find_element("id", "mode").text  # noqa: E731
-        progress = lambda: driver.find_element("id", "progress-state").text  # noqa: E731
         driver.get(url)
         wait.until(lambda d: mode() == "IDLE")
         if rig.wait_for_services(["reset_statistics"], WAIT):
             raise RuntimeError("sim/reset_statistics not available")
         rig.call("reset_statistics", rig.types["Trigger"].Request())
         c0 = _fresh_counters(rig)
-        driver.execute_script("window.maglevConsole.stats.plotLatency.length = 0;")
+        driver.execute_script("const s = window.maglevConsole.stats; s.plotLatency.length = 0; s.frames = 0;")
         t0 = time.monotonic()
-        for k in range(cycles):
-            driver.find_element("id", "btn-liftoff").click()
-            wait.until(lambda d: mode() == "LEVITATE")
-            time.sleep(0.5)
-            for distance in ("100", "-100"):
-                box = driver.find_element("id", "move-dy")
-                box.clear()
-                box.send_keys(distance)
-                driver.find_element("id", "btn-move").click()
-                wait.until(lambda d: "RUNNING" in progress())
-                if k == 0 and distance == "100" and screenshot is not None:
-                    time.sleep(0.8)
-                    screenshot.parent.mkdir(parents=True, exist_ok=True)
-                    driver.save_screenshot(str(screenshot))
-                wait.until(lambda d: "DONE" in progress())
-            driver.find_element("id", "btn-land").click()
-            wait.until(lambda d: mode() == "IDLE")
-            time.sleep(0.5)
+        for _ in range(cycles):
+            # mode changes the controller makes at once, whatever the load does to the
+            # physics: IDLE -> LIFTOFF, -> ESTOP, and back to IDLE by reset
+            for button, shown in (("liftoff", ("LIFTOFF", "LEVITATE")), ("estop", ("ESTOP",)),
+                                  ("reset", ("IDLE",))):
+                wait.until(lambda d: d.find_element("id", "btn-" + button).is_enabled(),
+                           message=f"{button} not enabled (mode {mode()})")
+                driver.find_element("id", "btn-" + button).click()
+                wait.until(lambda d: mode() in shown, message=f"{button}: mode {mode()}")
+                time.sleep(0.7)  # reset needs 0.5 s of coil off
         c1 = _fresh_counters(rig)
         out["window_s"] = time.monotonic() - t0
         stats = driver.execute_script("return window.maglevConsole.stats;")
@@ -118,6 +109,7 @@ def measure(cycles: int = 4, screenshot: Path | None = None, log_dir: Path | Non
         out["clicks"] = len(clicks)
         out["click_to_mode_ms"] = {"median": statistics.median(clicks), "max": max(clicks)}
         out["redraws"] = len(plot)
+        out["frame_rate_hz"] = stats["frames"] / out["window_s"]
         out["redraw_rate_hz"] = len(plot) / out["window_s"]
         q = statistics.quantiles(plot, n=10)
         out["sample_to_plot_ms"] = {"median": statistics.median(plot), "p90": q[-1], "max": max(plot)}
@@ -131,6 +123,8 @@ def measure(cycles: int = 4, screenshot: Path | None = None, log_dir: Path | Non
                     out[f"latency_{key}_ms"] = c1[f"latency_{key}_us"] * 1e-3
         out["load_average_end"] = os.getloadavg()[0]
         if screenshot is not None:
+            screenshot.parent.mkdir(parents=True, exist_ok=True)
+            driver.save_screenshot(str(screenshot))
             out["screenshot"] = str(screenshot)
         return out
     finally:
@@ -141,10 +135,10 @@ def measure(cycles: int = 4, screenshot: Path | None = None, log_dir: Path | Non
         graph.stop()
 
 
-def main(cycles: int = 4) -> int:
+def main(cycles: int = 8) -> int:
     """Print the figures (and one JSON line); 1 when the run failed."""
     try:
-        r = measure(cycles, screenshot=Path("outputs", "console", "console-move.png"))
+        r = measure(cycles, screenshot=Path("outputs", "console", "console-measure.png"))
     except Exception as exc:  # noqa: BLE001 - a failed run is reported, exit 1
         print(f"console --measure: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
@@ -152,7 +146,7 @@ def main(cycles: int = 4) -> int:
     print(f"console, real-time sim rig, headless Chromium, {r['window_s']:.1f} s window "
           f"(load average {r['load_average_start']:.1f} -> {r['load_average_end']:.1f}):")
     print(f"  click -> mode shown   median {c['median']:.0f} ms, max {c['max']:.0f} ms over {r['clicks']} "
-          "clicks (target < 200 ms)")
+          f"clicks (target < 200 ms); {r['frame_rate_hz']:.1f} frames/s received")
     print(f"  sample -> plotted     median {p['median']:.0f} ms, p90 {p['p90']:.0f} ms, max {p['max']:.0f} ms "
           f"(target median < 250 ms); {r['redraw_rate_hz']:.1f} redraws/s")
     if "on_time_fraction" in r:
@@ -162,6 +156,6 @@ def main(cycles: int = 4) -> int:
               f"max {r.get('latency_max_ms', float('nan')):.2f} ms, {r['late_commands']} late, "
               f"{r['overruns']} overruns")
     if "screenshot" in r:
-        print(f"  screenshot during a move: {r['screenshot']}")
+        print(f"  screenshot: {r['screenshot']}")
     print(json.dumps(r))
     return 0
