@@ -75,20 +75,18 @@ class ConsoleClient(RigClient):
         self._controller: dict[str, Any] | None = None
         self._move: dict[str, Any] | None = None
         self._truth: dict[str, Any] | None = None
-        self._levels: dict[str, tuple[int, str]] = {}
+        self._levels: dict[str, tuple[int, str, float]] = {}  # level, message, when
         self._counters: collections.deque = collections.deque()
         super().__init__(namespace, use_sim_time=False, name="maglev_console", estimates=False)
-        from maglev_msgs.msg import RawSample, StateEstimate
+        from maglev_msgs.msg import GroundTruth, RawSample, StateEstimate
         from maglev_msgs.srv import Calibrate
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                            reliability=ReliabilityPolicy.BEST_EFFORT)
-        from maglev_msgs.msg import GroundTruth
-
         # RigClient reads ground_truth reliably with a deep queue (a test wants every sample):
         # a console that falls behind would then plot ever older truth, so it reads it
-        # best-effort like the other 1 kHz topics, the newest first
+        # best-effort like the other 1 kHz topics, dropping what it cannot take in time
         for sub in [s for s in self.node.subscriptions if s.topic_name.endswith("/ground_truth")]:
             self.node.destroy_subscription(sub)
         self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, light)
