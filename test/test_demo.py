@@ -95,3 +95,29 @@ def test_demo_realtime_reports_deadline_statistics(repo_root, ros_env, tmp_path,
     assert m["touched_pole_face"] is False
     assert summary["landed"] is True, (summary["controller_modes"], summary["deadlines"])
     assert len(m["ring_down"]) == 2
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_demo_board_emulator_lockstep_meets_the_targets(ros_env, tmp_path, graph_nodes):
+    """``./maglev demo --board emulator`` in lockstep: the board emulator (UDP, its own
+    rig, no ground_truth on the graph), the driver, the estimator and the controller pass
+    every target of the demo (SPEC sections 7, 8): the move is found on the board's time
+    base, so the final error and the residual swing are measured after it."""
+    args = ["--board", "emulator", "--json", "--no-record", "--ns", f"demo_board_{os.getpid()}",
+            "--log-dir", str(tmp_path / "logs"), "--timeout", "800"]
+    r = _demo(args, ros_env, 880)
+    assert r.returncode in (0, 1), r.stderr[-3000:]
+    summary = json.loads(r.stdout)
+    failed = [c for c in summary["checks"] if not c["ok"]]
+    assert r.returncode == 0 and summary["passed"], (failed, r.stderr[-2000:])
+    m = summary["metrics"]
+    mv = summary["moves"][0]
+    assert mv["distance"] == [0.25, 0.0] and mv["t"] is not None and mv["planned_end"] is not None
+    assert mv["planned_end"] - mv["t"] == pytest.approx(mv["duration"], abs=2e-3)
+    assert m["residual_swing_after"] == "move"
+    assert m["final_position_error_m"] <= 0.1e-3
+    assert max(m["residual_swing_m"]["y"], m["residual_swing_m"]["z"]) <= 0.1e-3
+    assert m["touched_pole_face"] is False and m["max_abs_x_m"] <= 1.0e-3
+    assert summary["landed"] is True

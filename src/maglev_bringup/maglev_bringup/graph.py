@@ -943,7 +943,7 @@ class RigClient:
         self._gt_lock = threading.Lock()
         self._gt = _Buffer(self.GT_WIDTH)
         self._status = _Buffer(4)  # t, seq, mode, move_active
-        self._est = _Buffer(11)  # t, seq, state(9)
+        self._est = _Buffer(12)  # t, seq, state(9), stamp
         self._progress: list[tuple[float, Any]] = []
         self.last_status = None
         self.last_progress = None
@@ -1034,6 +1034,7 @@ class RigClient:
             r[0] = self._stamp(msg.header) if self.use_sim_time else msg.seq * self.period
             r[1] = msg.seq
             r[2:11] = msg.state
+            r[11] = self._stamp(msg.header)
 
     def _on_status(self, msg) -> None:
         faults = tuple(msg.faults)
@@ -1080,11 +1081,17 @@ class RigClient:
 
     def sample_time(self, stamp: float) -> float:
         """Real time: the ``seq * period`` time of the sample stamped ``stamp`` (nearest
-        ground-truth stamp; extrapolated by wall time past the last one)."""
+        ground-truth stamp; extrapolated by wall time past the last one). Without a ground
+        truth on the graph (the board emulator's rig has none) the estimates' stamps and
+        ``seq * period`` serve (the sample's own seq: the mapping is exact)."""
         gt = self.truth()
-        if gt.shape[0] == 0:
-            return float("nan")
-        stamps, t = gt[:, 18], gt[:, 0]
+        if gt.shape[0]:
+            stamps, t = gt[:, 18], gt[:, 0]
+        else:
+            est = self.estimates()
+            if est.shape[0] == 0:
+                return float("nan")
+            stamps, t = est[:, 11], est[:, 0]
         i = int(np.clip(np.searchsorted(stamps, stamp), 1, stamps.size - 1)) if stamps.size > 1 else 0
         j = i if i == 0 or abs(stamps[i] - stamp) <= abs(stamps[i - 1] - stamp) else i - 1
         return float(t[j] + (stamp - stamps[j]))
@@ -1103,7 +1110,7 @@ class RigClient:
         return list(self._progress)
 
     def estimates(self) -> np.ndarray:
-        """Rows ``[t, seq, state(9)]`` of ``state_estimate``."""
+        """Rows ``[t, seq, state(9), stamp]`` of ``state_estimate``."""
         with self._gt_lock:
             return self._est.array()
 

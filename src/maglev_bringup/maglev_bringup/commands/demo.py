@@ -152,7 +152,10 @@ def run(args: argparse.Namespace) -> int:
             f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
             f"logs in {graph.log_dir}")
         realtime = args.mode == "realtime"
-        client = RigClient(args.ns, use_sim_time=not realtime and tap is None, estimates=not realtime)
+        # with the hosted board the estimates' stamps are the only link between the
+        # controller's stamps (move_progress, status) and the board's time (no ground_truth)
+        client = RigClient(args.ns, use_sim_time=not realtime and tap is None,
+                           estimates=not realtime or tap is not None)
         summary = drive(client, graph, args, bag if record else None, truth=tap)
     except _Terminated as exc:
         print(f"demo: stopped by {exc}", file=sys.stderr)
