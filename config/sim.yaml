@@ -39,23 +39,6 @@
     # is done (false: automatic, at any allocation, also inside the sample -> command chain)
     # (read-only)
     gc_in_slack: true
-    # realtime: what only observers read (ground_truth; composed with the estimator and
-    # controller also the DDS copies of raw_sample, state_estimate and actuator_command,
-    # controller_status and move_progress) is published in the rest of a period whose command
-    # is in (false: in the tick, after the command); settable while running (bench slack: the
-    # A/B in one graph)
-    publish_in_slack: false
-    # realtime, composed with a relay process (composed --relay): the DDS copies for observers
-    # (raw_sample, state_estimate, actuator_command, controller_status, move_progress,
-    # ground_truth) are written by the relay, not in the tick (false: as without a relay);
-    # settable while running (bench relay: the A/B in one graph)
-    publish_by_relay: true
-    # realtime, composed with the estimator and controller (--compose all): each sample
-    # reaches the observer and the controller by calls, without ROS messages, and the
-    # command is in the sim before any message is built; the messages are built after it,
-    # only for observers (false: through the messages); settable while running (bench
-    # fastlane: the A/B in one graph)
-    fast_lane: true
     # publish ground_truth every n-th sample (range 1 .. 100000)
     truth_decimation: 1
     # lockstep: at most this many periods per wall second (0 = as fast as the graph goes); a

@@ -206,270 +206,6 @@ def test_floor_work_splits_the_graphs_tick_at_its_command():
     assert realtime.floor_work({"latency_p50_ms": 1.8, "work_p50_us": 2500.0}) == pytest.approx((900.0, 0.0))
 
 
-def test_connect_direct_hands_estimates_and_status_over_by_calls():
-    """``--direct``: the estimate reaches the controller and the controller's status the
-    estimator inside the publish call, and their own subscriptions are gone (real rclpy
-    nodes with the graph's topics and types)."""
-    import rclpy
-    from maglev_msgs.msg import ControllerStatus, StateEstimate
-
-    from maglev_bringup import composed
-
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    try:
-        est = rclpy.create_node("estimator", namespace="/direct_test", context=ctx)
-        ctl = rclpy.create_node("controller", namespace="/direct_test", context=ctx)
-        got = {"estimate": [], "status": []}
-        est_pub = est.create_publisher(StateEstimate, "state_estimate", 10)
-        est.create_subscription(ControllerStatus, "controller_status", got["status"].append, 10)
-        status_pub = ctl.create_publisher(ControllerStatus, "controller_status", 10)
-
-        def on_estimate(msg):
-            got["estimate"].append(msg)
-            status_pub.publish(ControllerStatus(seq=msg.seq))
-
-        ctl.create_subscription(StateEstimate, "state_estimate", on_estimate, 10)
-        composed.connect_direct(est, ctl)
-        assert not list(est.subscriptions) and not list(ctl.subscriptions)
-        est_pub.publish(StateEstimate(seq=7))
-        assert [m.seq for m in got["estimate"]] == [7] and [m.seq for m in got["status"]] == [7]
-        with pytest.raises(ValueError, match="controller does not subscribe to state_estimate"):
-            composed.connect_direct(est, ctl)
-    finally:
-        rclpy.try_shutdown(context=ctx)
-
-
-def test_direct_publish_goes_on_dds_only_to_matched_readers():
-    """The DDS copy after a direct hand-off is written only while a reader is matched (a
-    volatile topic: an unmatched reader would not get it either); a durable topic is refused."""
-    import rclpy
-    from maglev_msgs.msg import StateEstimate
-    from rclpy.qos import DurabilityPolicy, QoSProfile
-
-    from maglev_bringup import composed
-
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    try:
-        node = rclpy.create_node("producer", namespace="/direct_pub_test", context=ctx)
-        pub = node.create_publisher(StateEstimate, "state_estimate", 10)
-        written, handed = [], []
-        pub_publish = pub.publish
-        pub.publish = lambda msg: (written.append(msg.seq), pub_publish(msg))
-        composed._wrap_publish(node, "state_estimate", lambda m: handed.append(m.seq), "test")
-        pub.publish(StateEstimate(seq=1))
-        reader = rclpy.create_node("reader", namespace="/direct_pub_test", context=ctx)
-        reader.create_subscription(StateEstimate, "state_estimate", lambda m: None, 10)
-        deadline = time.monotonic() + 10.0
-        while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        pub.publish(StateEstimate(seq=2))
-        assert handed == [1, 2] and written == [2]
-        durable = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        node.create_publisher(StateEstimate, "latched", durable)
-        with pytest.raises(ValueError, match="producer's latched is not volatile"):
-            composed._wrap_publish(node, "latched", lambda m: None, "test")
-    finally:
-        rclpy.try_shutdown(context=ctx)
-
-
-class _Ticker:
-    """A thread that runs what it is given, one at a time (the sim's ticking thread)."""
-
-    def __init__(self):
-        import queue
-        import threading
-
-        self.jobs = queue.SimpleQueue()
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        while True:
-            job, done = self.jobs.get()
-            if job is None:
-                return
-            job()
-            done.set()
-
-    def __call__(self, job):
-        import threading
-
-        done = threading.Event()
-        self.jobs.put((job, done))
-        assert done.wait(10.0)
-
-    def stop(self):
-        self.jobs.put((None, None))
-        self.thread.join(5.0)
-
-
-def test_control_path_defers_observer_copies_to_the_slack_in_order():
-    """Composed real time: in the sim's ticking thread the control path runs by calls and
-    what only observers read (the DDS copies of raw_sample, state_estimate and
-    actuator_command; controller_status) waits in the sim's slack queue, in the order it
-    was made; published from another thread it goes at once (real rclpy nodes with the
-    graph's topics and types)."""
-    import rclpy
-    from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, RawSample, StateEstimate
-
-    from maglev_bringup import composed
-    from maglev_ros.slack_queue import SlackQueue
-
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    ticker = _Ticker()
-    try:
-        ns = "/slack_path_test"
-        sim = rclpy.create_node("sim", namespace=ns, context=ctx)
-        est = rclpy.create_node("estimator", namespace=ns, context=ctx)
-        ctl = rclpy.create_node("controller", namespace=ns, context=ctx)
-        written, seen = [], []
-
-        def recording(pub, name):      # the DDS write itself
-            base = pub.publish
-            pub.publish = lambda msg: (written.append((name, msg.seq)), base(msg))
-            return pub
-
-        raw_pub = recording(sim.create_publisher(RawSample, "raw_sample", 10), "raw")
-        sim.create_subscription(ActuatorCommand, "actuator_command", lambda m: seen.append(("sim", m.seq)), 10)
-        est_pub = recording(est.create_publisher(StateEstimate, "state_estimate", 10), "estimate")
-        cmd_pub = recording(ctl.create_publisher(ActuatorCommand, "actuator_command", 10), "command")
-        status_pub = recording(ctl.create_publisher(ControllerStatus, "controller_status", 10), "status")
-        ctl.create_publisher(MoveProgress, "move_progress", 10)
-        est.create_subscription(RawSample, "raw_sample", lambda m: (
-            seen.append(("estimator", m.seq)), est_pub.publish(StateEstimate(seq=m.seq))), 10)
-        est.create_subscription(ActuatorCommand, "actuator_command", lambda m: None, 10)
-        est.create_subscription(ControllerStatus, "controller_status",
-                                lambda m: seen.append(("status", m.seq)), 10)
-
-        def on_estimate(m):
-            seen.append(("controller", m.seq))
-            cmd_pub.publish(ActuatorCommand(seq=m.seq))
-            status_pub.publish(ControllerStatus(seq=m.seq))
-
-        ctl.create_subscription(StateEstimate, "state_estimate", on_estimate, 10)
-        reader = rclpy.create_node("reader", namespace=ns, context=ctx)
-        for t, topic in ((RawSample, "raw_sample"), (StateEstimate, "state_estimate"),
-                         (ActuatorCommand, "actuator_command"), (ControllerStatus, "controller_status")):
-            reader.create_subscription(t, topic, lambda m: None, 10)
-        deadline = time.monotonic() + 10.0
-        while min(p.get_subscription_count() for p in (raw_pub, est_pub, cmd_pub, status_pub)) < 2 \
-                and time.monotonic() < deadline:
-            time.sleep(0.05)
-
-        sim.mode, sim.publish_in_slack = "realtime", True     # what ControlPath reads of a SimNode
-        sim.slack_queue = queue = SlackQueue(min_slack_ns=200_000, max_deferred=20)
-        sim.ticking_thread_id = ticker.thread.ident
-        ctl.sample_clock = None                               # as a ControllerNode has it
-        path = composed.ControlPath(sim, est, ctl)
-        assert path.slack is queue and not path.threaded
-        assert ctl.sample_clock() is None                     # no sample yet
-
-        sample = RawSample(seq=1)
-        sample.header.stamp.sec, sample.header.stamp.nanosec = 12, 500_000_000
-        ticker(lambda: raw_pub.publish(sample))               # the tick
-        assert ctl.sample_clock() == 12.5                     # the watchdog's clock: the samples
-        # the chain ran by calls, the command reached the sim; no observer copy went out
-        assert seen == [("estimator", 1), ("controller", 1), ("sim", 1)] and written == []
-        assert len(queue) == 4
-        ticker(lambda: queue.run(100_000))                    # too little slack: they wait
-        assert written == [] and len(queue) == 4
-        ticker(lambda: queue.run(900_000))                    # the period's slack
-        assert written == [("raw", 1), ("estimate", 1), ("command", 1), ("status", 1)]
-        assert seen[-1] == ("status", 1)                      # handed to the estimator too
-        # from another thread (a service, a timer in the executor's): at once
-        written.clear()
-        status_pub.publish(ControllerStatus(seq=9))
-        assert written == [("status", 9)] and len(queue) == 0
-        cmd_pub.publish(ActuatorCommand(seq=10))
-        assert written == [("status", 9), ("command", 10)] and seen[-1] == ("sim", 10)
-    finally:
-        ticker.stop()
-        rclpy.try_shutdown(context=ctx)
-
-
-def test_control_path_relays_observer_copies_and_still_hands_the_status_over():
-    """Composed real time with a relay: the chain still runs by calls and the controller's
-    status still reaches the estimator by its call, but no observer copy is written by
-    the in-process publishers: the relay process writes them (real nodes and relay)."""
-    import rclpy
-    from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, RawSample, StateEstimate
-    from rclpy.qos import QoSProfile
-
-    from maglev_bringup import composed
-    from maglev_ros.relay import Relay
-
-    ctx = rclpy.context.Context()
-    rclpy.init(context=ctx)
-    ticker = _Ticker()
-    relay = None
-    try:
-        ns = f"/relay_path_test_{os.getpid()}"
-        sim = rclpy.create_node("sim", namespace=ns, context=ctx)
-        est = rclpy.create_node("estimator", namespace=ns, context=ctx)
-        ctl = rclpy.create_node("controller", namespace=ns, context=ctx)
-        written, seen = [], []
-
-        def recording(pub, name):
-            base = pub.publish
-            pub.publish = lambda msg: (written.append((name, msg.seq)), base(msg))
-            return pub
-
-        raw_pub = recording(sim.create_publisher(RawSample, "raw_sample", 10), "raw")
-        sim.create_publisher(StateEstimate, "ground_truth", 10)   # (a stand-in type: not read)
-        sim.create_subscription(ActuatorCommand, "actuator_command", lambda m: seen.append(("sim", m.seq)), 10)
-        est_pub = recording(est.create_publisher(StateEstimate, "state_estimate", 10), "estimate")
-        cmd_pub = recording(ctl.create_publisher(ActuatorCommand, "actuator_command", 10), "command")
-        status_pub = recording(ctl.create_publisher(ControllerStatus, "controller_status", 10), "status")
-        ctl.create_publisher(MoveProgress, "move_progress", 10)
-        est.create_subscription(RawSample, "raw_sample", lambda m: est_pub.publish(StateEstimate(seq=m.seq)), 10)
-        est.create_subscription(ActuatorCommand, "actuator_command", lambda m: None, 10)
-        est.create_subscription(ControllerStatus, "controller_status",
-                                lambda m: seen.append(("status", m.seq)), 10)
-
-        def on_estimate(m):
-            cmd_pub.publish(ActuatorCommand(seq=m.seq))
-            status_pub.publish(ControllerStatus(seq=m.seq))
-
-        ctl.create_subscription(StateEstimate, "state_estimate", on_estimate, 10)
-        got = []
-        reader = rclpy.create_node("reader", namespace=ns, context=ctx)
-        for t, topic in ((RawSample, "raw_sample"), (StateEstimate, "state_estimate"),
-                         (ActuatorCommand, "actuator_command"), (ControllerStatus, "controller_status")):
-            reader.create_subscription(t, topic, lambda m, _t=topic: got.append((_t, m.seq)), QoSProfile(depth=10))
-        sim.mode, sim.publish_in_slack, sim.publish_by_relay = "realtime", False, True
-        sim.slack_queue, sim.ticking_thread_id = None, ticker.thread.ident
-        relay = Relay("sim_relay", ns)
-        path = composed.ControlPath(sim, est, ctl, relay)
-        assert sim.relay is relay
-        deadline = time.monotonic() + 10.0
-        while min(relay.counts[i] for i in range(4)) < 1 and time.monotonic() < deadline:
-            time.sleep(0.05)                         # the relay's twins matched to the reader
-        ticker(lambda: raw_pub.publish(RawSample(seq=1)))
-        assert seen == [("sim", 1), ("status", 1)]   # the chain and the status hand-off, by calls
-        assert written == []                         # no DDS write here: the relay's
-        assert relay.stats.sent == 4 and relay.stats.refused == 0, relay.stats
-        executor = rclpy.executors.SingleThreadedExecutor(context=ctx)
-        executor.add_node(reader)
-        deadline = time.monotonic() + 5.0
-        while len(got) < 4 and time.monotonic() < deadline:
-            executor.spin_once(timeout_sec=0.05)
-        assert sorted(got) == [("actuator_command", 1), ("controller_status", 1), ("raw_sample", 1),
-                               ("state_estimate", 1)]
-        sim.publish_by_relay = False                 # switched off while running: here again
-        ticker(lambda: raw_pub.publish(RawSample(seq=2)))
-        assert sorted(written) == [("command", 2), ("estimate", 2), ("raw", 2), ("status", 2)]
-        assert relay.stats.sent == 4
-        executor.shutdown()
-    finally:
-        ticker.stop()
-        if relay is not None:
-            relay.close()
-        rclpy.try_shutdown(context=ctx)
-
-
 class _Observer:
     """A reader of the control path's topics in the test process: per seq, the writer's
     source timestamp of each topic (when its DDS copy was written)."""
@@ -533,24 +269,16 @@ class _Observer:
 
 @pytest.mark.graph
 @pytest.mark.slow
-@pytest.mark.parametrize("copies", ["slack", "tick", "relay", "fast_lane", "fast_lane_relay"])
-def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
+def test_composed_real_time_graph_gives_observers_every_topic(ros_env):
     """The shipped real-time graph (sim + estimator + controller in one process, the control
-    path by calls): an observer gets every sample, estimate and command, and the status
-    (every 10th period); published in the slack, the copies go out in the order the
-    control path made them (sample, estimate, command), which in the tick they did not;
-    written by the relay process, in the tick's order, by the relay's node; in the fast
-    lane (the default; off in the other cases: the messages' path), built after the
-    command, in that order too, also through the relay."""
+    loop by calls in the sim's ticking thread): an observer gets every sample, estimate and
+    command, and the status (every 10th period); each node publishes its own topics after
+    the command is in, the estimate before the command, with its own sample's values."""
     from maglev_bringup.bench.common import unique_ns
     from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
 
-    in_slack = copies == "slack"
-    fast = copies.startswith("fast_lane")
-    relay = copies.endswith("relay")
-    cfg = GraphConfig(mode="realtime", compose="all", executor="events", relay=relay,
-                      sim_parameters={"publish_in_slack": in_slack, "fast_lane": fast})
-    ns = unique_ns("slack_graph")
+    cfg = GraphConfig(mode="realtime", compose="all", executor="events")
+    ns = unique_ns("loop_graph")
     run = GraphRun(cfg, ns).start()
     obs = _Observer(ns)
     try:
@@ -560,62 +288,22 @@ def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
                 and not run.dead():
             time.sleep(0.1)
         assert min(len(raw), len(est), len(cmd)) >= 2500, (run.dead(), run.log_tail("rig"))
-        time.sleep(0.2)                    # the last ones' estimate and command copies
+        time.sleep(0.2)                    # the last ones' copies
         # a window from when all three writers were matched (discovery ends at other times)
         first = max(min(raw), min(est), min(cmd)) + 100
         seqs = [s for s in sorted(raw)[:-100] if s >= first]
         assert len(seqs) > 2000
         missed = [s for s in seqs if s not in est or s not in cmd]
-        # the relay (an option) loses a copy now and then under CPU contention: 1-2 of 2500
-        # with two CPU hogs, and once in a full suite run (docs/performance.md, eighth pass;
-        # not understood yet): a bound for it, none lost for the rest
-        allowed = int(0.005 * len(seqs)) if relay else 0
-        assert len(missed) <= allowed, (f"copies missed: {len(missed)} of {len(seqs)}, from seq {missed[0]} "
-                            f"(window from {seqs[0]}; estimate {missed[0] in est}, command "
-                            f"{missed[0] in cmd}; sim status {obs.sim_status})")
-        # a copy written later carries its own sample's values (not the next one's)
+        assert not missed, (f"copies missed: {len(missed)} of {len(seqs)}, from seq {missed[0]} "
+                            f"(sim status {obs.sim_status})")
         cur = obs.current
         assert all(cur["raw_sample"][s] == cur["state_estimate"][s] for s in seqs
                    if s in cur["raw_sample"] and s in cur["state_estimate"])
         assert len(set(cur["raw_sample"]) & set(seqs)) > 0.9 * len(seqs)
-        in_order = sum(raw[s] <= est[s] <= cmd[s] for s in seqs) / len(seqs)
-        if relay and fast:                 # (the copies of a period can straddle the relay's
-            assert in_order >= 0.95        # hand-overs: one by the tick, the next by the relay)
-        elif in_slack or fast:
-            assert in_order == 1.0
-        else:
-            assert in_order < 0.5          # the command's copy went out inside the chain
+        assert all(est[s] <= cmd[s] for s in seqs)
         status = [s for s in list(obs.stamps["controller_status"])   # (a copy: the spin thread adds)
                   if seqs[0] <= s <= seqs[-1]]
         assert len(status) >= 0.9 * len(seqs) / 10
-        deadline = time.monotonic() + 5.0       # a status from after the window
-        while int(obs.sim_status.get("seq", 0)) < seqs[-1] and time.monotonic() < deadline:
-            time.sleep(0.1)
-        d = obs.sim_status
-        if in_slack:
-            assert int(d["slack_queue_run"]) > 3 * 2000 and d["slack_queue_failed"] == "0", d
-            from maglev_sim.sim_node import SLACK_MAX_DEFERRED
-
-            assert int(d["slack_queue_max_wait_periods"]) <= SLACK_MAX_DEFERRED, d
-        else:                              # the queue had only the sim's own status
-            assert int(d["slack_queue_run"]) < 20 and d["slack_queue_failed"] == "0", d
-        if relay:                          # three copies a period and the status, by the relay
-            # every copy of the window went through it, or was handed back (published here)
-            # while the relay's twin had not yet matched the observer (its node is discovered
-            # later than the rig's)
-            sent, unmatched = int(d["relay_sent"]), int(d["relay_unmatched"])
-            assert sent + unmatched >= 3 * (len(seqs) - allowed) and sent > len(seqs), d
-            assert d["relay_alive"] == "true", d
-            assert d["relay_dropped"] == d["relay_refused"] == "0", d
-            def writers():
-                return {i.node_name for i in obs.node.get_publishers_info_by_topic(f"/{ns}/actuator_command")}
-
-            deadline = time.monotonic() + 5.0    # (node names come with discovery)
-            while writers() != {"sim_relay", "controller"} and time.monotonic() < deadline:
-                time.sleep(0.1)
-            assert writers() == {"sim_relay", "controller"}, writers()   # (the controller's: idle)
-        else:
-            assert "relay_sent" not in d, d
     finally:
         obs.close()
         run.stop()
@@ -626,9 +314,8 @@ def test_composed_rejects_bad_arguments(capsys):
 
     assert composed.main(["estimator", "--direct"]) == 2
     assert composed.main(["nosuchnode"]) == 2
-    assert composed.main(["estimator", "controller", "--direct", "--executor", "multi"]) == 2
-    assert composed.main(["estimator", "controller", "--direct", "--relay"]) == 2
-    assert "--relay needs --direct and the sim" in capsys.readouterr().err
+    assert composed.main(["sim", "driver", "estimator", "controller", "--direct"]) == 2
+    assert "at most one of ['sim', 'driver']" in capsys.readouterr().err
 
 
 @pytest.mark.graph

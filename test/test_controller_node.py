@@ -144,7 +144,7 @@ def test_controller_node_answers_every_estimate_and_services(repo_root, config_d
 
 
 def test_watchdog_counts_the_rigs_samples_when_composed_with_it(ros_env):
-    """Composed with the sim (``ControlPath`` sets ``sample_clock``), the estimate watchdog's
+    """Composed with the sim (the host passes ``sample_clock``), the estimate watchdog's
     age is the samples published since the last estimate (stamps), not the wall clock: a
     stall of the rig's own thread stops samples and estimates alike. Alone, it is the node
     clock's time since the last estimate arrived."""
@@ -155,25 +155,30 @@ def test_watchdog_counts_the_rigs_samples_when_composed_with_it(ros_env):
     ctx = rclpy.context.Context()
     rclpy.init(context=ctx)
     try:
-        node = _make_node_class()(context=ctx, namespace=f"/wd_{time.monotonic_ns() % 10**6}")
+        latest = [None]
+        ns = f"/wd_{time.monotonic_ns() % 10**6}"
+        alone = _make_node_class()(context=ctx, namespace=ns + "a")
+        node = _make_node_class()(context=ctx, namespace=ns, sample_clock=lambda: latest[0])
         ages = []
+        alone.core.watchdog = lambda age: ages.append(age)
         node.core.watchdog = lambda age: ages.append(age)     # what the node hands its core
         est = StateEstimate(seq=7)
         est.header.stamp.sec, est.header.stamp.nanosec = 100, 0
-        node._on_estimate(est)
-        node._on_watchdog()                        # alone: wall clock since the arrival
+        alone._on_estimate(est)
+        alone._on_watchdog()                       # alone: wall clock since the arrival
         assert 0.0 <= ages[-1] < 1.0
-        latest = [100.0]
-        node.sample_clock = lambda: latest[0]
+        node._on_estimate(est)
+        latest[0] = 100.0
         time.sleep(0.05)
         node._on_watchdog()                        # the rig stalled: no sample since, age 0
         assert ages[-1] == 0.0
         latest[0] = 100.030                        # 30 samples without an estimate
         node._on_watchdog()
         assert ages[-1] == pytest.approx(0.030)
-        node.sample_clock = lambda: None           # no sample yet
+        latest[0] = None                           # no sample yet
         node._on_watchdog()
         assert ages[-1] == 0.0
         node.destroy_node()
+        alone.destroy_node()
     finally:
         rclpy.try_shutdown(context=ctx)

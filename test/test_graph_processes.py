@@ -137,12 +137,8 @@ def test_composition_keeps_every_node_its_parameters(tmp_path, stub_env):
     text = " ".join(rig)
     assert rig[0].endswith("maglev_bringup/lib/maglev_bringup/composed")
     assert rig[1:4] == ["sim", "estimator", "controller"] and "--direct" in rig
-    assert "--relay" not in rig
-    relayed = G.Graph(G.sim_graph("realtime", "sim", root=root, compose="all", relay=True),
-                      namespace="r3", root=root).commands()[0]
-    assert "--direct" in relayed and "--relay" in relayed
-    with pytest.raises(ValueError, match=r"relay = True with compose = 'direct': expected compose 'all'"):
-        G.sim_graph("realtime", "sim", root=root, compose="direct", relay=True)
+    with pytest.raises(ValueError, match=r"compose = 'composed': expected one of"):
+        G.sim_graph("realtime", "sim", root=root, compose="composed")
     for name in ("sim", "estimator", "controller"):
         assert f"--params {name}={root}/config/{name}.yaml" in text
     # the sim keeps the system clock (it publishes /clock); the others follow it
@@ -162,8 +158,13 @@ def test_composition_keeps_every_node_its_parameters(tmp_path, stub_env):
         G.sim_graph("lockstep", "sim", root=root, compose="fast")
     with pytest.raises(ValueError, match=r"rt_priority = 120: expected an integer 0..99"):
         G.sim_graph("realtime", "sim", root=root, rt_priority=120)
+    # with the board emulator, "all" hosts its driver (the emulator stays its own process)
+    board = G.sim_graph("lockstep", "emulator", root=root, compose="all")
+    assert [s.name for s in board] == ["board_emulator", "rig"]
+    assert board[1].args[:3] == ["driver", "estimator", "controller"]
     with pytest.raises(ValueError, match=r"compose = 'all': needs the nodes"):
-        G.sim_graph("lockstep", "emulator", root=root, compose="all")
+        G.compose_specs([s for s in G.sim_graph("lockstep", "sim", root=root) if s.name != "sim"],
+                        "all")
 
 
 def test_bad_namespace_and_mode_are_refused():
@@ -348,12 +349,14 @@ def test_rig_entry_script_real_board(stub_env, tmp_path):
     """``rig``: driver (board address from config or the command line) + estimator +
     controller, no sim; SIGTERM stops all of them."""
     root, env, pidfile = stub_env({"driver": "stubborn"})
-    # the shipped default composes estimator and controller with the direct hand-off
     composed = G.rig_graph("10.1.2.3", 47100, root=root, compose="direct", executor="events")
     assert [s.name for s in composed] == ["driver", "estimator_controller"]
     assert composed[1].args[:2] == ["estimator", "controller"] and "--direct" in composed[1].args
-    with pytest.raises(ValueError, match="the real rig has no sim"):
-        G.rig_graph(root=root, compose="all")
+    # the shipped default hosts the driver, the estimator and the controller in one process
+    hosted = G.rig_graph("10.1.2.3", 47100, root=root, compose="all", executor="events")
+    assert [s.name for s in hosted] == ["rig"]
+    assert hosted[0].args[:3] == ["driver", "estimator", "controller"] and "--direct" in hosted[0].args
+    assert "driver:board_address:=10.1.2.3" in hosted[0].args
     r = subprocess.run([sys.executable, "-m", "maglev_bringup.rig", "--dry-run", "--compose", "separate",
                         "--board-address", "10.1.2.3", "--board-port", "47100"], env=env,
                        capture_output=True, text=True, timeout=30)
@@ -392,21 +395,17 @@ def test_sim_deadline_counters_and_on_time_fraction():
     assert math.isnan(G.on_time_fraction(b, b))
 
 
-def test_sim_rig_starts_the_relay_on_request_in_real_time_with_the_composed_path(ros_env):
-    """The relay process (observers' DDS copies off the sim's tick) on request (``--relay``),
-    with ``all`` in real time only (in lockstep every copy must reach the recorder)."""
-    from maglev_bringup.sim_rig import relay_for
-
-    assert relay_for("all", "realtime", relay=True) and not relay_for("all", "realtime")
-    with pytest.raises(ValueError, match="--relay with --compose all in lockstep: expected --compose all in real time"):
-        relay_for("all", "lockstep", relay=True)
-    with pytest.raises(ValueError, match="--relay with --compose direct in realtime"):
-        relay_for("direct", "realtime", relay=True)
-    for extra, relayed in (([], False), (["--relay"], True), (["--mode", "lockstep"], False)):
-        argv = ["--mode", "realtime", *extra] if "--mode" not in extra else extra
-        r = subprocess.run([sys.executable, "-m", "maglev_bringup.sim_rig", "--dry-run", *argv], env=ros_env,
-                           capture_output=True, text=True, timeout=30)
+def test_sim_rig_and_rig_host_the_rig_in_one_process_by_default(ros_env):
+    """The shipped default: the rig's hardware node (sim, or the driver of the board
+    emulator or of the real rig), the estimator and the controller in one ``composed``
+    process, the control loop by calls (``--direct``)."""
+    for prog, argv, hardware in (("sim_rig", ["--mode", "realtime"], "sim"),
+                                 ("sim_rig", ["--board", "emulator"], "driver"),
+                                 ("rig", [], "driver")):
+        r = subprocess.run([sys.executable, "-m", f"maglev_bringup.{prog}", "--dry-run", *argv],
+                           env=ros_env, capture_output=True, text=True, timeout=30)
         assert r.returncode == 0, r.stderr
-        rig = r.stdout.splitlines()[0]
-        assert Path(rig.split()[0]).name == "composed" and "--direct" in rig.split()
-        assert ("--relay" in rig.split()) == relayed, (extra, rig)
+        rig = next(line for line in r.stdout.splitlines() if "/composed " in line).split()
+        assert Path(rig[0]).name == "composed" and "--direct" in rig, (prog, rig)
+        assert rig[1:4] == [hardware, "estimator", "controller"], (prog, rig)
+        assert "maglev_driver/driver " not in r.stdout and "estimator/estimator " not in r.stdout

@@ -272,10 +272,8 @@ def test_services_and_parameters(ros_process, repo_root, config_dir, namespace):
 def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, namespace):
     # 4 ms period: the pacing, not the machine's load, sets the rate (a shared CI box cannot
     # always serve a 1 kHz Python loop; overruns are counted, see the diagnostics)
-    # (publish_in_slack: the ground truth goes through the slack queue; the default, in
-    # the tick, is what the other real-time tests see)
     sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
-                    "period:=0.004", "diagnostics_period:=0.2", "publish_in_slack:=true")
+                    "period:=0.004", "diagnostics_period:=0.2")
     peer = Peer(namespace)
     try:
         assert peer.wait(lambda: peer.count() >= 750, 60), sim.output()
@@ -298,20 +296,17 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
         assert wake == sorted(wake) and lat == sorted(lat) and min(wake + lat) > 0.0
         assert float(d["wake_samples"]) >= float(d["latency_samples"]) > 0
         # a tick's whole work: one per tick, counted once its work is done (the status itself
-        # is published in a period's slack, after that)
+        # is published after that)
         work = [float(d[k]) for k in ("work_p50_us", "work_p99_us", "work_max_us")]
         assert work == sorted(work) and work[0] > 0.0
         assert float(d["work_samples"]) == float(d["wake_samples"])
-        # ground truth, published in the period's slack, for every sample (a snapshot of its
-        # own tick, however late it goes out); the queue carried it and the status
+        # ground truth for every sample, stamped as its sample
         with peer.lock:
             truth = {m.seq: m for m in peer.truth}
             samples = {m.seq: m for _, m in peer.samples}
         common = sorted(set(truth) & set(samples))
         assert len(common) > 0.9 * len(samples)
         assert all(truth[q].header.stamp == samples[q].header.stamp for q in common)
-        truth_by_d = sum(q <= int(d["seq"]) for q in truth)      # ground truths before d
-        assert int(d["slack_queue_run"]) >= 0.9 * truth_by_d > 0 and d["slack_queue_failed"] == "0", d
         # a measurement window: the histograms start afresh, the counters stay
         import re
 
@@ -337,16 +332,10 @@ def test_realtime_paces_on_the_wall_clock(ros_process, repo_root, config_dir, na
     assert time.monotonic() - t0 < 5.0
 
 
-def test_realtime_status_without_slack_still_goes_out(
+def test_realtime_status_of_an_overloaded_sim_still_goes_out(
         ros_process, repo_root, config_dir, namespace):
-    # 10 kHz: a period (100 µs) never leaves the slack a status waits for (its expected cost
-    # and the margin), so it goes out only after SLACK_MAX_DEFERRED periods of deferral, as
-    # in an overloaded sim
-    from maglev_ros.slack_queue import SlackQueue
-    from maglev_sim.sim_node import SLACK_MAX_DEFERRED as DIAG_MAX_DEFERRED, SLACK_MIN_NS
-
-    assert 1e-4 * 1e9 < SLACK_MIN_NS + SlackQueue().first_cost_ns
-
+    # 10 kHz: a period (100 µs) leaves no slack after the work; the due status goes out
+    # after the period's work all the same (an overloaded sim must report)
     sim = start_sim(ros_process, repo_root, config_dir, namespace, "mode:=realtime",
                     "period:=0.0001", "diagnostics_period:=0.05")
     peer = Peer(namespace)
@@ -354,7 +343,6 @@ def test_realtime_status_without_slack_still_goes_out(
         assert peer.wait(lambda: len(peer.diagnostics) >= 3, 30), sim.output()
         d = peer.diagnostics[-1]
         assert d["mode"] == "realtime" and int(d["seq"]) > 0, d
-        assert DIAG_MAX_DEFERRED * 1e-4 < 0.05       # a status is late by less than its period
     finally:
         peer.close()
     os.killpg(sim.pgid, signal.SIGTERM)

@@ -103,11 +103,11 @@ __all__ = [
 MODES = ("lockstep", "realtime")
 #: Sources of the raw samples: the ``sim`` node's topics or the board emulator + ``driver``.
 BOARDS = ("sim", "emulator")
-#: How the estimator and the controller are hosted: ``separate`` processes, one
-#: ``composed`` process (DDS between them), or one process with the estimate handed to
-#: the controller by a ``direct`` call (docs/performance.md: one DDS hop less), or ``all``:
-#: ``sim``, estimator and controller in one process with the control path by calls.
-COMPOSE = ("separate", "composed", "direct", "all")
+#: How the estimator and the controller are hosted: ``separate`` processes, one process
+#: with the estimate handed to the controller by a ``direct`` call, or ``all``: the rig's
+#: hardware node (``sim`` or ``driver``), estimator and controller in one process with the
+#: control loop by calls (:class:`maglev_bringup.composed.RigHost`).
+COMPOSE = ("separate", "direct", "all")
 #: Executors of the nodes (``MAGLEV_EXECUTOR``; "" = each node's own choice).
 EXECUTORS = ("", "single", "multi", "events")
 
@@ -241,14 +241,13 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
               board_port: int | None = None, driver_port: int | None = None,
               compose: str = "separate", executor: str = "", rt_priority: int = 0,
-              node_parameters: Mapping[str, Mapping[str, Any]] | None = None,
-              relay: bool = False) -> list[NodeSpec]:
+              node_parameters: Mapping[str, Mapping[str, Any]] | None = None) -> list[NodeSpec]:
     """The processes of the simulated rig.
 
     ``node_parameters``: extra parameters by node name (``{"controller": {...}}``),
     applied before the composition, so a composed node gets them too.
 
-    ``compose``, ``executor``, ``rt_priority``, ``relay``: see :func:`compose_specs` (the defaults here
+    ``compose``, ``executor``, ``rt_priority``: see :func:`compose_specs` (the defaults here
     keep one process per node with its own executor; the entry scripts ship
     the measured best, ``direct`` + ``events``).
 
@@ -317,7 +316,7 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
                          f"(nodes {[s.name for s in specs]})")
     for spec in specs:
         spec.parameters.update(extra.get(spec.name, {}))
-    return compose_specs(specs, compose, executor, rt_priority, relay)
+    return compose_specs(specs, compose, executor, rt_priority)
 
 
 def _check_choice(name: str, value: str, choices: Sequence[str]) -> None:
@@ -330,27 +329,23 @@ CONTROL_PATH = ("sim", "driver", "estimator", "controller")
 
 
 def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
-                  executor: str = "", rt_priority: int = 0, relay: bool = False) -> list[NodeSpec]:
+                  executor: str = "", rt_priority: int = 0) -> list[NodeSpec]:
     """Host the ``estimator`` and ``controller`` of ``specs`` as ``compose`` says.
 
-    ``separate``: unchanged. ``composed``/``direct``: one ``maglev_bringup/composed``
+    ``separate``: unchanged. ``direct``: one ``maglev_bringup/composed``
     process named ``estimator_controller`` in the estimator's place, both nodes
-    still their own nodes (names, parameter files, parameters, topics, services);
-    ``direct`` hands each estimate to the controller by a call. ``all``: the
-    ``sim`` too, in a process named ``rig``, the control path by calls
-    (:class:`maglev_bringup.composed.ControlPath`); every message still goes
-    out on DDS for the recorder and the clients. ``executor``
+    still their own nodes (names, parameter files, parameters, topics, services),
+    each estimate handed to the controller by a call. ``all``: the rig's hardware
+    node too (``sim`` or ``driver``), in a process named ``rig``, the control loop
+    by calls in the thread that has the sample
+    (:class:`maglev_bringup.composed.RigHost`); every topic still goes out on DDS
+    for the recorder and the clients. ``executor``
     (``single``/``multi``/``events``, "" = the nodes' own) goes to every ROS
     process as ``MAGLEV_EXECUTOR`` and to the composed process as ``--executor``.
     ``rt_priority`` > 0: the processes of :data:`CONTROL_PATH` take SCHED_FIFO at
     that priority once built (``MAGLEV_RT_PRIORITY``, :func:`maglev_ros.run.promote_self`).
-    ``relay`` (``all`` only): the composed process starts a relay process for the
-    observers' DDS copies (``composed --relay``, :mod:`maglev_ros.relay`).
     """
     _check_choice("compose", compose, COMPOSE)
-    if relay and compose != "all":
-        raise ValueError(f"relay = True with compose = {compose!r}: expected compose 'all' "
-                         "(the relay takes the observers' copies off the sim's tick)")
     _check_choice("executor", executor, EXECUTORS)
     if not isinstance(rt_priority, int) or not 0 <= rt_priority <= 99:
         raise ValueError(f"rt_priority = {rt_priority!r}: expected an integer 0..99 (0 = normal)")
@@ -362,7 +357,8 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
         if rt_priority and s.ros and s.name in CONTROL_PATH:
             s.env["MAGLEV_RT_PRIORITY"] = str(rt_priority)
     names = {s.name for s in specs}
-    members = ["sim", "estimator", "controller"] if compose == "all" else ["estimator", "controller"]
+    hardware = "driver" if "driver" in names else "sim"
+    members = [hardware, "estimator", "controller"] if compose == "all" else ["estimator", "controller"]
     if compose == "separate":
         return specs
     if not set(members) <= names:
@@ -378,10 +374,7 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
             params.setdefault("use_sim_time", True)
         for key, value in params.items():
             args += ["--param", f"{s.name}:{key}:={_ros_value(value)}"]
-    if compose in ("direct", "all"):
-        args.append("--direct")
-    if relay:
-        args.append("--relay")
+    args.append("--direct")
     if executor:
         args += ["--executor", executor]
     name = "rig" if compose == "all" else "estimator_controller"
@@ -402,10 +395,8 @@ def rig_graph(board_address: str | None = None, board_port: int | None = None,
               rt_priority: int = 0) -> list[NodeSpec]:
     """The processes of the real rig: ``driver`` (to the board of ``config/driver.yaml``,
     or ``board_address``/``board_port``), ``estimator``, ``controller`` [, ``recorder``];
-    ``compose``/``executor``/``rt_priority`` as :func:`compose_specs` (not ``all``: no sim)."""
-    if compose == "all":
-        raise ValueError("compose = 'all': the real rig has no sim to host (expected separate, "
-                         "composed or direct)")
+    ``compose``/``executor``/``rt_priority`` as :func:`compose_specs` (``all``: driver,
+    estimator and controller in one process, the loop run by the driver's receive)."""
     root = repo_root() if root is None else Path(root)
     dparams: dict[str, Any] = {}
     if board_address:

@@ -1,12 +1,12 @@
 """Offline closed loop: the graph's wiring without ROS, driven by a scenario (pure, no rclpy).
 
-It wires exactly what the nodes wire (docs/architecture.md)::
+It runs the one control loop of every host (:class:`maglev_model.loop.ControlLoop`,
+docs/architecture.md) over the simulated rig (:class:`maglev_sim.hardware.SimulatedRig`)::
 
-    sample_k = rig.sample()                          # sim: raw_sample k
-    est_k    = observer.update(dt, sample_k)         # estimator: state_estimate k
-    cmd_k    = controller.update(dt, est_k, sample_k.current)   # controller: actuator_command k
-    rig.step(cmd_k, dt)                              # sim: integrate [t_k, t_k+1) with cmd_{k-1},
-                                                     #      latch cmd_k for [t_k+1, t_k+2)
+    loop.read(t, dt)     # sim: raw_sample k (rig.sample())
+    loop.update(t, dt)   # estimator: state_estimate k (Observer.update);
+                         # controller: actuator_command k (LevitationController.update)
+    loop.write(t, dt)    # sim: integrate [t_k, t_k+1) with cmd_{k-1}, latch cmd_k
 
 so the one-sample delay of the timing convention is the rig's own latch: the
 command answering sample k acts over ``[t_{k+1}, t_{k+2})``, as in lockstep.
@@ -295,7 +295,8 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
         record_every: int = 1, sim: Mapping[str, Any] | None = None,
         estimator: Mapping[str, Any] | None = None, controller: Mapping[str, Any] | None = None,
         seed: int | None = None, progress: Callable[[float], None] | None = None,
-        metrics: bool = True, metric_options: Mapping[str, Any] | None = None) -> OfflineResult:
+        metrics: bool = True, metric_options: Mapping[str, Any] | None = None,
+        rig: Any = None) -> OfflineResult:
     """Run ``scenario`` (a name or an :class:`OfflineScenario`) in the offline closed loop.
 
     ``duration`` overrides the scenario's; ``sim``/``estimator``/``controller``
@@ -303,8 +304,13 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     names of config/estimator.yaml, config/controller.yaml); ``record_every``
     keeps every n-th sample in the histories (the metrics then see the
     decimated signals); ``progress(t)`` is called about once a simulated second.
+    ``rig``: the truth plant (a :class:`maglev_sim.rig.Rig` or one with its API),
+    instead of one built from ``params``, the scenario's and ``sim``'s options and
+    the seed (it is reset here).
     """
+    from maglev_model.loop import ControlLoop, ControllerStage, ObserverStage
     from maglev_model.params import load_params
+    from maglev_sim.hardware import SimulatedRig
     from maglev_sim.rig import Rig
 
     sc = load_scenario(scenario) if isinstance(scenario, str) else offline_scenario(scenario)
@@ -314,8 +320,9 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     if not (T > 0 and math.isfinite(T)):
         raise ValueError(f"duration = {T!r}: expected a finite value > 0 (s)")
     record_every = max(1, int(record_every))
-    options = sim_options({**dict(sc.sim), **dict(sim or {})})
-    rig = Rig(params, options, int(sc.seed if seed is None else seed))
+    if rig is None:
+        options = sim_options({**dict(sc.sim), **dict(sim or {})})
+        rig = Rig(params, options, int(sc.seed if seed is None else seed))
     obs = make_observer(params, dt, {**sc.estimator, **dict(estimator or {})})
     ctl = make_controller(params, dt, {**sc.controller, **dict(controller or {})})
 
@@ -351,21 +358,20 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     ei = 0
     n_ev = len(events)
     state = rig.state  # view
-    step = rig.step
-    update_obs = obs.update
-    update_ctl = ctl.update
-    sample_of = rig.sample
+    loop = ControlLoop(SimulatedRig(rig), ObserverStage(obs), ControllerStage(ctl))
+    read, update, write = loop.read, loop.update, loop.write
     next_progress = 1.0
     j = 0
     t0 = time.perf_counter()
-    s = sample_of()
     for k in range(n_steps + 1):
+        t = k * dt
+        s = read(t, dt)
         # scenario events at this tick (before the sample is answered, like a service call)
         while ei < n_ev and ev_k[ei] <= k:
             _apply_event(events[ei], ctl, rig, s, moves, requests)
             ei += 1
-        est = update_obs(dt, s)
-        cmd = update_ctl(dt, est, s.current)
+        cmd = update(t, dt)
+        est = loop.estimate
         if k % record_every == 0:
             t_h[j] = s.t
             truth_h[j] = state
@@ -382,10 +388,9 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
             j += 1
         if k == n_steps:
             break
-        step(cmd, dt)
-        s = sample_of()
-        if progress is not None and s.t >= next_progress:
-            progress(s.t)
+        write(t, dt)
+        if progress is not None and rig.t >= next_progress:
+            progress(rig.t)
             next_progress += 1.0
     wall = time.perf_counter() - t0
     force_h = _force_history(t_h[:j], events)

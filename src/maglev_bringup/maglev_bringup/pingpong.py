@@ -43,7 +43,8 @@ import threading
 import time
 from typing import Sequence
 
-EXECUTORS = ("single", "multi", "events")
+from maglev_ros.run import EXECUTORS, make_executor  # noqa: F401 - (the benches)
+
 SPINS = ("spin", "once")
 RELIABILITIES = ("reliable", "best_effort")
 
@@ -58,19 +59,6 @@ def make_qos(reliability: str = "reliable", depth: int = 10):
     rel = ReliabilityPolicy.RELIABLE if reliability == "reliable" else ReliabilityPolicy.BEST_EFFORT
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=int(depth), reliability=rel,
                       durability=DurabilityPolicy.VOLATILE)
-
-
-def make_executor(kind: str):
-    if kind == "single":
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    if kind == "multi":
-        from rclpy.executors import MultiThreadedExecutor
-        return MultiThreadedExecutor(num_threads=2)
-    if kind == "events":
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    raise ValueError(f"executor = {kind!r}: expected one of {list(EXECUTORS)}")
 
 
 def spin_until(executor, stop: threading.Event, spin: str = "spin",

@@ -4,9 +4,12 @@ Starts ``driver`` (talking UDP to the control board whose address and port
 are in ``config/driver.yaml``, ``board_address``/``board_port``; override
 with ``--board-address``/``--board-port``), ``estimator`` and ``controller``
 (``--record``: also ``recorder``), all in real time (the board's clock), no
-simulator. By default the estimator and the controller share one process with a
-direct hand-off, every node runs the EventsExecutor and the control path takes
-SCHED_FIFO 50 once built (``--compose``, ``--executor``, ``--rt-priority``). Stops every one of them on Ctrl-C, SIGTERM or SIGHUP exactly as
+simulator. By default the driver, the estimator and the controller share one
+process: the driver's receive of a board sample runs the control loop and the
+command datagram leaves from that thread
+(:class:`maglev_bringup.composed.RigHost`); every node runs the EventsExecutor
+and the control path takes SCHED_FIFO 50 once built (``--compose``,
+``--executor``, ``--rt-priority``). Stops every one of them on Ctrl-C, SIGTERM or SIGHUP exactly as
 ``sim_rig`` does (:mod:`maglev_bringup.sim_rig`). A node that dies stops the
 rest: the driver's loss of commands makes the board go to its safe output
 after its command time-out (docs/board_protocol.md).

@@ -53,9 +53,10 @@ def add_graph_arguments(parser: argparse.ArgumentParser, simulated: bool = True)
     parser.add_argument("--screen", action="store_true", help="node output to this terminal")
 
 
-#: The shipped performance choices (docs/performance.md, "What is kept"): the estimator and
-#: the controller in one process with a direct hand-off, the EventsExecutor, and in real
-#: time SCHED_FIFO 50 for the control path once the nodes are built.
+#: The shipped performance choices (docs/performance.md, "What is kept"): the rig's hardware
+#: node (sim or driver), the estimator and the controller in one process with the control
+#: loop by calls, the EventsExecutor, and in real time SCHED_FIFO 50 for the control path
+#: once the nodes are built.
 DEFAULT_COMPOSE = "all"
 #: ... while the recorder runs in lockstep: measured, the recorder lost 14 of 16 860 samples
 #: upstream behind ``all`` even at 500 periods/s, none behind ``direct`` (docs/performance.md)
@@ -63,27 +64,14 @@ RECORDING_COMPOSE = "direct"
 
 
 def compose_for(requested: str | None, mode: str, record: bool, board: str = "sim") -> str:
-    """``--compose``, or the default of the run: :data:`DEFAULT_COMPOSE`, or
-    :data:`RECORDING_COMPOSE` when recording in lockstep or when there is no sim node to
-    host (``--board emulator``: the driver stays its own process)."""
+    """``--compose``, or the default of the run: :data:`DEFAULT_COMPOSE` (with the sim or
+    with the board emulator's driver), or :data:`RECORDING_COMPOSE` when the sim's graph
+    records in lockstep."""
     if requested:
         return requested
-    if board != "sim" or (record and mode == "lockstep"):
+    if board == "sim" and record and mode == "lockstep":
         return RECORDING_COMPOSE
     return DEFAULT_COMPOSE
-
-
-def relay_for(compose: str, mode: str, relay: bool = False) -> bool:
-    """Whether the composed control path gets a relay process for the observers' DDS copies
-    (:mod:`maglev_ros.relay`): ``--relay``, in real time with ``all`` only (in lockstep the
-    copies must all reach the recorder, and a relay that falls behind would drop them).
-    Not the default: measured, paired in one graph (docs/performance.md, sixth and seventh
-    passes), its effect on the deadlines is within the machine's scatter (+1.08 to -0.80
-    points), and it adds a process, ~0.1 core and up to 8 ms for the observers."""
-    if relay and not (compose == "all" and mode == "realtime"):
-        raise ValueError(f"--relay with --compose {compose} in {mode}: expected --compose all "
-                         "in real time")
-    return relay
 
 
 DEFAULT_EXECUTOR = "events"
@@ -92,18 +80,12 @@ REALTIME_PRIORITY = 50
 
 def add_performance_arguments(parser: argparse.ArgumentParser, simulated: bool = True) -> None:
     """``--compose``, ``--executor``, ``--rt-priority`` (``sim_rig``, ``rig``, ``./maglev demo``)."""
-    choices = COMPOSE if simulated else tuple(c for c in COMPOSE if c != "all")
-    default = (f"{DEFAULT_COMPOSE}; {RECORDING_COMPOSE} when recording in lockstep" if simulated
-               else "direct")
-    parser.add_argument("--compose", choices=choices, default=None if simulated else "direct",
-                        help="separate processes, estimator+controller composed (DDS between them), "
-                             "composed with a direct hand-off" + (", or sim+estimator+controller in "
-                             "one process with the control path by calls" if simulated else "")
-                        + f" (default {default})")
-    if simulated:
-        parser.add_argument("--relay", action="store_true",
-                            help="real time, --compose all: a relay process writes the observers' "
-                                 "DDS copies instead of the sim's tick (default: the tick)")
+    default = (f"{DEFAULT_COMPOSE}; {RECORDING_COMPOSE} when recording the sim in lockstep"
+               if simulated else DEFAULT_COMPOSE)
+    parser.add_argument("--compose", choices=COMPOSE, default=None if simulated else DEFAULT_COMPOSE,
+                        help="separate processes, estimator+controller with a direct hand-off, or "
+                             f"{'sim (or driver)' if simulated else 'driver'}+estimator+controller "
+                             f"in one process with the control loop by calls (default {default})")
     parser.add_argument("--executor", choices=[e for e in EXECUTORS if e], default=DEFAULT_EXECUTOR,
                         help=f"executor of every node (default {DEFAULT_EXECUTOR})")
     parser.add_argument("--rt-priority", type=int, default=None, metavar="P",
@@ -220,8 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         specs = sim_graph(args.mode, args.board, record=args.record or bool(args.bag), bag_dir=args.bag,
                           root=root, config_dir=args.config_dir, sim_parameters=extra,
                           board_port=ports[0], driver_port=ports[1], compose=compose,
-                          executor=args.executor, rt_priority=priority,
-                          relay=relay_for(compose, args.mode, args.relay))
+                          executor=args.executor, rt_priority=priority)
     except ValueError as exc:
         print(f"sim_rig: error: {exc}", file=sys.stderr)
         return 2

@@ -8,15 +8,25 @@ every change of mode, ``move_progress`` while a move runs and when it ends.
 A timer on the node clock (sim time in lockstep) checks the age of the last
 estimate (watchdog). SIGINT/SIGTERM end the spin loop, the node is torn down
 (maglev_ros.run).
+
+The core runs as the control loop's controller stage
+(:class:`maglev_model.loop.ControllerStage`): the ``state_estimate`` callback
+calls ``step_estimate`` and ``publish_command``. Built with
+``subscribe_inputs=False`` the node does not subscribe to ``state_estimate``:
+whoever runs the loop in the node's process calls those methods instead (topics,
+parameters, services and timers are the same). The core is guarded by the node's
+own lock, so its services and watchdog may run in the executor's thread while
+the loop runs in another.
 """
 from __future__ import annotations
 
 import sys
+import threading
 from typing import Any
 
 from maglev_ros.params import declare_parameters
 from maglev_ros.run import print_help, spin_node, wants_help
-from maglev_ros.stamps import stamp_seconds
+from maglev_ros.stamps import Stamped
 
 from .node_config import SPECS
 
@@ -38,22 +48,6 @@ TOPICS = ("sub state_estimate (maglev_msgs/StateEstimate)",
 REQUEST_NAMES = {1: "levitate", 2: "land", 3: "estop", 4: "reset"}
 
 
-class _Estimate:
-    """StateEstimate seen as the core's estimate."""
-
-    __slots__ = ("seq", "t", "state", "valid", "fault", "fault_detail", "slider_position", "current")
-
-    def __init__(self, msg: Any) -> None:
-        self.seq = msg.seq
-        self.t = stamp_seconds(msg.header.stamp)
-        self.state = msg.state
-        self.valid = msg.valid
-        self.fault = msg.fault
-        self.fault_detail = msg.fault_detail
-        self.slider_position = msg.slider_position
-        self.current = msg.current
-
-
 def _make_node_class():
     from maglev_model.params import default_params_path, load_params
     from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, StateEstimate
@@ -62,11 +56,30 @@ def _make_node_class():
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
+    from maglev_model.loop import ControllerStage
+
     from .levitation import LevitationConfig, LevitationController
 
     class ControllerNode(Node):
-        def __init__(self, **kwargs: Any) -> None:
+        """The ``controller`` node (see the module docstring).
+
+        Parameters
+        ----------
+        subscribe_inputs : bool
+            True (default): estimates arrive on ``state_estimate``. False: by calls of
+            ``step_estimate`` and ``publish_command`` (a control loop in this process).
+        sample_clock : callable or None
+            ``() -> stamp (s) of the latest sample the rig gave, or None``: the estimate
+            watchdog then counts the rig's samples, not the node clock (a loop in this
+            process whose thread stalls stops samples and estimates alike: not an
+            estimator that stopped). None (default): the node clock.
+        **kwargs
+            rclpy ``Node`` options (``cli_args`` for node-local arguments).
+        """
+
+        def __init__(self, subscribe_inputs: bool = True, sample_clock=None, **kwargs: Any) -> None:
             super().__init__("controller", **kwargs)
+            self.lock = threading.RLock()   # the core: the loop's thread, services, watchdog
             self.values = declare_parameters(self, SPECS, self._on_parameter)
             self._build_core()  # ParameterError/ValueError -> the node does not start
             self._last_mode = -1
@@ -75,14 +88,12 @@ def _make_node_class():
             self._count = 0
             self._last_rx = None  # node-clock time of the last estimate (its stamp with sample_clock)
             self._last_stamp = None  # its sample's stamp (s)
-            # composed with the rig (ControlPath): () -> stamp (s) of the latest sample the
-            # rig published, or None; the watchdog then counts the rig's samples, not the wall
-            # clock (a stall of the rig's own thread stops samples and estimates alike)
-            self.sample_clock = None
+            self.sample_clock = sample_clock
             self.cmd_pub = self.create_publisher(ActuatorCommand, "actuator_command", CONTROL_PUB)
             self.status_pub = self.create_publisher(ControllerStatus, "controller_status", STATUS)
             self.progress_pub = self.create_publisher(MoveProgress, "move_progress", STATUS)
-            self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL)
+            if subscribe_inputs:
+                self.create_subscription(StateEstimate, "state_estimate", self._on_estimate, CONTROL)
             self.create_service(SetMode, "controller/set_mode", self._on_set_mode)
             self.create_service(Move, "controller/move", self._on_move)
             self.create_service(Trigger, "controller/cancel_move", self._on_cancel_move)
@@ -98,8 +109,13 @@ def _make_node_class():
             self.params = load_params(self.plant_path)
             self.dt = float(v["loop_period"])
             self.core = LevitationController(self.params, LevitationConfig.from_mapping(v), self.dt)
+            self.stage = ControllerStage(self.core)
 
         def _on_parameter(self, name: str, value: Any) -> None:
+            with self.lock:
+                self._apply_parameter(name, value)
+
+        def _apply_parameter(self, name: str, value: Any) -> None:
             if name == "levitation_law":
                 self.core.set_law(str(value))
             elif name == "vibration_control":
@@ -112,16 +128,26 @@ def _make_node_class():
 
         # -- callbacks -------------------------------------------------------------------
         def _on_estimate(self, msg: StateEstimate) -> None:
-            est = _Estimate(msg)
+            est = Stamped.message(msg)
             cmd = self.step_estimate(est)
-            self.cmd_pub.publish(self.command_message(msg.header, est.seq, cmd))
-            self.after_command(msg.header)
+            self.publish_command(msg.header, est.seq, cmd)
+
+        def publish_command(self, header, seq: int, cmd) -> None:
+            """``actuator_command`` of the core's command ``cmd`` answering sample ``seq``, then
+            the decimated status and the move's progress (:meth:`after_command`). ``header``:
+            the sample's Header, or a function that makes one (then called only for a message
+            that goes out: a Header costs as much as the rest)."""
+            if not callable(header):
+                self.cmd_pub.publish(self.command_message(header, seq, cmd))
+            elif self.cmd_pub.get_subscription_count():
+                self.cmd_pub.publish(self.command_message(header(), seq, cmd))
+            self.after_command(header)
 
         def step_estimate(self, est):
-            """The core's command for one estimate (``seq``, ``t`` = its sample's stamp (s),
-            ``state``, ``valid``, ``fault``, ``fault_detail``, ``slider_position``, ``current``:
-            a state_estimate seen as the core's estimate, or the observer's own Estimate in the
-            composed control path's fast lane)."""
+            """The controller stage's command for one estimate (``seq``, ``t`` = its sample's
+            stamp (s), ``state``, ``valid``, ``fault``, ``fault_detail``, ``slider_position``,
+            ``current``: a state_estimate seen as the core's estimate, or the observer's own
+            Estimate at its sample's stamp in a control loop of this process)."""
             # the later of the arrival (node clock) and the sample's own stamp: composed with
             # the sim, the control path outruns the executor thread that moves /clock, and
             # a node clock that lags the estimates must not look like estimates that stopped
@@ -129,7 +155,8 @@ def _make_node_class():
             # (with the sample clock the watchdog reads stamps only: no node-clock read per period)
             self._last_rx = stamp if self.sample_clock is not None else max(self._now(), stamp)
             self._last_stamp = stamp
-            return self.core.update(self.dt, est, est.current)
+            with self.lock:
+                return self.stage.update(stamp, self.dt, est)
 
         def command_message(self, header, seq: int, cmd) -> ActuatorCommand:
             """The actuator_command message of the core's command ``cmd`` for sample ``seq``."""
@@ -146,10 +173,15 @@ def _make_node_class():
             ``header``: the sample's Header, or a function that makes it (called only for a
             message that goes out: most periods publish neither)."""
             self._count += 1
-            self._publish_status(header, force=self._count % int(self.values["status_decimation"]) == 0)
-            self._publish_progress(header)
+            with self.lock:
+                self._publish_status(header, force=self._count % int(self.values["status_decimation"]) == 0)
+                self._publish_progress(header)
 
         def _on_watchdog(self) -> None:
+            with self.lock:
+                self._watchdog()
+
+        def _watchdog(self) -> None:
             if self._last_rx is None:
                 return
             if self.sample_clock is not None:   # samples published since the last estimate
@@ -173,22 +205,26 @@ def _make_node_class():
             if name is None:
                 res.success, res.reason = False, f"request = {req.request}: expected 1..4 (SetMode.REQUEST_*)"
             else:
-                res.success, res.reason = self.core.request(name, str(req.levitation_law))
+                with self.lock:
+                    res.success, res.reason = self.core.request(name, str(req.levitation_law))
             res.mode = self.core.mode
             self.get_logger().info(f"set_mode {name}: {'ok' if res.success else 'refused'} {res.reason}")
-            self._publish_status(None, force=True)
+            with self.lock:
+                self._publish_status(None, force=True)
             return res
 
         def _on_move(self, req: Move.Request, res: Move.Response) -> Move.Response:
-            pos = self.core.last_slider_position
-            r = self.core.move(req.distance_y, req.distance_z, req.max_speed, req.period, pos)
+            with self.lock:
+                pos = self.core.last_slider_position
+                r = self.core.move(req.distance_y, req.distance_z, req.max_speed, req.period, pos)
             res.accepted, res.reason = bool(r.accepted), str(r.reason)
             res.move_id, res.duration, res.max_speed = int(r.move_id), float(r.duration), float(r.max_speed)
             res.cruise_time, res.accel_time = float(r.cruise_time), float(r.accel_time)
             return res
 
         def _on_cancel_move(self, _req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
-            r = self.core.cancel_move()
+            with self.lock:
+                r = self.core.cancel_move()
             res.success, res.message = bool(r.success), str(r.message)
             return res
 

@@ -8,15 +8,23 @@ turns ``actuator_command`` into command datagrams, ``/diagnostics``, and the
 service ``~/reenable`` (std_srvs/Trigger), the explicit re-enable after a
 board command time-out.  SIGINT/SIGTERM set a flag; the node then stops its
 thread, closes the socket and exits (maglev_ros.run.spin_node).
+
+The link is :class:`maglev_driver.hardware.BoardLink` (socket + core). Each
+receive gives the newest accepted sample only: older ones that waited in the
+socket are accounted and dropped (``superseded``), never queued. Built with
+``on_sample`` (a control loop in this process: the board link as its
+hardware), each sample goes to ``on_sample(sample, stamp_ns)`` in the receive
+thread before it goes out on ``raw_sample``, and the answer is sent by
+:meth:`DriverNode.send_command` (from that same thread: the datagram leaves
+without a thread hand-off) instead of the ``actuator_command`` subscription.
 """
 from __future__ import annotations
 
 import select
-import socket
 import sys
 import threading
 import time
-from typing import Any, Dict, List
+from typing import Any, Dict
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
@@ -28,9 +36,9 @@ from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 
-from . import protocol as pr
 from .config import PARAMETERS, build_config
-from .core import ERR, INFO, WARNING, DriverCore, SampleSI
+from .core import ERR, INFO, WARNING, SampleSI
+from .hardware import BoardLink
 
 SUMMARY = """driver: the rig's I/O board over UDP (docs/board_protocol.md).
 Publishes board samples in SI on raw_sample, sends actuator_command to the board
@@ -48,28 +56,36 @@ _POLL = 0.002   # s, receive-thread wake-up for link supervision
 
 
 class DriverNode(Node):
-    def __init__(self, **kwargs):
+    """The ``driver`` node (see the module docstring).
+
+    Parameters
+    ----------
+    on_sample : callable or None
+        ``on_sample(sample, stamp_ns)``: each accepted sample
+        (:class:`~maglev_driver.core.SampleSI`) and its stamp (ns, system clock),
+        in the receive thread; its answer goes by :meth:`send_command`. None
+        (default): samples go out on ``raw_sample``, answers come on
+        ``actuator_command``.
+    **kwargs
+        rclpy ``Node`` options (``cli_args`` for node-local arguments).
+    """
+
+    def __init__(self, on_sample=None, **kwargs):
         super().__init__("driver", **kwargs)
+        self._on_sample = on_sample
         self._values: Dict[str, Any] = declare_parameters(self, SPECS)
         self.cfg = build_config(self._values)          # ParameterError (a ValueError) -> no start
         self.add_on_set_parameters_callback(self._check_update)
         self.add_post_set_parameters_callback(self._apply_update)
         self._lock = threading.Lock()
         self._stop = threading.Event()
-        self.core = DriverCore(self.cfg, start_time=time.monotonic())
-        self._stamp_anchor_ns = 0
-        self.send_errors = 0
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.bind((self.cfg.bind_address, self.cfg.bind_port))
-        except OSError as exc:
-            self.sock.close()
-            raise ValueError(f"bind_address:bind_port = {self.cfg.bind_address}:{self.cfg.bind_port}: "
-                             f"expected a free local UDP endpoint ({exc.strerror or exc})") from None
-        self.sock.setblocking(False)
+        self.link = BoardLink(self.cfg, start_time=time.monotonic())   # ValueError: no bind
+        self.core = self.link.core
+        self.sock = self.link.sock
         self.pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
-        self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
+        if on_sample is None:
+            self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
         self.create_service(Trigger, "~/reenable", self._on_reenable)
         self.create_timer(self.cfg.diagnostics_period, self._publish_diagnostics)
         self._thread = threading.Thread(target=self._rx_loop, name="driver-rx", daemon=True)
@@ -116,40 +132,28 @@ class DriverNode(Node):
                     self.get_logger().error(f"driver: receive loop error ({failures} so far): {exc!r}")
 
     def _rx_once(self) -> None:
-        sock = self.sock
-        try:
-            ready, _, _ = select.select([sock], [], [], _POLL)
+        try:                              # (the wait without the lock)
+            select.select([self.sock], [], [], _POLL)
         except (OSError, ValueError):
-            self._stop.wait(_POLL)      # socket closed under us: shutting down
+            self._stop.wait(_POLL)        # socket closed under us: shutting down
             return
-        samples: List[SampleSI] = []
-        if ready:
-            for _ in range(256):          # bounded burst per wake-up
-                try:
-                    data, src = sock.recvfrom(pr.RECV_BUFFER_SIZE)
-                except (BlockingIOError, InterruptedError):
-                    break
-                except OSError:
-                    break
-                now = time.monotonic()
-                with self._lock:
-                    s = self.core.on_datagram(data, src, now)
-                if s is not None:
-                    samples.append(s)
         with self._lock:
-            self.core.poll(time.monotonic())
+            s = self.link.receive(0.0)    # the newest sample; link supervision either way
             logs = self.core.drain_logs()
-        for s in samples:
-            self._publish_sample(s)
+            stamp_ns = None if s is None else self.link.stamp_ns(s)
+        if s is not None:
+            hand = self._on_sample
+            if hand is None:
+                self._publish_sample(s, stamp_ns)
+            else:
+                hand(s, stamp_ns)         # the loop runs; its answer is sent from here
+                if self.pub.get_subscription_count():    # (volatile: no reader, no copy)
+                    self._publish_sample(s, stamp_ns)
         self._emit(logs)
 
-    def _publish_sample(self, s: SampleSI) -> None:
-        board_ns = int(round(s.board_time * 1e9))
-        if s.resync:
-            self._stamp_anchor_ns = self.get_clock().now().nanoseconds - board_ns
-        stamp_ns = self._stamp_anchor_ns + board_ns
+    def _publish_sample(self, s: SampleSI, stamp_ns: int) -> None:
         msg = RawSample()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(0, stamp_ns), 1_000_000_000)
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.header.frame_id = self.cfg.frame_id
         msg.seq = s.seq
         msg.period = s.period
@@ -178,22 +182,18 @@ class DriverNode(Node):
 
     # -- command path -------------------------------------------------------------
     def _on_command(self, msg: ActuatorCommand) -> None:
-        now = time.monotonic()
+        self.send_command(int(msg.seq), msg.coil_voltage, msg.slider_velocity, msg.enable)
+
+    def send_command(self, seq: int, coil_voltage: float, slider_velocity, enable: bool) -> None:
+        """Send the command answering sample ``seq`` to the board (the ``actuator_command``
+        callback; a control loop in this process calls it from the receive thread)."""
         with self._lock:
-            datagram = self.core.command_datagram(int(msg.seq), float(msg.coil_voltage),
-                                                  [float(v) for v in msg.slider_velocity],
-                                                  bool(msg.enable), now)
-            logs = self.core.drain_logs()
-            endpoint = self.cfg.board_endpoint
-        if datagram is not None:
-            try:
-                self.sock.sendto(datagram, endpoint)
-            except OSError as exc:
-                self.send_errors += 1
-                if self.send_errors == 1 or self.send_errors % 1000 == 0:
-                    logs.append((WARNING, f"sending a command to the board failed ({exc}); "
-                                          f"{self.send_errors} failures so far"))
+            logs = self.link.send(seq, coil_voltage, slider_velocity, enable)
         self._emit(logs)
+
+    @property
+    def send_errors(self) -> int:
+        return self.link.send_errors
 
     def _on_reenable(self, _request, response):
         with self._lock:

@@ -8,6 +8,15 @@ with the input each sample reports, docs/architecture.md). The calibration
 averages the Hall voltages while ``controller_status`` says LEVITATE under
 "lqi" and writes them to the plant file (old file kept as a timestamped copy).
 SIGINT/SIGTERM end the spin loop, the node is torn down (maglev_ros.run).
+
+The observer runs as the control loop's estimator stage
+(:class:`maglev_model.loop.ObserverStage`): the ``raw_sample`` callback calls
+:meth:`EstimatorNode.step_sample`, :meth:`~EstimatorNode.publish_estimate` and
+:meth:`~EstimatorNode.finish_sample`. Built with ``subscribe_inputs=False`` the
+node does not subscribe to ``raw_sample`` and ``actuator_command``: whoever runs
+the loop in the node's process calls those methods and
+:meth:`~EstimatorNode.note_command` instead (its topics, parameters, services
+and ``/diagnostics`` are the same).
 """
 from __future__ import annotations
 
@@ -33,11 +42,13 @@ from maglev_msgs.srv import Calibrate
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
-from maglev_ros.stamps import stamp_seconds
+from maglev_ros.stamps import Stamped
 
 from . import calibration as cal
 from . import health
 from .node_config import SPECS
+from maglev_model.loop import ObserverStage
+
 from .observer import Observer, ObserverConfig
 
 SUMMARY = """estimator: Kalman filter of the ball's 3-D position from the coil current and
@@ -51,28 +62,27 @@ TOPICS = ("sub raw_sample (maglev_msgs/RawSample)", "pub state_estimate (maglev_
           "sub controller_status (maglev_msgs/ControllerStatus)",
           "pub /diagnostics (diagnostic_msgs/DiagnosticArray)", "srv estimator/calibrate (maglev_msgs/Calibrate)")
 
-class _MsgSample:
-    """RawSample seen through the core's SampleLike protocol."""
-
-    __slots__ = ("seq", "t", "current", "hall", "slider_position", "slider_velocity", "coil_voltage",
-                 "slider_command", "enabled", "flags")
-
-    def __init__(self, msg: RawSample) -> None:
-        self.seq = msg.seq
-        self.t = stamp_seconds(msg.header.stamp)
-        self.current = msg.current
-        self.hall = msg.hall
-        self.slider_position = msg.slider_position
-        self.slider_velocity = msg.slider_velocity
-        self.coil_voltage = msg.coil_voltage
-        self.slider_command = msg.slider_command
-        self.enabled = msg.enabled
-        self.flags = msg.flags
-
-
 class EstimatorNode(Node):
-    def __init__(self, **kwargs: Any) -> None:
+    """The ``estimator`` node (see the module docstring).
+
+    Parameters
+    ----------
+    subscribe_inputs : bool
+        True (default): samples and commands arrive on ``raw_sample`` and
+        ``actuator_command``. False: by calls of :meth:`step_sample`,
+        :meth:`publish_estimate`, :meth:`finish_sample` and :meth:`note_command`
+        (a control loop in this process).
+    on_estimate : callable or None
+        ``on_estimate(header, est)``: each estimate made from a ``raw_sample``, with
+        the sample's Header, before it goes out on ``state_estimate`` (a controller
+        in this process answers it by a call). None (default): published only.
+    **kwargs
+        rclpy ``Node`` options (``cli_args`` for node-local arguments).
+    """
+
+    def __init__(self, subscribe_inputs: bool = True, on_estimate=None, **kwargs: Any) -> None:
         super().__init__("estimator", **kwargs)
+        self._on_estimate = on_estimate
         self.values = declare_parameters(self, SPECS, self._on_parameter)
         self._build_core()                       # ParameterError/ValueError -> the node does not start
         self._lock = threading.Lock()
@@ -80,9 +90,11 @@ class EstimatorNode(Node):
         sample_group = MutuallyExclusiveCallbackGroup()
         self.pub = self.create_publisher(StateEstimate, "state_estimate", CONTROL_PUB)
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
-        self.create_subscription(RawSample, "raw_sample", self._on_sample, CONTROL, callback_group=sample_group)
-        self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL,
-                                 callback_group=sample_group)
+        if subscribe_inputs:
+            self.create_subscription(RawSample, "raw_sample", self._on_sample, CONTROL,
+                                     callback_group=sample_group)
+            self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL,
+                                     callback_group=sample_group)
         self.create_subscription(ControllerStatus, "controller_status", self._on_status, STATUS,
                                  callback_group=sample_group)
         self.create_service(Calibrate, "estimator/calibrate", self._on_calibrate,
@@ -106,6 +118,7 @@ class EstimatorNode(Node):
         self.config = ObserverConfig.from_mapping(v)
         self.dt = float(v["loop_period"])
         self.observer = Observer(self.params, self.config, self.dt)
+        self.stage = ObserverStage(self.observer)
         lm = linear_model(self.params, self.config.hall_model)
         self._cal_model = (hall_rows(self.params, self.config.hall_model), lm.A, lm.B)
 
@@ -126,24 +139,38 @@ class EstimatorNode(Node):
 
     # -- callbacks ----------------------------------------------------------------
     def _on_sample(self, msg: RawSample) -> None:
-        sample = _MsgSample(msg)
+        sample = Stamped.message(msg)
         est = self.step_sample(sample, msg.period)
-        self.pub.publish(self.estimate_message(msg.header, est))
+        if self._on_estimate is not None:
+            self._on_estimate(msg.header, est)
+        self.publish_estimate(msg.header, est)
         self.finish_sample(sample, est)
 
+    def publish_estimate(self, header, est) -> None:
+        """``state_estimate`` of the core's Estimate ``est`` with its sample's ``header``
+        (a Header, or a function that makes one: called only when a reader is matched,
+        since the topic is volatile and a Header costs as much as the rest)."""
+        if callable(header):
+            if not self.pub.get_subscription_count():
+                return
+            header = header()
+        self.pub.publish(self.estimate_message(header, est))
+
     def step_sample(self, sample, period: float):
-        """The observer's answer to one sample (``SampleLike``: a raw_sample seen as the core's
-        sample, or the composed control path's own): returns the core's Estimate."""
+        """The estimator stage's answer to one sample (``SampleLike`` with ``t`` its stamp's
+        time, s: a raw_sample seen as the core's sample, or a control loop's own): returns
+        the core's Estimate."""
         period = float(period) if period > 0.0 else self.dt
         if abs(period - self.dt) > 1e-6 * self.dt:
             self.get_logger().warning(f"estimator: sample period {period} s != {self.dt} s: filter rebuilt")
             self.dt = period
             self.observer = Observer(self.params, self.config, self.dt)
+            self.stage = ObserverStage(self.observer)
             self.rebuilds += 1
         if self.last_seq is not None and sample.seq != self.last_seq + 1:
             self.seq_gaps += 1
         self.last_seq = sample.seq
-        return self.observer.update(self.dt, sample)
+        return self.stage.update(sample.t, self.dt, sample)
 
     def finish_sample(self, sample, est) -> None:
         """The bookkeeping after an estimate went out (counters, calibration average)."""

@@ -115,7 +115,7 @@ def make_executor(kind: str):
     if kind == "events":
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
-    raise ValueError(f"MAGLEV_EXECUTOR = {kind!r}: expected one of {list(EXECUTORS)}")
+    raise ValueError(f"executor = {kind!r}: expected one of {list(EXECUTORS)}")
 
 
 def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | None = None,

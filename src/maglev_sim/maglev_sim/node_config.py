@@ -62,21 +62,6 @@ NODE_PARAMS: tuple[NodeParam, ...] = (
     NodeParam("gc_in_slack", True, "realtime: Python's cyclic garbage collector runs only in the rest "
               "of a period whose work is done (false: automatic, at any allocation, also inside the "
               "sample -> command chain)", read_only=True),
-    NodeParam("publish_in_slack", False, "realtime: what only observers read (ground_truth; composed with "
-              "the estimator and controller also the DDS copies of raw_sample, state_estimate and "
-              "actuator_command, controller_status and move_progress) is published in the rest of a "
-              "period whose command is in (false: in the tick, after the command); settable while "
-              "running (bench slack: the A/B in one graph)"),
-    NodeParam("publish_by_relay", True, "realtime, composed with a relay process (composed --relay): "
-              "the DDS copies for observers (raw_sample, state_estimate, actuator_command, "
-              "controller_status, move_progress, ground_truth) are written by the relay, not in the "
-              "tick (false: as without a relay); settable while running (bench relay: the A/B in "
-              "one graph)"),
-    NodeParam("fast_lane", True, "realtime, composed with the estimator and controller "
-              "(--compose all): each sample reaches the observer and the controller by calls, "
-              "without ROS messages, and the command is in the sim before any message is built; "
-              "the messages are built after it, only for observers (false: through the messages); "
-              "settable while running (bench fastlane: the A/B in one graph)"),
     NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
     NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
               "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",

@@ -50,33 +50,31 @@ Clock modes (parameter ``mode``):
     arrives afterwards it is counted late and dropped. Once the answer to
     sample k is in, the rig is stepped over [t_k, t_k+1] at once, so that the
     next tick only publishes (the physics is the same as stepping at the
-    tick). While it ticks, the process' cyclic garbage collector runs only
+    tick). A tick whose work ends after the next deadline is an overrun,
+    and the deadlines it passed are skipped (``skipped_ticks``), never caught up:
+    no backlog, and no period's work grows with lateness. While it ticks, the process' cyclic garbage collector runs only
     in the rest of a period whose work is done (:mod:`maglev_ros.slack_gc`);
     ``/diagnostics`` reports the collections, the latency (tick -> command),
     wake-up (deadline -> thread running) and work (a tick's whole work)
     histograms' p50/p99/max, since the start or the last
     ``sim/reset_statistics``. ``ground_truth`` is built and published only
-    while a reader is matched (a volatile topic). The due ``/diagnostics`` and,
-    with ``publish_in_slack`` (default off: measured no better, see
-    docs/performance.md), what only observers read wait in
-    :attr:`SimNode.slack_queue` (:mod:`maglev_ros.slack_queue`) for the rest
-    of the period: the ground truth, and, composed with the estimator and the
-    controller (:class:`maglev_bringup.composed.ControlPath`), the DDS copies
-    of the control path's topics and the controller's status; an item runs
-    where it is expected to end 100 µs before the next deadline (by what it
-    took before), and waits at most 100 periods. Composed with a relay
-    process (``composed --relay``, :mod:`maglev_ros.relay`) and
-    ``publish_by_relay`` on, those copies are written by the relay instead
-    (``relay_*`` in ``/diagnostics``). Composed, with ``fast_lane`` on, a sample
-    goes to the control path's :attr:`SimNode.sample_hook` as the rig's object
-    (no raw_sample message), and the command comes back by :meth:`SimNode.answer`.
+    while a reader is matched (a volatile topic). A due ``/diagnostics`` is
+    published after the period's work (never between a sample and its command).
 
 Every parameter is declared with a description, unit and range and mirrored
 in ``config/sim.yaml``; a bad update is rejected with the reason.
+
+Built with ``on_sample`` (a control loop in this process: the simulated rig as
+its hardware), each sample goes to ``on_sample(sample, stamp)`` in the thread
+that made it, before it goes out on ``raw_sample`` for the other readers, and
+the command comes back by :meth:`SimNode.answer` instead of the
+``actuator_command`` subscription (the topic is still published by the
+controller for observers).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 import threading
 import time
@@ -98,7 +96,6 @@ from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 from maglev_ros.slack_gc import SlackCollector
-from maglev_ros.slack_queue import SlackQueue
 
 from .command_link import TRIPPED, CommandLink, LinkConfig, LinkStep
 from .node_config import LINK_PARAMS, all_param_rows
@@ -128,12 +125,6 @@ _LINK_NAMES = frozenset(LINK_PARAMS)
 #: realtime latency histogram: bin width (ns) and number of bins (10 µs .. 20 ms)
 LATENCY_BIN_NS = 10_000
 LATENCY_BINS = 2000
-#: realtime: /diagnostics and, with ``publish_in_slack``, what only observers read are
-#: published after a period's work, each item where it is expected to end at least this
-#: long before the next deadline (ns, :mod:`maglev_ros.slack_queue`), or after this many
-#: periods whatever the slack (an overloaded sim still reports)
-SLACK_MIN_NS = 100_000
-SLACK_MAX_DEFERRED = 100
 
 
 def _bin(ns: int) -> int:
@@ -167,11 +158,23 @@ def _to_time_msg(t: float) -> TimeMsg:
 
 
 class SimNode(Node):
-    """The ``sim`` node (see the module docstring)."""
+    """The ``sim`` node (see the module docstring).
 
-    def __init__(self, **kwargs: Any) -> None:
-        # kwargs: rclpy Node options (``cli_args`` for node-local arguments when composed)
+    Parameters
+    ----------
+    on_sample : callable or None
+        ``on_sample(sample, stamp)``: each sample (a :class:`maglev_sim.rig.Sample`
+        with the command link's flags) and its stamp (builtin_interfaces/Time), in
+        the thread that made it; its answer comes by :meth:`answer`. None
+        (default): samples go out on ``raw_sample``, answers come on
+        ``actuator_command``.
+    **kwargs
+        rclpy ``Node`` options (``cli_args`` for node-local arguments).
+    """
+
+    def __init__(self, on_sample=None, **kwargs: Any) -> None:
         super().__init__("sim", **kwargs)
+        self._on_sample = on_sample
         self._lock = threading.RLock()           # guards the rig and the command slot
         self._wake = threading.Condition(self._lock)
         self._stop = threading.Event()
@@ -212,31 +215,20 @@ class SimNode(Node):
         self._ls_seq0 = 0
         self.stray_commands = 0         # commands for a sample not yet published
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
+        self.skipped_ticks = 0          # realtime: deadlines skipped after an overrun (no catch-up)
         self._wall0 = time.monotonic()
         self._diag_counts = (0, 0, 0, 0)  # missing, held, late, overruns at the last status
         self._next_diag = 0.0
         # realtime: the due /diagnostics (building and publishing it costs ~350 µs, a third
-        # of the period, once a second) and with publish_in_slack the observers' publications
-        # (ground_truth; composed: the DDS copies of the control path, the controller's
-        # status) wait for the period's slack; lockstep: None, all at once
-        self.slack_queue: SlackQueue | None = (
-            SlackQueue(SLACK_MIN_NS, SLACK_MAX_DEFERRED, self._on_slack_error)
-            if self.mode == "realtime" else None)
-        self.publish_in_slack = self.slack_queue is not None and bool(v["publish_in_slack"])
-        # composed with a relay process (maglev_ros.relay, set by ControlPath): the observers'
-        # DDS copies go there while this is on
-        self.publish_by_relay = bool(v["publish_by_relay"])
-        self.relay = None
-        self.fast_lane = bool(v["fast_lane"])
-        #: ``hook(sample, flags, stamp)`` instead of the raw_sample message while ``fast_lane``
-        #: is on (composed.ControlPath sets it: the chain by calls)
-        self.sample_hook = None
+        # of the period, once a second) waits for the end of the period's work: (stamp, t)
+        self._diag_due: tuple | None = None
 
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK) if self.mode == "lockstep" else None
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
-        self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
+        if on_sample is None:
+            self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
         self.create_service(InjectDisturbance, "sim/inject_disturbance", self._on_disturbance)
         self.create_service(Trigger, "sim/reset", self._on_reset)
         self.create_service(Trigger, "sim/reenable", self._on_reenable)
@@ -288,15 +280,6 @@ class SimNode(Node):
 
     def _on_param(self, name: str, value: Any) -> None:
         if self.rig is None:
-            return
-        if name == "publish_in_slack":     # (lockstep: no queue, at once as ever)
-            self.publish_in_slack = self.slack_queue is not None and bool(value)
-            return
-        if name == "publish_by_relay":     # (no relay: nothing changes)
-            self.publish_by_relay = bool(value)
-            return
-        if name == "fast_lane":            # (no hook, i.e. not composed: nothing changes)
-            self.fast_lane = bool(value)
             return
         if name in _LINK_NAMES:
             with self._lock:
@@ -378,8 +361,6 @@ class SimNode(Node):
             self.wake_hist[:] = 0
             self.work_hist[:] = 0
             seq = int(self.rig.seq)
-            if self.slack_queue is not None:
-                self.slack_queue.reset_stats()
         response.success = True
         # the seq: a status with a later one counts from the reset on
         response.message = f"latency statistics reset at seq {seq} ({n} answers dropped from the histogram)"
@@ -489,14 +470,11 @@ class SimNode(Node):
         if publish:
             self._publish_sample(sample, flags, stamp)
         if truth is not None:
-            if self.publish_in_slack:           # (truth is a snapshot: built later, the same)
-                self.slack_queue.put(self._publish_truth, (truth, stamp))
-            else:
-                self._publish_truth((truth, stamp))
+            self._publish_truth((truth, stamp))
         if t >= self._next_diag:
             self._next_diag = t + float(self.values["diagnostics_period"])
-            if self.slack_queue is not None:    # real time: in a period's slack
-                self.slack_queue.put(self._publish_diagnostics_at, (stamp, t), key="diagnostics")
+            if self.mode == "realtime":         # after the period's work (_slack_work)
+                self._diag_due = (stamp, t)
             else:
                 self._publish_diagnostics(stamp, t)
 
@@ -514,27 +492,28 @@ class SimNode(Node):
         g.on_support = truth.on_support
         self.truth_pub.publish(g)
 
-    def _publish_diagnostics_at(self, stamp_t: tuple) -> None:
-        self._publish_diagnostics(*stamp_t)
-
     def _slack_work(self, slack_ns: int) -> None:
         """Realtime, after a period's work, with ``slack_ns`` left before the next deadline
-        (negative: behind): :attr:`slack_queue` (the due /diagnostics, the observers'
-        publications; each if it is expected to end :data:`SLACK_MIN_NS` before the deadline,
-        or after :data:`SLACK_MAX_DEFERRED` periods, behind or not), then a due garbage
-        collection in what is left."""
-        t_ns = time.monotonic_ns()
-        if self.slack_queue.run(slack_ns):
+        (negative: behind): the due /diagnostics (once a diagnostics period, behind or not:
+        an overloaded sim must report), then a due garbage collection in what is left."""
+        due = self._diag_due
+        if due is not None:
+            self._diag_due = None
+            t_ns = time.monotonic_ns()
+            with self._lock:
+                self._publish_diagnostics(*due)
             slack_ns -= time.monotonic_ns() - t_ns
         if self.gc.active and slack_ns > 0:
             self.gc.collect(slack_ns)     # (behind: none, as before; see SlackCollector)
 
     def _publish_sample(self, sample, flags: int, stamp) -> None:
-        hook = self.sample_hook
-        if hook is not None and self.fast_lane:
-            hook(sample, flags, stamp)
+        hand = self._on_sample
+        if hand is None:
+            self.sample_pub.publish(self.sample_message(sample, flags, stamp))
             return
-        self.sample_pub.publish(self.sample_message(sample, flags, stamp))
+        hand(dataclasses.replace(sample, flags=sample.flags | flags) if flags else sample, stamp)
+        if self.sample_pub.get_subscription_count():   # (volatile: no reader, no copy)
+            self.sample_pub.publish(self.sample_message(sample, flags, stamp))
 
     def sample_message(self, sample, flags: int, stamp) -> RawSample:
         """The raw_sample message of ``sample`` (a rig Sample) with extra ``flags``."""
@@ -570,7 +549,7 @@ class SimNode(Node):
         timeout = float(self.values["startup_timeout"])
         deadline = time.monotonic() + timeout
         while not self._stop.is_set() and time.monotonic() < deadline:
-            if (self.sample_pub.get_subscription_count() > 0
+            if ((self._on_sample is not None or self.sample_pub.get_subscription_count() > 0)
                     and self.count_publishers("actuator_command") > 0):
                 time.sleep(0.2)   # let the reverse direction of discovery settle
                 return
@@ -618,11 +597,6 @@ class SimNode(Node):
             self._tick_realtime()
         finally:
             self.gc.stop()
-            self.slack_queue.flush()       # what is pending goes out before the thread ends
-
-    def _on_slack_error(self, fn, exc: BaseException) -> None:
-        self.get_logger().error(f"sim: a publication deferred to the slack failed ({fn!r}): "
-                                f"{type(exc).__name__}: {exc}", throttle_duration_sec=1.0)
 
     def _tick_realtime(self) -> None:
         period_ns = int(round(self.dt * 1e9))
@@ -666,15 +640,17 @@ class SimNode(Node):
             self.work_hist[_bin(now - woke)] += 1
             behind = now - (deadline + period_ns)
             if behind > 0:
+                # the next deadline is past: no catch-up (a tick at each past deadline would
+                # publish samples back to back that no answer can meet, and a late period
+                # would make the next ones late too); the schedule goes on from the next
+                # period boundary, the deadlines in between are skipped (the rig's time then
+                # lags the wall clock by them; the sample already stepped is published next)
                 self.overruns += 1
-                if behind > 100 * period_ns:   # stalled (debugger, suspend): restart the schedule
-                    # (the next tick's sample is already stepped, with this tick's answer: it
-                    # is published next; dropping it lost a seq and counted a missed period)
-                    t0, k = time.monotonic_ns(), 0
-            # diagnostics, observers' copies, a due collection: in the rest of the period (an
-            # item deferred for SLACK_MAX_DEFERRED periods goes out even behind: an overloaded
-            # sim must report)
-            self._slack_work(-behind)
+                skip = behind // period_ns + 1
+                k += skip
+                self.skipped_ticks += skip
+            # a due /diagnostics and a due collection: in the rest of the period
+            self._slack_work(t0 + (k + 1) * period_ns - now)
 
     def _guarded(self, target):
         def run():
@@ -732,11 +708,10 @@ class SimNode(Node):
             ("mode", self.mode), ("seq", str(rig.seq)), ("sim_time", f"{t:.6f}"),
             ("missing_commands", str(missing)), ("late_commands", str(self.late_commands)),
             ("stray_commands", str(self.stray_commands)), ("invalid_commands", str(rig.invalid_commands)),
-            ("overruns", str(self.overruns)), ("real_time_factor", f"{t / wall:.3f}" if wall > 0 else "0"),
+            ("overruns", str(self.overruns)), ("skipped_ticks", str(self.skipped_ticks)),
+            ("real_time_factor", f"{t / wall:.3f}" if wall > 0 else "0"),
             ("gc_collections", ",".join(str(n) for n in self.gc.stats.collections)),
             ("gc_max_us", f"{self.gc.stats.max_us:.0f}"), ("gc_deferred", str(self.gc.stats.deferred)),
-            *(self.slack_queue.summary().items() if self.slack_queue is not None else ()),
-            *(self.relay.summary().items() if self.relay is not None else ()),
             *((k, f"{v:.0f}") for k, v in self.latency_percentiles().items()),
             ("faults", "; ".join(faults)), ("binding", rig.engine.binding),
             ("watchdog_state", link.state), ("command_watchdog_periods", str(cfg.command_watchdog_periods)),

@@ -598,7 +598,8 @@ def case_bad_yaml(workdir: Path) -> dict:
 
 
 def case_board_link_loss(workdir: Path) -> dict:
-    """Board emulator + driver: the driver is frozen (SIGSTOP) so no command reaches the board."""
+    """Board emulator + the shipped rig host (driver, estimator and controller in one
+    process): the host is frozen (SIGSTOP) so no command reaches the board."""
     res = {"name": "board_link_loss",
            "expected": "the board's command watchdog trips (command_timeout 50 ms) to the safe output "
                        "(coil 0 V): the ball drops onto the support, never onto the pole face; the "
@@ -610,7 +611,7 @@ def case_board_link_loss(workdir: Path) -> dict:
     cfg_dir = workdir / f"{ns}-config"
     shutil.copytree(G.repo_root() / "config", cfg_dir)
     specs = G.sim_graph("realtime", "emulator", root=G.repo_root(), config_dir=cfg_dir,
-                        board_port=port, driver_port=port + 1)
+                        board_port=port, driver_port=port + 1, compose="all")
     env = dds_env()
     env["MAGLEV_EXECUTOR"] = "events"
     graph = G.Graph(specs, namespace=ns, env=env, log_dir=workdir / f"{ns}-logs", root=G.repo_root())
@@ -637,7 +638,7 @@ def case_board_link_loss(workdir: Path) -> dict:
                                        lambda m: flags.append((m.seq, m.flags, m.enabled)), CONTROL)
         err = levitate(probe, timeout=60.0, settle_wall=1.0)
         levitated = err is None
-        driver = graph.child("driver")
+        driver = graph.child("rig")     # the rig host: the driver's receive runs the loop
         seq_fault = flags[-1][0] if flags else 0
         driver.signal_group(signal.SIGSTOP)
         time.sleep(1.0)

@@ -105,7 +105,7 @@ def specs_for(cfg: GraphConfig, namespace: str, root: Path):
     # scripts ship it); GraphRun.promote() after lift-off then only catches late threads
     return G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
                        sim_parameters=cfg.sim_parameters, compose=cfg.compose, executor=cfg.executor,
-                       rt_priority=cfg.rt_priority, relay=cfg.relay)
+                       rt_priority=cfg.rt_priority)
 
 
 class GraphRun:

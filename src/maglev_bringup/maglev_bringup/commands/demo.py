@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from maglev_bringup.graph import free_udp_ports
 
     ports = free_udp_ports(2) if args.board == "emulator" else (None, None)
-    from maglev_bringup.sim_rig import compose_for, relay_for, rt_priority_for
+    from maglev_bringup.sim_rig import compose_for, rt_priority_for
 
     try:
         priority, note = rt_priority_for(args.mode, args.rt_priority)
@@ -130,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         specs = sim_graph(args.mode, args.board, record=record, bag_dir=bag, root=root,
                           board_port=ports[0], driver_port=ports[1], compose=compose,
                           executor=args.executor, rt_priority=priority,
-                          sim_parameters=DEMO_SIM, relay=relay_for(compose, args.mode, args.relay))
+                          sim_parameters=DEMO_SIM)
         if args.board == "emulator":  # hosted here (TruthTap): the driver and the nodes are processes
             specs = [sp for sp in specs if sp.name != "board_emulator"]
         graph = Graph(specs, namespace=args.ns, root=root,

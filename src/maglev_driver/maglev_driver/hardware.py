@@ -1,0 +1,135 @@
+"""The board link as a hardware interface of the control loop (no ROS; a UDP socket).
+
+:class:`BoardLink` is the I/O board's UDP link (docs/board_protocol.md) with
+:class:`~maglev_driver.core.DriverCore` (conversions, link and board
+supervision): :meth:`~BoardLink.receive` takes what the board sent and gives
+the newest accepted sample, :meth:`~BoardLink.send` turns a command in SI into
+the command datagram. As a hardware interface of
+:class:`maglev_model.loop.ControlLoop` (ros2_control's ``SystemInterface``),
+:meth:`~BoardLink.read` is a receive that gives the sample at its stamp's time
+and :meth:`~BoardLink.write` sends the command answering it.
+
+No backlog: when several samples wait in the socket (the host was late), each
+is accounted by the core (gaps, late, stale), and only the newest is given;
+the older ones are counted ``superseded`` and dropped, never queued (a command
+for an old sample would act on a state that is gone).
+"""
+
+from __future__ import annotations
+
+import select
+import socket
+import time
+from typing import Any, List, Optional, Tuple
+
+from maglev_ros.stamps import Stamped
+
+from . import protocol as pr
+from .config import DriverConfig
+from .core import DriverCore, SampleSI
+
+__all__ = ["BoardLink"]
+
+#: datagrams taken at most per receive (a bounded burst)
+BURST = 256
+
+
+class BoardLink:
+    """The board's UDP link and the driver's core.
+
+    Parameters
+    ----------
+    cfg : DriverConfig
+        Network endpoints, scales, limits and supervision settings.
+    start_time : float
+        ``time.monotonic()`` at start (the core's "no sample yet" supervision).
+
+    Raises
+    ------
+    ValueError
+        When ``bind_address:bind_port`` cannot be bound (names the endpoint).
+    """
+
+    def __init__(self, cfg: DriverConfig, start_time: float) -> None:
+        self.cfg = cfg
+        self.core = DriverCore(cfg, start_time=start_time)
+        self.superseded = 0      # accepted samples dropped for a newer one in the same receive
+        self.send_errors = 0
+        self._anchor_ns = 0
+        self._last: Optional[SampleSI] = None
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((cfg.bind_address, cfg.bind_port))
+        except OSError as exc:
+            self.sock.close()
+            raise ValueError(f"bind_address:bind_port = {cfg.bind_address}:{cfg.bind_port}: "
+                             f"expected a free local UDP endpoint ({exc.strerror or exc})") from None
+        self.sock.setblocking(False)
+
+    # -- receive ----------------------------------------------------------------------
+    def receive(self, timeout: float) -> Optional[SampleSI]:
+        """Wait up to ``timeout`` s for datagrams, account each, supervise the link; returns
+        the newest accepted sample or None. The caller serialises it with :meth:`send`."""
+        sock = self.sock
+        try:
+            ready, _, _ = select.select([sock], [], [], timeout)
+        except (OSError, ValueError):
+            return None                  # socket closed under us: shutting down
+        newest = None
+        core = self.core
+        if ready:
+            for _ in range(BURST):
+                try:
+                    data, src = sock.recvfrom(pr.RECV_BUFFER_SIZE)
+                except (BlockingIOError, InterruptedError, OSError):
+                    break
+                s = core.on_datagram(data, src, time.monotonic())
+                if s is not None:
+                    if newest is not None:
+                        self.superseded += 1
+                    newest = s
+        core.poll(time.monotonic())
+        if newest is not None:
+            self._last = newest
+        return newest
+
+    def stamp_ns(self, s: SampleSI) -> int:
+        """The sample's stamp (ns, system clock): the board's time on the system clock's
+        axis, anchored at the first sample of each (re)started stream."""
+        board_ns = int(round(s.board_time * 1e9))
+        if s.resync:
+            self._anchor_ns = time.time_ns() - board_ns
+        return max(0, self._anchor_ns + board_ns)
+
+    # -- send -------------------------------------------------------------------------
+    def send(self, seq: int, coil_voltage: float, slider_velocity, enable: bool) -> List[Tuple[str, str]]:
+        """Send the command answering sample ``seq`` (when the core lets it go); returns
+        the core's log lines."""
+        datagram = self.core.command_datagram(int(seq), float(coil_voltage),
+                                              [float(v) for v in slider_velocity], bool(enable),
+                                              time.monotonic())
+        logs = self.core.drain_logs()
+        if datagram is not None:
+            try:
+                self.sock.sendto(datagram, self.cfg.board_endpoint)
+            except OSError as exc:
+                self.send_errors += 1
+                if self.send_errors == 1 or self.send_errors % 1000 == 0:
+                    logs.append(("warn", f"sending a command to the board failed ({exc}); "
+                                         f"{self.send_errors} failures so far"))
+        return logs
+
+    # -- the hardware interface ---------------------------------------------------------
+    def read(self, time_s: float, period: float, timeout: float = 0.0) -> Any:
+        """The newest sample (received within ``timeout`` s) at its stamp's time, or None."""
+        s = self.receive(timeout)
+        return None if s is None else Stamped(s, self.stamp_ns(s) * 1e-9)
+
+    def write(self, time_s: float, period: float, command: Any) -> None:
+        """Send ``command`` (``coil_voltage``, ``slider_velocity``, ``enable``) as the answer
+        to the last sample read."""
+        if self._last is not None:
+            self.send(self._last.seq, command.coil_voltage, command.slider_velocity, command.enable)
+
+    def close(self) -> None:
+        self.sock.close()
