@@ -392,6 +392,11 @@ def test_sim_deadline_counters_and_on_time_fraction():
     a = G.sim_counters({**d, "latency_samples": "1990", "late_answers": "10"})
     b = G.sim_counters({**d, "seq": "3000", "latency_samples": "2985", "late_answers": "25"})
     assert G.on_time_fraction(a, b) == pytest.approx((995 - 15) / 1000)
+    # deadlines the sim skipped after an overrun (no catch-up) count as ticks not on time
+    a2 = G.sim_counters({**d, "latency_samples": "1990", "late_answers": "10", "skipped_ticks": "4"})
+    b2 = G.sim_counters({**d, "seq": "3000", "latency_samples": "2985", "late_answers": "25",
+                         "skipped_ticks": "14"})
+    assert G.on_time_fraction(a2, b2) == pytest.approx((995 - 15) / 1010)
     assert math.isnan(G.on_time_fraction(b, b))
 
 

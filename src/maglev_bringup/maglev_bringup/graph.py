@@ -441,7 +441,7 @@ SIM_COUNTERS = ("seq", "missing_commands", "late_commands", "overruns")
 #: real time: its latency histogram's figures (µs) and counts
 SIM_LATENCY = ("latency_samples", "late_answers", "latency_p50_us", "latency_p99_us", "latency_max_us",
                "wake_samples", "wake_p50_us", "wake_p99_us", "wake_max_us",
-               "work_samples", "work_p50_us", "work_p99_us", "work_max_us")
+               "work_samples", "work_p50_us", "work_p99_us", "work_max_us", "skipped_ticks")
 
 
 def sim_counters(values: Mapping[str, str]) -> dict[str, float] | None:
@@ -474,11 +474,14 @@ def on_time_fraction(start: Mapping[str, float] | None, end: Mapping[str, float]
     """Commands on time between two :func:`sim_counters` readings: answered before the next
     tick by the sim's latency histogram when it has one (real time; a command held over is
     never on time, one that came after its period neither, also when the chain ran in the
-    sim's own thread), else ``1 - missing / ticks``."""
+    sim's own thread), else ``1 - missing / ticks``. A deadline the sim skipped after an
+    overrun (``skipped_ticks``: it never catches up) is a period without a command in time:
+    it counts as a tick that was not on time."""
     start = start or {}
     ticks = end["seq"] - start.get("seq", 0)
     if ticks <= 0:
         return math.nan
+    ticks += end.get("skipped_ticks", 0.0) - start.get("skipped_ticks", 0.0)
     if "late_answers" in end and "latency_samples" in end:
         answered = end["latency_samples"] - start.get("latency_samples", 0.0)
         late = end["late_answers"] - start.get("late_answers", 0.0)

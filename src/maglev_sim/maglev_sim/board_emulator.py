@@ -406,11 +406,9 @@ class BoardEmulator:
             self._drain(deadline - time.monotonic(), lambda: time.monotonic() - t0)
             lag = time.monotonic() - deadline
             if lag > dt:
-                # a period or more late (the host starved it): the deadlines passed are
-                # skipped, never ticked back to back (a burst of samples that no answer can
-                # meet); the board's time then lags the wall clock by them
                 self.overruns += 1
-                t0 += (lag // dt) * dt
+                if lag > 50 * dt:     # far behind (suspended): re-anchor instead of bursting
+                    t0 += lag
             self._send(core.tick(now=(core.seq + 1) * dt))
 
     def start_thread(self, duration: Optional[float] = None) -> threading.Thread:
