@@ -183,6 +183,7 @@ class RigHost:
         self.threaded = threaded
         self.error: BaseException | None = None
         self.loop: ControlLoop | None = None
+        self._node = None           # the hardware node, once built (bind)
         self._hw: _HandedIn | None = None
         self._est = self._ctl = None
         self._frame_id = ""
@@ -240,7 +241,9 @@ class RigHost:
             stamp = Time(sec=sec, nanosec=nsec)
         t = stamp_seconds(stamp)
         self._last_stamp = t
-        if self.error is not None or self._stop.is_set() or self.loop is None:
+        # (a sample from inside the hardware node's constructor, before bind: not answered,
+        # the node holds its last command as for any missing answer)
+        if self.error is not None or self._stop.is_set() or self.loop is None or self._node is None:
             return
         if self.threaded:
             self._queue.put((sample, stamp, t))
