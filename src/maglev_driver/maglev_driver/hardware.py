@@ -85,6 +85,8 @@ class BoardLink:
                     break
                 s = core.on_datagram(data, src, time.monotonic())
                 if s is not None:
+                    if s.resync:         # (anchored also when it is superseded)
+                        self._anchor_ns = time.time_ns() - int(round(s.board_time * 1e9))
                     if newest is not None:
                         self.superseded += 1
                     newest = s
@@ -95,11 +97,8 @@ class BoardLink:
 
     def stamp_ns(self, s: SampleSI) -> int:
         """The sample's stamp (ns, system clock): the board's time on the system clock's
-        axis, anchored at the first sample of each (re)started stream."""
-        board_ns = int(round(s.board_time * 1e9))
-        if s.resync:
-            self._anchor_ns = time.time_ns() - board_ns
-        return max(0, self._anchor_ns + board_ns)
+        axis, anchored at the first sample of each (re)started stream (:meth:`receive`)."""
+        return max(0, self._anchor_ns + int(round(s.board_time * 1e9)))
 
     # -- send -------------------------------------------------------------------------
     def send(self, seq: int, coil_voltage: float, slider_velocity, enable: bool) -> List[Tuple[str, str]]:
