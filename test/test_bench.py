@@ -92,10 +92,7 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.parametrize("which,on_key,off_key,parameter", [
-    ("slack", "in_slack", "in_tick", "publish_in_slack"),
-    ("relay", "by_relay", "in_tick", "publish_by_relay"),
-    ("fastlane", "fast_lane", "messages", "fast_lane"),
-    ("compiled", "compiled", "numpy", "compiled")])
+    ("compiled", "compiled", "numpy", "compiled")])   # (the sim's A/B parameters are retired)
 def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsys, which, on_key,
                                                                    off_key, parameter):
     """``bench slack`` / ``relay`` / ``fastlane`` / ``compiled``: one graph, the parameter switched window by
