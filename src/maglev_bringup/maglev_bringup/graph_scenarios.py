@@ -402,7 +402,8 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
         estimator: Mapping[str, Any] | None = None, root: Path | None = None,
         env: Mapping[str, str] | None = None, namespace: str | None = None,
         log_dir: Path | str | None = None, timeout: float = 600.0, settle: float = 1.0,
-        progress: Callable[[str], None] | None = None, compose: str | None = None) -> GraphScenarioResult:
+        progress: Callable[[str], None] | None = None, compose: str | None = None,
+        truth_plant: Any = None) -> GraphScenarioResult:
     """Run ``scenario`` (a name or an ``OfflineScenario``) through the lockstep graph.
 
     Parameters
@@ -431,6 +432,10 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
         How the nodes are hosted (:data:`maglev_bringup.graph.COMPOSE`); default the
         entry scripts' (``all``: one process, the control path by calls; ``separate``:
         one process per node).
+    truth_plant : maglev_bringup.truth_plant.TruthPlant, optional
+        The simulated rig's plant apart from the design plant: the ``sim`` node's
+        ``plant_file`` (a perturbed plant is written to ``truth_plant.yaml`` in the
+        run's log directory); the estimator and controller keep theirs.
 
     Returns
     -------
@@ -466,6 +471,8 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
     # the shipped composition (sim_rig's defaults); ground truth at 100 Hz unless the
     # scenario says otherwise: enough for every metric, and the client keeps up with it
     sparams = {"truth_decimation": TRUTH_DECIMATION, **sparams}
+    if truth_plant is not None:
+        sparams["plant_file"] = truth_plant.file_for(log_dir)
     specs = sim_graph("lockstep", "sim", root=root, sim_parameters=sparams,
                       compose=compose or DEFAULT_COMPOSE, executor=DEFAULT_EXECUTOR,
                       node_parameters={"controller": cparams, "estimator": eparams})

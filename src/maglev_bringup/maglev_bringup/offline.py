@@ -295,7 +295,8 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
         record_every: int = 1, sim: Mapping[str, Any] | None = None,
         estimator: Mapping[str, Any] | None = None, controller: Mapping[str, Any] | None = None,
         seed: int | None = None, progress: Callable[[float], None] | None = None,
-        metrics: bool = True, metric_options: Mapping[str, Any] | None = None) -> OfflineResult:
+        metrics: bool = True, metric_options: Mapping[str, Any] | None = None,
+        truth: Any = None) -> OfflineResult:
     """Run ``scenario`` (a name or an :class:`OfflineScenario`) in the offline closed loop.
 
     ``duration`` overrides the scenario's; ``sim``/``estimator``/``controller``
@@ -303,6 +304,9 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     names of config/estimator.yaml, config/controller.yaml); ``record_every``
     keeps every n-th sample in the histories (the metrics then see the
     decimated signals); ``progress(t)`` is called about once a simulated second.
+    ``params`` is the design plant of the observer and the controller (default
+    config/plant.yaml); ``truth`` (a ``ModelParams``, default ``params``) is the
+    plant of the simulated rig alone (:mod:`maglev_bringup.truth_plant`).
     """
     from maglev_model.params import load_params
     from maglev_sim.rig import Rig
@@ -315,13 +319,14 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
         raise ValueError(f"duration = {T!r}: expected a finite value > 0 (s)")
     record_every = max(1, int(record_every))
     options = sim_options({**dict(sc.sim), **dict(sim or {})})
-    rig = Rig(params, options, int(sc.seed if seed is None else seed))
+    rig_params = params if truth is None else truth
+    rig = Rig(rig_params, options, int(sc.seed if seed is None else seed))
     obs = make_observer(params, dt, {**sc.estimator, **dict(estimator or {})})
     ctl = make_controller(params, dt, {**sc.controller, **dict(controller or {})})
 
     if sc.initial == "levitating":
-        rig.reset(state=equilibrium_state(params),
-                  command=Command(params.plant.E1, (0.0, 0.0), True))
+        rig.reset(state=equilibrium_state(rig_params),
+                  command=Command(rig_params.plant.E1, (0.0, 0.0), True))
         obs.reset()
         ctl.start_levitating()
     else:

@@ -65,6 +65,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--estimator", action="append", default=[], metavar="NAME=VALUE",
                         help="estimator parameter override (flat name of config/estimator.yaml)")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
+    from maglev_bringup import truth_plant
+
+    truth_plant.add_arguments(parser)
 
 
 def _overrides(items: list[str], what: str) -> dict:
@@ -97,22 +100,33 @@ def _fmt(value) -> str:
     return str(value)
 
 
-def _offline(name: str, args, sim: dict, ctl: dict, est: dict, progress) -> dict:
-    """One offline run as the JSON dict (with ``through`` and the creep metric)."""
+def _offline(name: str, args, sim: dict, ctl: dict, est: dict, progress, truth=None) -> dict:
+    """One offline run as the JSON dict (with ``through`` and the creep metric); ``truth``: the
+    :class:`maglev_bringup.truth_plant.TruthPlant` of ``--plant``/``--perturb`` (None: the rig
+    runs the design plant)."""
     from maglev_bringup import graph_scenarios as GS
     from maglev_bringup import offline
 
     sc = offline.load_scenario(name)
+    plants = {} if truth is None else {"params": truth.design, "truth": truth.truth}
     result = offline.run(sc, duration=args.duration, seed=args.seed, sim=sim, controller=ctl,
-                         estimator=est, record_every=args.record_every, progress=progress)
+                         estimator=est, record_every=args.record_every, progress=progress, **plants)
     travel = GS.travel_limits({**dict(sc.sim), **sim})
     result.metrics = GS.add_creep(result.metrics, result.t, result.truth, result.moves, travel)
     out = result.as_dict(histories=args.histories)
     out["through"] = "offline"
+    return _with_truth(out, truth)
+
+
+def _with_truth(out: dict, truth) -> dict:
+    """``out`` with the ``truth_plant`` block (file, factors, differences) when the rig's plant
+    was given apart from the design plant."""
+    if truth is not None:
+        out["truth_plant"] = truth.as_dict()
     return out
 
 
-def _graph(name: str, args, sim: dict, ctl: dict, est: dict) -> dict:
+def _graph(name: str, args, sim: dict, ctl: dict, est: dict, truth=None) -> dict:
     """One graph run as the JSON dict (``through: graph``)."""
     from pathlib import Path
 
@@ -123,8 +137,8 @@ def _graph(name: str, args, sim: dict, ctl: dict, est: dict) -> dict:
     if args.log_dir:
         log_dir = Path(args.log_dir) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
     res = GS.run(name, duration=args.duration, seed=args.seed, sim=sim, controller=ctl, estimator=est,
-                 timeout=args.timeout, log_dir=log_dir, progress=say)
-    return res.as_dict()
+                 timeout=args.timeout, log_dir=log_dir, progress=say, truth_plant=truth)
+    return _with_truth(res.as_dict(), truth)
 
 
 def table_row(result: dict) -> dict:
@@ -184,6 +198,14 @@ def _print_one(result: dict) -> None:
         print(f"  move at {mv['t']:.3f} s: {'accepted' if mv['accepted'] else 'refused: ' + mv['reason']}")
 
 
+def _truth_plant(args):
+    """The simulated rig's plant of ``--plant``/``--perturb`` (None: the design plant);
+    ``ParameterError`` naming a bad one."""
+    from maglev_bringup import truth_plant
+
+    return truth_plant.from_arguments(args)
+
+
 class _Terminated(Exception):
     pass
 
@@ -221,6 +243,7 @@ def run(args: argparse.Namespace) -> int:
         sim = _overrides(args.sim, "sim")
         ctl = _overrides(args.controller, "controller")
         est = _overrides(args.estimator, "estimator")
+        truth = _truth_plant(args)
         if args.record_every < 1:
             raise ValueError(f"record_every = {args.record_every}: expected >= 1")
         if args.histories and "graph" in paths:
@@ -246,11 +269,11 @@ def run(args: argparse.Namespace) -> int:
                         print(f"\rsimulate {_n}: t = {t:6.1f} s", end="", file=sys.stderr, flush=True)
                 try:
                     if path == "offline":
-                        out = _offline(name, args, sim, ctl, est, progress)
+                        out = _offline(name, args, sim, ctl, est, progress, truth)
                         if progress is not None:
                             print("", file=sys.stderr)
                     else:
-                        out = _graph(name, args, sim, ctl, est)
+                        out = _graph(name, args, sim, ctl, est, truth)
                 except (ParameterError, ValueError, TypeError) as exc:
                     print(f"error: {exc}", file=sys.stderr)
                     return 2
