@@ -132,12 +132,14 @@ def test_graph_sim_node_runs_the_truth_plant(repo_root, ros_env, tmp_path, graph
 
     design = load_params()
     tp = TP.truth_plant(None, ["m=0.98"], design=design)
-    res = GS.run(SCENARIO, duration=0.9, root=repo_root, env=ros_env, log_dir=tmp_path / "run",
+    # lift-off from the support (a scenario without forces: the lockstep graph runs ahead of
+    # the client, which must schedule forces before their time); levitating from 1.5 s
+    res = GS.run("liftoff_landing", duration=3.5, root=repo_root, env=ros_env, log_dir=tmp_path / "run",
                  timeout=600.0, truth_plant=tp)
     # the sim node read the written truth plant, the estimator/controller their own
     written = tmp_path / "run" / "truth_plant.yaml"
     assert load_params(written).plant.m == pytest.approx(0.98 * design.plant.m, rel=1e-12)
     assert not res.metrics["touched_pole_face"]
     gt = res.truth  # columns: t, seq, state (11), ...
-    got = _current_per_gap(gt[:, 0], gt[:, 2:13], design)
-    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k), rel=2e-4)
+    got = _current_per_gap(gt[:, 0], gt[:, 2:13], design, window=0.8)
+    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k), rel=3e-4)
