@@ -143,3 +143,31 @@ def test_graph_sim_node_runs_the_truth_plant(repo_root, ros_env, tmp_path, graph
     gt = res.truth  # columns: t, seq, state (11), ...
     got = _current_per_gap(gt[:, 0], gt[:, 2:13], design, window=0.8)
     assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k), rel=3e-4)
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
+def test_demo_perturb_reaches_the_sim_node(repo_root, ros_env, tmp_path, graph_nodes):
+    """``./maglev demo --perturb m=0.98``: the bagged ground truth holds the lighter ball."""
+    import os
+
+    from maglev_analysis import bagio
+
+    bag = tmp_path / "bag"
+    r = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "demo", "--perturb", "m=0.98", "--no-move",
+                        "--json", "--ns", f"perturb_{os.getpid()}", "--bag", str(bag),
+                        "--log-dir", str(tmp_path / "logs"), "--timeout", "1000"],
+                       env=ros_env, capture_output=True, text=True, timeout=1150)
+    assert r.returncode in (0, 1), r.stderr[-3000:]
+    summary = json.loads(r.stdout)
+    assert summary["truth_plant"]["perturb"] == {"m": 0.98}
+    assert (tmp_path / "logs" / "truth_plant.yaml").is_file()
+    topic = next(n for n in bagio.topic_counts(bag) if n.endswith("ground_truth"))
+    stamp = lambda m: m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec  # noqa: E731 - sim time
+    rows = np.array([(stamp(msg), *msg.state) for _t, _recv, msg in bagio.read_messages(bag, [topic])])
+    end = summary["metrics"]["levitating_until_s"]
+    rows = rows[(rows[:, 0] > end - 1.3) & (rows[:, 0] < end - 0.5)]
+    design = load_params()
+    got = _current_per_gap(rows[:, 0], rows[:, 1:12], design, window=0.8)
+    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k), rel=3e-4)

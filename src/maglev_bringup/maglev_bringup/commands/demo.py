@@ -66,7 +66,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wall-clock limit of the whole run (s)")
     parser.add_argument("--log-dir", default=None, metavar="DIR", help="node logs (default log/demo/...)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    from maglev_bringup import truth_plant
     from maglev_bringup.sim_rig import add_performance_arguments
+
+    truth_plant.add_arguments(parser)
 
     add_performance_arguments(parser)
 
@@ -122,7 +125,11 @@ def run(args: argparse.Namespace) -> int:
     ports = free_udp_ports(2) if args.board == "emulator" else (None, None)
     from maglev_bringup.sim_rig import compose_for, relay_for, rt_priority_for
 
+    from maglev_model.validation import ParameterError
+
+    log_dir = Path(args.log_dir) if args.log_dir else default_log_dir(root, "demo", args.ns)
     try:
+        truth, plant_file = _truth_plant(args, log_dir)
         priority, note = rt_priority_for(args.mode, args.rt_priority)
         if note:
             print(f"demo: {note}", file=sys.stderr)
@@ -130,19 +137,19 @@ def run(args: argparse.Namespace) -> int:
         specs = sim_graph(args.mode, args.board, record=record, bag_dir=bag, root=root,
                           board_port=ports[0], driver_port=ports[1], compose=compose,
                           executor=args.executor, rt_priority=priority,
-                          sim_parameters=DEMO_SIM, relay=relay_for(compose, args.mode, args.relay))
+                          sim_parameters={**DEMO_SIM, **({"plant_file": plant_file} if plant_file else {})},
+                          relay=relay_for(compose, args.mode, args.relay))
         if args.board == "emulator":  # hosted here (TruthTap): the driver and the nodes are processes
             specs = [sp for sp in specs if sp.name != "board_emulator"]
-        graph = Graph(specs, namespace=args.ns, root=root,
-                      log_dir=Path(args.log_dir) if args.log_dir else default_log_dir(root, "demo", args.ns))
-    except ValueError as exc:
+        graph = Graph(specs, namespace=args.ns, root=root, log_dir=log_dir)
+    except (ParameterError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     old_term = signal.signal(signal.SIGTERM, _on_term)
     client = emulator = tap = None
     try:
         if args.board == "emulator":
-            emulator, tap = start_emulator(args.mode, ports[0], ports[1])
+            emulator, tap = start_emulator(args.mode, ports[0], ports[1], plant_file)
         try:
             graph.start()
         except GraphError as exc:
@@ -154,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
         realtime = args.mode == "realtime"
         client = RigClient(args.ns, use_sim_time=not realtime and tap is None, estimates=not realtime)
         summary = drive(client, graph, args, bag if record else None, truth=tap)
+        if truth is not None:
+            summary["truth_plant"] = truth.as_dict()
     except _Terminated as exc:
         print(f"demo: stopped by {exc}", file=sys.stderr)
         return 130
@@ -183,6 +192,15 @@ def run(args: argparse.Namespace) -> int:
 
 class DemoError(RuntimeError):
     pass
+
+
+def _truth_plant(args, log_dir: Path) -> tuple:
+    """``(TruthPlant or None, plant file of the simulated rig or "")`` of ``--plant``/``--perturb``:
+    a perturbed plant is written to ``truth_plant.yaml`` in the run's log directory."""
+    from maglev_bringup import truth_plant
+
+    truth = truth_plant.from_arguments(args)
+    return truth, (truth.file_for(log_dir) if truth is not None else "")
 
 
 def _check_graph(graph) -> None:
@@ -265,8 +283,9 @@ class TruthTap:
         return SimpleNamespace(accepted=True, reason="")
 
 
-def start_emulator(mode: str, board_port: int, driver_port: int):
-    """The board emulator over a :class:`TruthTap`, running in a thread of this process."""
+def start_emulator(mode: str, board_port: int, driver_port: int, plant_file: str = ""):
+    """The board emulator over a :class:`TruthTap`, running in a thread of this process;
+    ``plant_file``: the simulated rig's plant ("" = the board config's)."""
     from dataclasses import replace
 
     from maglev_sim import board_emulator as be
@@ -274,6 +293,8 @@ def start_emulator(mode: str, board_port: int, driver_port: int):
     cfg = replace(be.load_config(None), port=board_port, driver_port=driver_port,
                   mode=be.LOCKSTEP if mode == "lockstep" else be.REALTIME,
                   lockstep_wait=LOCKSTEP_WAIT)
+    if plant_file:
+        cfg = replace(cfg, plant_file=plant_file)
     tap = TruthTap(be.make_rig(cfg))
     emu = be.BoardEmulator(cfg, backend=tap)
     emu.start_thread()
@@ -616,6 +637,10 @@ def print_summary(s: dict) -> None:
                  f"max {dl['latency_max_us']:.0f} us" if "latency_p99_us" in dl else ""))
     if s.get("bag"):
         print(f"  bag                        {s['bag']}")
+    if s.get("truth_plant"):
+        diffs = s["truth_plant"]["differences"]
+        print("  truth plant (rig only)     " + (", ".join(f"{k} x{v['factor']:.4g}" for k, v in diffs.items())
+                                               or "= design plant"))
     for c in s["checks"]:
         print(f"  [{'ok' if c['ok'] else 'FAIL'}] {c['name']}")
     print("demo: targets met" if s["passed"] else "demo: targets NOT met")
