@@ -305,7 +305,7 @@ def test_analysis_run_summary_estimation_error_over_finite_estimates():
         assert part["rms_estimation_error_m"][axis] == pytest.approx(full["rms_estimation_error_m"][axis], rel=0.1)
     # everything else is the truth's
     for key in full:
-        if key != "rms_estimation_error_m":
+        if key not in ("rms_estimation_error_m", "steady_estimation_error_m"):  # the estimate's
             assert repr(part[key]) == repr(full[key]), key
     none = {"x": None, "y": None, "z": None}
     assert summary(np.full_like(est, np.nan))["rms_estimation_error_m"] == none

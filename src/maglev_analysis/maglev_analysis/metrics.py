@@ -250,6 +250,42 @@ _SX, _SY, _SZ, _SYS, _SZS = 0, 2, 4, 7, 9
 _EX, _EY, _EZ = 0, 2, 4
 
 
+def steady_estimation_error(t: Any, state: Any, estimate: Any | None, t_start: float,
+                            t_end: float) -> dict[str, float | None]:
+    """Mean estimation error per axis over ``[t_start, t_end]`` (the estimate's bias).
+
+    Parameters
+    ----------
+    t : array_like, shape (N,)
+        Sample times (s).
+    state : array_like, shape (N, 11)
+        True state, simulator layout (see :func:`run_summary`).
+    estimate : array_like, shape (N, 9), or None
+        ``x_k|k``, estimator layout; ``nan`` rows have no estimate.
+    t_start, t_end : float
+        The window (s).
+
+    Returns
+    -------
+    dict
+        ``{x, y, z}``: mean of estimate minus state (m) over the window's
+        samples with a finite estimate; None for an axis without one (or
+        without ``estimate``).
+    """
+    out: dict[str, float | None] = {"x": None, "y": None, "z": None}
+    if estimate is None:
+        return out
+    t = np.asarray(t, dtype=float)
+    state, estimate = np.asarray(state, dtype=float), np.asarray(estimate, dtype=float)
+    sel = (t >= t_start - 1e-9) & (t <= t_end + 1e-9)
+    for name, si, ei in (("x", _SX, _EX), ("y", _SY, _EY), ("z", _SZ, _EZ)):
+        err = estimate[sel, ei] - state[sel, si]
+        ok = np.isfinite(err)
+        if ok.any():
+            out[name] = float(np.mean(err[ok]))
+    return out
+
+
 def _by_axis(value: Any, names: str) -> dict[str, float]:
     v = np.atleast_1d(np.asarray(value, dtype=float))
     return {n: float(v[k]) for k, n in enumerate(names)}
@@ -261,7 +297,7 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
                 ring_fraction: float = 0.1, ring_window: float = 3.5,
                 swing_window: Sequence[float] = (0.5, 2.5),
                 impulse_swing_window: Sequence[float] = (2.0, 3.0),
-                final_window: float = 0.5) -> dict[str, Any]:
+                final_window: float = 0.5, steady_window: float = 60.0) -> dict[str, Any]:
     """Summary metrics of one levitation/conveyance run (pure).
 
     The one definition of the run summary: the offline runner
@@ -319,6 +355,9 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
         Default (2.0, 3.0).
     final_window : float, optional
         Averaging window of the final error (s). Default 0.5.
+    steady_window : float, optional
+        Window of the steady estimation error at the end of levitation (s).
+        Default 60 (the last minute, long drift runs).
 
     Returns
     -------
@@ -379,6 +418,11 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
             over the levitating samples whose estimate of that axis is
             finite; None for an axis without such a sample (or without
             ``estimate``).
+        ``steady_estimation_error_m`` : dict
+            ``{x, y, z}``: mean of estimate minus ``state`` (m, signed: the
+            estimate's bias) over the last ``steady_window`` of levitation
+            (all of it when shorter), samples with a finite estimate; None
+            as for ``rms_estimation_error_m``.
         ``final_position_error_axes_m`` : dict
             After a move ``{y, z}``: ``|slider travel - requested
             distance|`` (m), travel measured from the sample of the move
@@ -502,6 +546,8 @@ def run_summary(t: Any, state: Any, estimate: Any | None, mode: Any, flags: Any 
             if ok.any():
                 errs[name] = rms_error(est[ok], state[sel, si][ok])
     out["rms_estimation_error_m"] = errs
+    out["steady_estimation_error_m"] = steady_estimation_error(
+        t, state, estimate, lev_end - steady_window, lev_end) if has_lev else dict.fromkeys("xyz")
 
     # final position error
     tf = lev_end if has_lev else end

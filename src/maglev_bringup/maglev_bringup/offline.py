@@ -157,7 +157,8 @@ def offline_scenario(sc: Any) -> OfflineScenario:
     events.sort(key=lambda e: e.t)
     return OfflineScenario(
         name=sc.name, duration=float(sc.duration), dt=float(sc.period), seed=int(sc.seed),
-        initial=sc.initial, sim=dict(sc.sim), controller=dict(sc.controller), events=events,
+        initial=sc.initial, sim=dict(sc.sim), controller=dict(sc.controller),
+        estimator=dict(getattr(sc, "estimator", {})), events=events,
         description=sc.description, source=sc)
 
 

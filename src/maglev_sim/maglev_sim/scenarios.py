@@ -18,6 +18,8 @@ read it. Schema (SI units; every key but ``duration`` optional)::
       servo_law: none                 #   vocabulary: levitation_law lqg|lqi,
       vibration_control: false        #   vibration_control bool, servo_law
                                       #   none|optimal|integral|two_dof, servo_W, ...)
+    estimator: {augmented.enabled: true}  # estimator parameter overrides (flat names of
+                                      #   config/estimator.yaml; scalars or lists of scalars)
     mode_requests:                    # timed controller mode requests
       - {time: 0.0, request: levitate}          # levitate | land | estop | reset
     disturbances:                     # forces on the ball, thesis frame (x down)
@@ -78,7 +80,7 @@ __all__ = [
 INITIAL_STATES = ("support", "levitating")
 MODE_REQUESTS = ("levitate", "land", "estop", "reset")
 _TOP_KEYS = ("name", "description", "source", "duration", "period", "seed", "initial", "sim",
-             "controller", "mode_requests", "disturbances", "moves", "sensor_faults", "expect")
+             "controller", "estimator", "mode_requests", "disturbances", "moves", "sensor_faults", "expect")
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,7 @@ class Scenario:
     initial: str = "support"
     sim: Mapping[str, Any] = field(default_factory=dict)
     controller: Mapping[str, Any] = field(default_factory=dict)
+    estimator: Mapping[str, Any] = field(default_factory=dict)
     mode_requests: tuple[ModeRequest, ...] = ()
     disturbances: tuple[Disturbance, ...] = ()
     moves: tuple[MoveSpec, ...] = ()
@@ -220,6 +223,9 @@ def scenario_from_dict(d: Mapping[str, Any], name: str = "", path: str = "") -> 
     controller = {}
     for key, value in check_mapping("controller", d.get("controller", {}) or {}).items():
         controller[check_string("controller key", key)] = _plain(f"controller.{key}", value)
+    estimator = {}
+    for key, value in check_mapping("estimator", d.get("estimator", {}) or {}).items():
+        estimator[check_string("estimator key", key)] = _plain(f"estimator.{key}", value)
 
     requests = []
     for n, r in enumerate(_list("mode_requests", d.get("mode_requests"))):
@@ -273,7 +279,7 @@ def scenario_from_dict(d: Mapping[str, Any], name: str = "", path: str = "") -> 
         name=file_name, duration=duration,
         description=check_string("description", d.get("description", "")).strip(),
         source=check_string("source", d.get("source", "")), period=period, seed=seed,
-        initial=initial, sim=sim, controller=controller,
+        initial=initial, sim=sim, controller=controller, estimator=estimator,
         mode_requests=tuple(sorted(requests, key=lambda r: r.time)),
         disturbances=tuple(disturbances), moves=tuple(sorted(moves, key=lambda m: m.start)),
         sensor_faults=tuple(sorted(faults, key=lambda f: f.time)), expect=expect, path=path)
