@@ -377,7 +377,7 @@ def execute(fn: Callable, tasks: Sequence[tuple], workers: int | None = None, sc
         finally:
             if own:
                 client.close()
-    workers = os.cpu_count() or 1 if workers is None else int(workers)
+    workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers <= 1 or len(tasks) <= 1:
         out = []
         for task in tasks:
