@@ -294,4 +294,5 @@ def test_json_report_of_a_short_study():
     assert all(not d["passed"] and d["failed"] == "lift_off" for d in out["draws"])
     assert {w["index"] for w in out["worst"]} == {0, 1}
     assert out["single_parameter_limits"] is None and out["criteria"] == R.LIMITS
+    assert out["law"] == out["draws"][0]["law"]
     assert "draws" in r.stderr  # tqdm's progress

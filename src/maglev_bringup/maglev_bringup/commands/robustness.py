@@ -62,7 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _check(args) -> tuple:
-    """The study and the sweep's parameters from the arguments (``ValueError`` naming a bad one)."""
+    """The study, the sweep's parameters and the levitation law from the arguments
+    (``ValueError`` naming a bad one)."""
     from maglev_bringup import offline
     from maglev_bringup import robustness as R
     from maglev_bringup.commands.simulate import _overrides
@@ -94,10 +95,10 @@ def _check(args) -> tuple:
     # build what every run builds once here, so that a bad override exits 2 before any run
     sc = offline.load_scenario(study.scenario)
     design = load_params()
-    offline.make_controller(design, sc.dt, {**sc.controller, **dict(study.controller)})
+    ctl = offline.make_controller(design, sc.dt, {**sc.controller, **dict(study.controller)})
     offline.make_observer(design, sc.dt, {**sc.estimator, **dict(study.estimator)})
     offline.sim_options({**dict(sc.sim), **dict(study.sim)})
-    return study, names
+    return study, names, ctl.law
 
 
 class _Progress:
@@ -118,12 +119,12 @@ class _Progress:
         self.bar.close()
 
 
-def study(args, study, names) -> dict:
-    """Run the study of ``args`` and return the JSON result."""
+def run_study(args, study, names, law: str) -> dict:
+    """Run the study of ``args`` (levitation law ``law``) and return the JSON result."""
     from maglev_bringup import robustness as R
 
     t0 = time.perf_counter()
-    out: dict = {"scenario": study.scenario, "controller": dict(study.controller),
+    out: dict = {"scenario": study.scenario, "law": law, "controller": dict(study.controller),
                  "spread": args.spread, "hall_spread": args.hall_spread, "seed": args.seed,
                  "criteria": dict(R.LIMITS), "scheduler": args.scheduler,
                  "workers": None if args.scheduler else args.workers}
@@ -142,7 +143,6 @@ def study(args, study, names) -> dict:
             bar.close()
         for i, d in enumerate(draws):
             d["index"] = i
-    out["law"] = draws[0]["law"] if draws else None
     out["n_draws"] = len(draws)
     out["success_fraction"] = (sum(bool(d["passed"]) for d in draws) / len(draws)) if draws else None
     out["draws"] = draws
@@ -193,11 +193,11 @@ def run(args: argparse.Namespace) -> int:
     from maglev_model.validation import ParameterError
 
     try:
-        st, names = _check(args)
+        st, names, law = _check(args)
     except (ParameterError, ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    out = study(args, st, names)
+    out = run_study(args, st, names, law)
     if args.json:
         from maglev_bringup.offline import to_jsonable
 
