@@ -20,7 +20,10 @@ residual swing, final error, estimation error) is computed from the
 exit status is 0 only when the run met the targets: |x| <= 1 mm, pole face
 never touched, swing down to 10 % within 2 s after each impulse, residual
 swing <= 0.1 mm, final error <= 0.1 mm (1 when not, 2 on bad arguments, 3
-when the graph could not be brought up or a step failed).
+when the graph could not be brought up or a step failed). ``--plant`` /
+``--perturb`` give the simulated rig (the sim node, or the hosted board
+emulator) its own plant (:mod:`maglev_bringup.truth_plant`); the summary then
+has ``truth_plant``.
 """
 
 from __future__ import annotations

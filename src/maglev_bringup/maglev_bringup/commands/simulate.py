@@ -17,7 +17,9 @@ Several scenarios (``--scenario`` repeated or a comma list, ``--set``,
 creep speed, final position error; ``--json``: ``{"results": [...], "table":
 [...]}``). ``--list`` names the scenarios. An unknown scenario name exits
 with status 2 and lists the valid ones; a failed graph run exits 3 (after the
-other scenarios ran).
+other scenarios ran). ``--plant FILE`` / ``--perturb NAME=FACTOR`` give the
+simulated rig its own plant (:mod:`maglev_bringup.truth_plant`; the designs keep
+theirs); the result then has ``truth_plant`` (its differences from the design plant).
 """
 
 from __future__ import annotations
