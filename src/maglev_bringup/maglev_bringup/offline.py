@@ -157,7 +157,8 @@ def offline_scenario(sc: Any) -> OfflineScenario:
     events.sort(key=lambda e: e.t)
     return OfflineScenario(
         name=sc.name, duration=float(sc.duration), dt=float(sc.period), seed=int(sc.seed),
-        initial=sc.initial, sim=dict(sc.sim), controller=dict(sc.controller), events=events,
+        initial=sc.initial, sim=dict(sc.sim), controller=dict(sc.controller),
+        estimator=dict(getattr(sc, "estimator", {})), events=events,
         description=sc.description, source=sc)
 
 
@@ -296,7 +297,7 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
         estimator: Mapping[str, Any] | None = None, controller: Mapping[str, Any] | None = None,
         seed: int | None = None, progress: Callable[[float], None] | None = None,
         metrics: bool = True, metric_options: Mapping[str, Any] | None = None,
-        rig: Any = None) -> OfflineResult:
+        rig: Any = None, truth: Any = None) -> OfflineResult:
     """Run ``scenario`` (a name or an :class:`OfflineScenario`) in the offline closed loop.
 
     ``duration`` overrides the scenario's; ``sim``/``estimator``/``controller``
@@ -304,8 +305,11 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     names of config/estimator.yaml, config/controller.yaml); ``record_every``
     keeps every n-th sample in the histories (the metrics then see the
     decimated signals); ``progress(t)`` is called about once a simulated second.
-    ``rig``: the truth plant (a :class:`maglev_sim.rig.Rig` or one with its API),
-    instead of one built from ``params``, the scenario's and ``sim``'s options and
+    ``params`` is the design plant of the observer and the controller (default
+    config/plant.yaml); ``truth`` (a ``ModelParams``, default ``params``) is the
+    plant of the simulated rig alone (:mod:`maglev_bringup.truth_plant`).
+    ``rig``: the simulated rig itself (a :class:`maglev_sim.rig.Rig` or one with its API),
+    instead of one built from ``truth`` (or ``params``), the scenario's and ``sim``'s options and
     the seed (it is reset here).
     """
     from maglev_model.loop import ControlLoop, ControllerStage, ObserverStage
@@ -320,15 +324,16 @@ def run(scenario: OfflineScenario | str, *, params=None, duration: float | None 
     if not (T > 0 and math.isfinite(T)):
         raise ValueError(f"duration = {T!r}: expected a finite value > 0 (s)")
     record_every = max(1, int(record_every))
+    rig_params = params if truth is None else truth
     if rig is None:
         options = sim_options({**dict(sc.sim), **dict(sim or {})})
-        rig = Rig(params, options, int(sc.seed if seed is None else seed))
+        rig = Rig(rig_params, options, int(sc.seed if seed is None else seed))
     obs = make_observer(params, dt, {**sc.estimator, **dict(estimator or {})})
     ctl = make_controller(params, dt, {**sc.controller, **dict(controller or {})})
 
     if sc.initial == "levitating":
-        rig.reset(state=equilibrium_state(params),
-                  command=Command(params.plant.E1, (0.0, 0.0), True))
+        rig.reset(state=equilibrium_state(rig_params),
+                  command=Command(rig_params.plant.E1, (0.0, 0.0), True))
         obs.reset()
         ctl.start_levitating()
     else:
