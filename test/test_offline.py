@@ -145,7 +145,8 @@ def _simulate(*args, timeout=300):
 
 
 def test_simulate_command_json():
-    r = _simulate("--scenario", "impulse_vibration_control", "--json", "--duration", "2.5", "-q")
+    # the whole 8 s: the ring-down is judged up to the next impulse (4.5 s), so a shorter run has none
+    r = _simulate("--scenario", "impulse_vibration_control", "--json", "-q")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     m = out["metrics"]
