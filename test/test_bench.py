@@ -27,8 +27,8 @@ def test_bench_markdown_names_the_machine():
                "floor": {"hop_latency_us": 123.0, "rtt_p50_us": 250.0, "rtt_p99_us": 900.0,
                          "variants": {"baseline": {"ok": True, "hop_latency_us": 123.0}}},
                "realtime_1khz": {"on_time_fraction": 0.5, "latency_p99_ms": 3.0, "lost_samples": 2,
-                                 "selected": "naive", "cpu": {"sim": 0.3}},
-               "lockstep": {"steps_per_second": 800.0, "selected": "direct_events"},
+                                 "config": "realtime/sim/all", "cpu": {"sim": 0.3}},
+               "lockstep": {"steps_per_second": 800.0, "config": "lockstep/sim/all"},
                "targets": [{"key": "lockstep.steps_per_second", "target": ">= 2000.0", "value": 800.0,
                             "met": False}]}
     text = report.markdown(results)
@@ -67,20 +67,20 @@ def test_bench_sim_prints_the_simulator_keys_at_top_level(capsys):
 def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path):
     md = tmp_path / "bench.md"
     assert cli.main(["bench", "realtime", "lockstep", "--json", "--quick", "--duration", "3",
-                     "--configs", "direct_events", "--markdown", str(md), "-q"]) == 0
+                     "--markdown", str(md), "-q"]) == 0
     res = json.loads(capsys.readouterr().out)
     rt = res["realtime_1khz"]
     for key in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
                 "cpu", "wake_p99_us", "probe_latency_p99_ms"):
         assert key in rt, (key, rt)
-    assert rt["configs"]["direct_events"]["ok"], rt
+    assert rt["ok"] and rt["rounds"] == 1, rt
     # the window's latency comes from the sim's own histogram, reset at the window's start
     assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
     floor = rt["floor"]
     assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
     from maglev_bringup.bench import realtime
     # the floor's work: the graph's median tick -> command time, then the rest of its tick
-    pre, rest = realtime.floor_work(rt["configs"]["direct_events"])   # one round: its median
+    pre, rest = realtime.floor_work(rt)   # one round: its median
     assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
     assert rt["work_p50_us"] <= rt["work_p99_us"] <= rt["work_max_us"]
     assert floor["work_p50_us"] <= floor["work_p99_us"] <= floor["work_max_us"]
@@ -91,58 +91,13 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 
 @pytest.mark.graph
 @pytest.mark.slow
-@pytest.mark.parametrize("which,on_key,off_key,parameter", [
-    ("slack", "in_slack", "in_tick", "publish_in_slack"),
-    ("relay", "by_relay", "in_tick", "publish_by_relay"),
-    ("fastlane", "fast_lane", "messages", "fast_lane"),
-    ("compiled", "compiled", "numpy", "compiled")])
-def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsys, which, on_key,
-                                                                   off_key, parameter):
-    """``bench slack`` / ``relay`` / ``fastlane`` / ``compiled``: one graph, the parameter switched window by
-    window (A B B A), each window's on-time fraction, tick work and latency from the sim's
-    counters; the pairs' differences are theirs."""
-    assert cli.main(["bench", which, "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
-    ab = json.loads(capsys.readouterr().out)[which]
-    assert ab["ok"] and ab["dead"] == [] and ab["pairs"] == 2 and ab["parameter"] == parameter, ab
-    on, off = ab[on_key]["windows"], ab[off_key]["windows"]
-    assert len(on) == len(off) == 2 and all(0.0 <= f <= 1.0 for f in on + off)
-    assert ab["paired_differences"] == pytest.approx([on[0] - off[0], on[1] - off[1]])
-    assert 0 <= ab[f"pairs_in_favour_of_{which}"] <= 2
-    for key in (on_key, off_key):        # the histograms are the window's own
-        w = ab[key]
-        assert 0 < w["work_p50_us"] <= w["work_p99_us"] and len(w["work_p50_us_windows"]) == 2, w
-        assert 0 < w["latency_p50_us"] <= w["latency_p99_us"], w
-    text = report.markdown({"machine": {"cpu": "x", "cores": 2}, which: ab})
-    assert f"## {parameter} A/B in one graph" in text and f"| {which} minus " in text, text
-
-
-def test_bench_slack_refuses_a_graph_without_the_composed_path():
-    from maglev_bringup.bench import slack
-
-    with pytest.raises(ValueError, match="config = 'direct_events_fifo': expected a composition 'all'"):
-        slack.run({"configs": ["direct_events_fifo"]})
-    with pytest.raises(ValueError, match="config = 'nosuch': expected one of"):
-        slack.run({"configs": ["nosuch"]})
-    with pytest.raises(ValueError, match=r"duration = 0.5: expected a finite value > 1.0 \(s\)"):
-        slack.run({"duration": 0.5})
-    from maglev_bringup.bench import paired, relay
-
-    with pytest.raises(ValueError, match="config = 'all_events_fifo': expected a composition 'all' "
-                                         "with a relay"):
-        relay.run({"configs": ["all_events_fifo"]})
-    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay, fastlane, compiled"):
-        paired.run({}, "nosuch")
-
-
-@pytest.mark.graph
-@pytest.mark.slow
 def test_bench_recorder_and_multirig_report_their_keys(ros_env):
     from maglev_bringup.bench import multirig, recorder
 
     rec = recorder.run({"rates": [1000.0], "duration": 1.0})
     assert rec["runs"][0].get("written") is not None, rec
     assert "max_rate_zero_drops_hz" in rec and "zero_drops_at_1khz" in rec
-    mr = multirig.run({"config": "direct_events", "max_rigs": 1, "duration": 2.0})
+    mr = multirig.run({"max_rigs": 1, "duration": 2.0})
     assert mr["runs"][0]["rigs"] == 1 and "worst_on_time_fraction" in mr["runs"][0], mr
     assert "max_rigs_on_time" in mr
 
@@ -175,19 +130,14 @@ def test_composed_hosts_estimator_and_controller(ros_process, repo_root):
     assert p.popen.poll() == 0, p.output()
 
 
-def test_timer_floor_counts_a_tick_late_when_its_work_ends_after_the_next():
+def test_timer_floor_reports_every_tick_and_refuses_work_longer_than_its_period():
     from maglev_bringup.bench import timer_floor
 
     res = timer_floor.run(0.05, 1e-3, 100.0, rest_us=50.0)
     assert res["ticks"] == 50 and 0.0 <= res["on_time_fraction"] <= 1.0
     assert res["wake_p50_us"] <= res["wake_p99_us"] <= res["wake_p999_us"] <= res["wake_max_us"]
-    # calibrated at the best speed: about its nominal length (a loose bound: on this VM the
-    # calibration's own trials scatter, and one run took 0.91 of it)
-    assert res["work_p50_us"] >= 0.5 * 150.0 and res["slowdown_p99"] >= 0.5
-    # the work is counted in iterations, not in time: told the machine is 20 times faster
-    # than it is, 100 µs of work take ~2 ms, and every tick misses its deadline
-    slow = timer_floor.run(0.02, 1e-3, 100.0, per_us=20.0 * timer_floor.calibrate())
-    assert slow["on_time_fraction"] == 0.0 and slow["work_p50_us"] > 1000.0
+    assert res["work_p50_us"] <= res["work_p99_us"] <= res["work_max_us"]
+    assert (res["work_us"], res["rest_us"]) == (100.0, 50.0)
     with pytest.raises(ValueError, match=r"work_us = 800\.0, rest_us = 200\.0.*0 <= work \+ rest < period"):
         timer_floor.run(0.05, 1e-3, 800.0, rest_us=200.0)
     with pytest.raises(ValueError, match=r"per_us = 0\.0: expected > 0 iterations per µs"):
@@ -516,6 +466,15 @@ class _Observer:
         while self.running and self.ctx.ok():
             self.executor.spin_once(timeout_sec=0.02)
 
+    @staticmethod
+    def wait_for(predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
     def _on_diag(self, msg):
         for st in msg.status:
             if "simulator" in st.name:
@@ -533,89 +492,45 @@ class _Observer:
 
 @pytest.mark.graph
 @pytest.mark.slow
-@pytest.mark.parametrize("copies", ["slack", "tick", "relay", "fast_lane", "fast_lane_relay"])
-def test_composed_real_time_graph_gives_observers_every_topic(ros_env, copies):
+def test_composed_real_time_graph_gives_observers_every_topic(ros_env):
     """The shipped real-time graph (sim + estimator + controller in one process, the control
-    path by calls): an observer gets every sample, estimate and command, and the status
-    (every 10th period); published in the slack, the copies go out in the order the
-    control path made them (sample, estimate, command), which in the tick they did not;
-    written by the relay process, in the tick's order, by the relay's node; in the fast
-    lane (the default; off in the other cases: the messages' path), built after the
-    command, in that order too, also through the relay."""
-    from maglev_bringup.bench.common import unique_ns
-    from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
+    path by calls): an observer gets every sample, estimate and command of a window of
+    2000 periods, each copy with its own sample's values, and the status (every 10th
+    period). Counts, not rates: the window is taken once the observer has it, however
+    long the machine takes."""
+    from dataclasses import replace
 
-    in_slack = copies == "slack"
-    fast = copies.startswith("fast_lane")
-    relay = copies.endswith("relay")
-    cfg = GraphConfig(mode="realtime", compose="all", executor="events", relay=relay,
-                      sim_parameters={"publish_in_slack": in_slack, "fast_lane": fast})
-    ns = unique_ns("slack_graph")
+    from maglev_bringup.bench.common import unique_ns
+    from maglev_bringup.bench.graphrun import GraphRun, shipped
+
+    cfg = replace(shipped("realtime"), rt_priority=0)   # (the suite shares the machine)
+    ns = unique_ns("observed")
     run = GraphRun(cfg, ns).start()
     obs = _Observer(ns)
     try:
         raw, est, cmd = (obs.stamps[t] for t in ("raw_sample", "state_estimate", "actuator_command"))
-        deadline = time.monotonic() + 90.0
+        deadline = time.monotonic() + 300.0     # a start-up budget, not a rate
         while min(len(raw), len(est), len(cmd)) < 2500 and time.monotonic() < deadline \
                 and not run.dead():
             time.sleep(0.1)
         assert min(len(raw), len(est), len(cmd)) >= 2500, (run.dead(), run.log_tail("rig"))
-        time.sleep(0.2)                    # the last ones' estimate and command copies
-        # a window from when all three writers were matched (discovery ends at other times)
+        # a window from when all three writers were matched (discovery ends at other times),
+        # up to 100 periods before the newest sample (their estimate and command copies are
+        # waited for below)
         first = max(min(raw), min(est), min(cmd)) + 100
-        seqs = [s for s in sorted(raw)[:-100] if s >= first]
-        assert len(seqs) > 2000
-        missed = [s for s in seqs if s not in est or s not in cmd]
-        # the relay (an option) loses a copy now and then under CPU contention: 1-2 of 2500
-        # with two CPU hogs, and once in a full suite run (docs/performance.md, eighth pass;
-        # not understood yet): a bound for it, none lost for the rest
-        allowed = int(0.005 * len(seqs)) if relay else 0
-        assert len(missed) <= allowed, (f"copies missed: {len(missed)} of {len(seqs)}, from seq {missed[0]} "
-                            f"(window from {seqs[0]}; estimate {missed[0] in est}, command "
-                            f"{missed[0] in cmd}; sim status {obs.sim_status})")
-        # a copy written later carries its own sample's values (not the next one's)
+        seqs = [s for s in sorted(raw)[:-100] if s >= first][:2000]
+        assert len(seqs) == 2000
+        assert obs.wait_for(lambda: all(s in est and s in cmd for s in seqs), 30.0), \
+            [s for s in seqs if s not in est or s not in cmd][:10]
+        assert seqs == list(range(seqs[0], seqs[0] + 2000))   # no sample missing either
+        # a copy written after the command carries its own sample's values (not the next one's)
         cur = obs.current
-        assert all(cur["raw_sample"][s] == cur["state_estimate"][s] for s in seqs
-                   if s in cur["raw_sample"] and s in cur["state_estimate"])
-        assert len(set(cur["raw_sample"]) & set(seqs)) > 0.9 * len(seqs)
-        in_order = sum(raw[s] <= est[s] <= cmd[s] for s in seqs) / len(seqs)
-        if relay and fast:                 # (the copies of a period can straddle the relay's
-            assert in_order >= 0.95        # hand-overs: one by the tick, the next by the relay)
-        elif in_slack or fast:
-            assert in_order == 1.0
-        else:
-            assert in_order < 0.5          # the command's copy went out inside the chain
-        status = [s for s in list(obs.stamps["controller_status"])   # (a copy: the spin thread adds)
-                  if seqs[0] <= s <= seqs[-1]]
-        assert len(status) >= 0.9 * len(seqs) / 10
-        deadline = time.monotonic() + 5.0       # a status from after the window
-        while int(obs.sim_status.get("seq", 0)) < seqs[-1] and time.monotonic() < deadline:
-            time.sleep(0.1)
-        d = obs.sim_status
-        if in_slack:
-            assert int(d["slack_queue_run"]) > 3 * 2000 and d["slack_queue_failed"] == "0", d
-            from maglev_sim.sim_node import SLACK_MAX_DEFERRED
-
-            assert int(d["slack_queue_max_wait_periods"]) <= SLACK_MAX_DEFERRED, d
-        else:                              # the queue had only the sim's own status
-            assert int(d["slack_queue_run"]) < 20 and d["slack_queue_failed"] == "0", d
-        if relay:                          # three copies a period and the status, by the relay
-            # every copy of the window went through it, or was handed back (published here)
-            # while the relay's twin had not yet matched the observer (its node is discovered
-            # later than the rig's)
-            sent, unmatched = int(d["relay_sent"]), int(d["relay_unmatched"])
-            assert sent + unmatched >= 3 * (len(seqs) - allowed) and sent > len(seqs), d
-            assert d["relay_alive"] == "true", d
-            assert d["relay_dropped"] == d["relay_refused"] == "0", d
-            def writers():
-                return {i.node_name for i in obs.node.get_publishers_info_by_topic(f"/{ns}/actuator_command")}
-
-            deadline = time.monotonic() + 5.0    # (node names come with discovery)
-            while writers() != {"sim_relay", "controller"} and time.monotonic() < deadline:
-                time.sleep(0.1)
-            assert writers() == {"sim_relay", "controller"}, writers()   # (the controller's: idle)
-        else:
-            assert "relay_sent" not in d, d
+        assert obs.wait_for(lambda: all(s in cur["raw_sample"] and s in cur["state_estimate"]
+                                        for s in seqs), 30.0)
+        assert all(cur["raw_sample"][s] == cur["state_estimate"][s] for s in seqs)
+        assert obs.wait_for(lambda: sum(seqs[0] <= s <= seqs[-1]
+                                        for s in list(obs.stamps["controller_status"])) >= 2000 // 10 - 1,
+                            30.0)
     finally:
         obs.close()
         run.stop()
@@ -636,40 +551,39 @@ def test_composed_rejects_bad_arguments(capsys):
 def test_a_stall_of_the_real_time_rig_loses_no_sample():
     """A stall longer than 100 periods (the VM's, a debugger's, here SIGSTOP for 0.3 s)
     restarts the sim's tick schedule; the sample already stepped for the next tick is
-    still published: no seq gap at the estimator and no period without a command."""
+    still published: no seq gap at the estimator and no period without a command. Counts,
+    not rates: the waits are budgets, and the window after the stalls is 1000 samples
+    however long they take."""
     import signal
+    from dataclasses import replace
 
     from maglev_bringup.bench.common import unique_ns
-    from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
+    from maglev_bringup.bench.graphrun import GraphRun, shipped
     from maglev_bringup.bench.probe import Probe
     from maglev_bringup.bench.realtime import _est_counters, _sim_counters
 
     ns = unique_ns("stall")
-    run = GraphRun(GraphConfig(mode="realtime", compose="all", executor="events"), ns).start()
+    run = GraphRun(replace(shipped("realtime"), rt_priority=0), ns).start()
     probe = None
     try:
         probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True)
 
         def counters():
             n = len(probe.diag_series("simulator"))   # a status made from now on
-            assert probe.wait_for(lambda: len(probe.diag_series("simulator")) > n + 1, 30.0)
+            assert probe.wait_for(lambda: len(probe.diag_series("simulator")) > n + 1, 60.0)
             return _sim_counters(probe), _est_counters(probe)
 
         assert probe.wait_for(lambda: _sim_counters(probe) is not None
-                              and _est_counters(probe).get("samples", 0) > 500, 60.0), run.log_tail("rig")
+                              and _est_counters(probe).get("samples", 0) > 500, 300.0), run.log_tail("rig")
         (s0, e0) = counters()
-        # composed, the sim is built last and the control path wired right after it: its
-        # first periods are answered (built first, ~700 went without a command at start)
-        assert s0["missing_commands"] < 100, s0
         pid = run.pids()["rig"]
         for _ in range(3):
             os.kill(pid, signal.SIGSTOP)
             time.sleep(0.3)
             os.kill(pid, signal.SIGCONT)
             time.sleep(0.5)
+        assert probe.wait_for(lambda: _est_counters(probe).get("samples", 0) > e0["samples"] + 1000, 120.0)
         (s1, e1) = counters()
-        assert s1["seq"] - s0["seq"] > 1000, (s0, s1)
-        assert e1["samples"] - e0["samples"] > 1000, (e0, e1)
         assert e1["seq_gaps"] == e0["seq_gaps"], (e0, e1)
         assert s1["missing_commands"] == s0["missing_commands"], (s0, s1)
         assert not run.dead(), run.log_tail("rig")

@@ -23,4 +23,4 @@ def test_soak_reports_memory_drift_and_deadlines(ros_env, capsys):
 
 def test_soak_rejects_bad_arguments(capsys):
     assert cli.main(["soak", "--minutes", "0"]) == 2
-    assert cli.main(["soak", "--config", "nosuch"]) == 2
+    assert cli.main(["soak", "--window", "0"]) == 2

@@ -110,12 +110,8 @@ def test_link_fault_cases_inject_through_the_sim_node(repo_root):
     assert cases["sample_loss_30pct"].effect == {"sample_loss": 0.30}
     assert cases["late_commands"].effect == {"late": 0.10}
     assert cases["kill_controller"].outcome == "safe_output" and cases["kill_controller"].effect
-    # the fault relay process that once stood between nodes is gone: the sim injects the
-    # faults itself (bench/relay.py is now the publish_by_relay A/B, no part of the faults)
+    # no process stands between nodes: the sim injects the faults itself
     assert "relay" not in inspect.getsource(F)
-    from maglev_bringup.bench import relay as paired_relay
-
-    assert "publish_by_relay" in inspect.getsource(paired_relay)
 
 
 def test_malformed_packets_verdict_is_computed_from_the_counts():

@@ -9,12 +9,8 @@ Sub-benchmarks (modules of this package, selectable by name):
 ``sim``        the offline simulator against python-control (``maglev_sim.bench``)
 ``recorder``   recorder throughput with zero drops
 ``multirig``   N rigs in separate namespaces at 1 kHz, N raised until deadlines break
-``slack``      the sim's publish_in_slack A/B in one running real-time graph, paired windows
-``relay``      the same for publish_by_relay (the observers' copies by a relay process)
-``fastlane``   the same for fast_lane (the chain by calls, messages after the command)
-``compiled``   the same for the estimator's and controller's compiled (numba per-sample products)
 
 Every benchmark is a function ``run(options) -> dict`` with JSON-able values.
 """
 
-NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig", "slack", "relay", "fastlane", "compiled")
+NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig")

@@ -1,20 +1,16 @@
-"""Start the real graph (``maglev_bringup.graph``) in one of the measured configurations.
+"""Start the real graph (``maglev_bringup.graph``) as the benchmarks and the fault cases run it.
 
-A :class:`GraphConfig` names the choices measured in docs/performance.md:
-timing ``mode``, ``compose`` (``separate``: the three node processes of
-``sim_graph``; ``composed``: estimator + controller in one ``composed``
-process; ``direct``: the same with the estimate handed to the controller by a
-direct call; ``all``: sim + estimator + controller in one process, the control
-path by calls), ``rt_priority`` (SCHED_FIFO for every thread of the graph, set by
-:meth:`GraphRun.promote` once it runs: 0 = normal scheduling), ``nice`` (the nice value of
-every process, inherited too), the Fast DDS ``transport``
-and ``publication_mode``, the nodes' ``executor`` (``MAGLEV_EXECUTOR``, read
-by :mod:`maglev_ros.run`) and extra ``sim`` parameters.
+A :class:`GraphConfig` names the timing ``mode``, the ``board`` (``sim``: the
+sim node's topics; ``emulator``: the board emulator as a process of its own
+and the driver, over UDP), whether the recorder runs, and how the graph is
+hosted (``compose``, ``executor``, ``rt_priority``: :func:`maglev_bringup.graph.sim_graph`).
+:func:`shipped` gives the configuration the entry scripts ship for a mode and
+board (``sim_rig``/``./maglev demo`` with no option): the one the benchmarks
+measure. The fault cases that kill one node use separate processes.
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
 import time
 from dataclasses import dataclass, field
@@ -27,85 +23,48 @@ from .common import CpuMeter, dds_env, rss_bytes
 @dataclass
 class GraphConfig:
     mode: str = "realtime"
+    board: str = "sim"                 # maglev_bringup.graph.BOARDS
     compose: str = "separate"          # maglev_bringup.graph.COMPOSE
     rt_priority: int = 0
-    nice: int = 0                      # nice value of every process of the graph (< 0: favoured)
-    transport: str = "default"
-    publication_mode: str = "default"
     executor: str = ""                 # "" = each node's own choice
     record: bool = False
     bag_dir: str | None = None
     sim_parameters: dict[str, Any] = field(default_factory=dict)
-    relay: bool = False                # compose "all": observers' copies by a relay process
 
     def label(self) -> str:
-        parts = [self.mode, self.compose]
-        if self.relay:
-            parts.append("relay")
+        parts = [self.mode, self.board, self.compose]
         if self.rt_priority:
             parts.append(f"fifo{self.rt_priority}")
-        if self.nice:
-            parts.append(f"nice{self.nice}")
-        if self.transport != "default":
-            parts.append(self.transport)
-        if self.publication_mode != "default":
-            parts.append(self.publication_mode.lower())
         if self.executor:
             parts.append(self.executor)
+        if self.record:
+            parts.append("recorded")
         return "/".join(parts)
 
 
-@contextlib.contextmanager
-def inherited_nice(nice: int):
-    """Run the body with this thread at ``nice`` (children started in it inherit it)."""
-    if nice == 0:
-        yield True
-        return
-    old = os.getpriority(os.PRIO_PROCESS, 0)
-    try:
-        os.setpriority(os.PRIO_PROCESS, 0, int(nice))
-        ok = True
-    except OSError:
-        ok = False
-    try:
-        yield ok
-    finally:
-        if ok:
-            try:
-                os.setpriority(os.PRIO_PROCESS, 0, old)
-            except OSError:
-                pass
+def shipped(mode: str = "realtime", board: str = "sim", record: bool = False) -> GraphConfig:
+    """The configuration ``sim_rig`` (and ``./maglev demo``) start with no performance option:
+    :func:`maglev_bringup.sim_rig.compose_for`, its default executor, and in real time its
+    SCHED_FIFO priority where permitted (:func:`maglev_bringup.sim_rig.rt_priority_for`)."""
+    from maglev_bringup import sim_rig
 
-
-@contextlib.contextmanager
-def inherited_priority(priority: int):
-    """Run the body with this thread at SCHED_FIFO ``priority`` (children started in it inherit it)."""
-    if priority <= 0:
-        yield False
-        return
-    old_policy = os.sched_getscheduler(0)
-    old_param = os.sched_getparam(0)
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
-        ok = True
-    except OSError:
-        ok = False
-    try:
-        yield ok
-    finally:
-        if ok:
-            os.sched_setscheduler(0, old_policy, old_param)
+    return GraphConfig(mode=mode, board=board, record=record,
+                       compose=sim_rig.compose_for(None, mode, record, board),
+                       executor=sim_rig.DEFAULT_EXECUTOR,
+                       rt_priority=sim_rig.rt_priority_for(mode, None)[0])
 
 
 def specs_for(cfg: GraphConfig, namespace: str, root: Path):
-    """The NodeSpecs of the configuration (:func:`maglev_bringup.graph.compose_specs`)."""
+    """The NodeSpecs of the configuration (:func:`maglev_bringup.graph.sim_graph`; the board
+    emulator and the driver on free loopback ports, as ``sim_rig`` starts them)."""
     from maglev_bringup import graph as G
 
+    ports = G.free_udp_ports(2) if cfg.board == "emulator" else (None, None)
     # rt_priority: each process takes SCHED_FIFO itself once its node is built (as the entry
     # scripts ship it); GraphRun.promote() after lift-off then only catches late threads
-    return G.sim_graph(cfg.mode, "sim", record=cfg.record, bag_dir=cfg.bag_dir, root=root,
-                       sim_parameters=cfg.sim_parameters, compose=cfg.compose, executor=cfg.executor,
-                       rt_priority=cfg.rt_priority, relay=cfg.relay)
+    return G.sim_graph(cfg.mode, cfg.board, record=cfg.record, bag_dir=cfg.bag_dir, root=root,
+                       sim_parameters=cfg.sim_parameters, board_port=ports[0], driver_port=ports[1],
+                       compose=cfg.compose, executor=cfg.executor, rt_priority=cfg.rt_priority)
 
 
 class GraphRun:
@@ -118,7 +77,7 @@ class GraphRun:
         self.cfg = cfg
         self.namespace = namespace
         self.root = G.repo_root()
-        env = dds_env(env, cfg.transport, cfg.publication_mode)
+        env = dds_env(env)
         if cfg.executor:
             env["MAGLEV_EXECUTOR"] = cfg.executor
         if log_dir is None:
@@ -129,8 +88,7 @@ class GraphRun:
                              log_dir=log_dir, root=self.root)
 
     def start(self) -> "GraphRun":
-        with inherited_nice(self.cfg.nice):
-            self.graph.start()
+        self.graph.start()
         return self
 
     def promote(self) -> int:

@@ -14,23 +14,8 @@ import time
 from pathlib import Path
 
 from .common import finite, load_average, median, unique_ns
-from .graphrun import GraphConfig, GraphRun, levitate
+from .graphrun import GraphConfig, GraphRun, levitate, shipped
 from .probe import Probe
-
-CONFIGS = {
-    "naive": GraphConfig(mode="lockstep"),
-    "events": GraphConfig(mode="lockstep", executor="events"),
-    "composed": GraphConfig(mode="lockstep", compose="composed"),
-    "direct": GraphConfig(mode="lockstep", compose="direct"),
-    "direct_events": GraphConfig(mode="lockstep", compose="direct", executor="events"),
-    "direct_events_nice": GraphConfig(mode="lockstep", compose="direct", executor="events", nice=-10),
-    "naive_nice": GraphConfig(mode="lockstep", nice=-10),
-    "all_events": GraphConfig(mode="lockstep", compose="all", executor="events"),
-    "all_single": GraphConfig(mode="lockstep", compose="all", executor="single"),
-}
-#: the last is the shipped default (sim_rig / demo), the one reported
-DEFAULT = ["naive", "events", "direct_events", "all_events"]
-
 
 def _seq(values) -> int | None:
     try:
@@ -113,19 +98,17 @@ def summarize(runs: list[dict]) -> dict:
 
 
 def run(options: dict | None = None) -> dict:
+    """``options``: ``rounds`` (1), ``duration`` (15 s): the shipped lockstep graph
+    (:func:`.graphrun.shipped`), the median over the rounds."""
     options = dict(options or {})
-    names = options.get("configs") or DEFAULT
     rounds = int(options.get("rounds", 1))
     duration = float(options.get("duration", 15.0))
     progress = options.get("progress") or (lambda _m: None)
-    runs: dict[str, list[dict]] = {n: [] for n in names}
+    cfg = shipped("lockstep")
+    runs: list[dict] = []
     for r in range(rounds):
-        for n in names:
-            progress(f"lockstep: round {r + 1}/{rounds} {n}")
-            runs[n].append(measure(CONFIGS[n], duration))
-    configs = {n: summarize(runs[n]) for n in names}
-    ok = [n for n in names if configs[n].get("ok")]
-    chosen = max(ok, key=lambda n: configs[n]["steps_per_second"]) if ok else names[-1]
-    best = configs[chosen]
-    return finite({"steps_per_second": best.get("steps_per_second"), "selected": chosen,
-                   "cpu": best.get("cpu"), "duration_s": duration, "configs": configs})
+        progress(f"lockstep: round {r + 1}/{rounds} {cfg.label()}")
+        runs.append(measure(cfg, duration))
+    out = summarize(runs)
+    out["duration_s"] = duration
+    return finite(out)

@@ -1,7 +1,7 @@
 """(f) N rigs in separate namespaces at 1 kHz, N raised until deadlines break.
 
 For N = 1, 2, ...: N real-time graphs (the configuration of the real-time
-benchmark, ``config``), each in its own namespace ``mrN_i``, all lifted off,
+benchmark: the shipped one), each in its own namespace ``mrN_i``, all lifted off,
 then measured together for ``duration`` wall seconds from each sim's
 ``/diagnostics`` (on-time fraction by :func:`maglev_bringup.graph.on_time_fraction`:
 commands in the sim before the next tick; overruns). The probes subscribe to
@@ -20,7 +20,8 @@ from maglev_bringup.graph import on_time_fraction
 from .common import finite, load_average, unique_ns
 from .graphrun import GraphRun, levitate
 from .probe import Probe
-from .realtime import CONFIGS, _sim_counters, probe_priority
+from .graphrun import shipped
+from .realtime import _sim_counters, probe_priority
 
 
 def measure_n(n: int, cfg, duration: float) -> dict:
@@ -74,8 +75,7 @@ def measure_n(n: int, cfg, duration: float) -> dict:
 
 def run(options: dict | None = None) -> dict:
     options = dict(options or {})
-    name = options.get("config") or "all_events_fifo"
-    cfg = CONFIGS[name]
+    cfg = shipped("realtime")
     max_rigs = int(options.get("max_rigs", 2 if options.get("quick") else 4))
     duration = float(options.get("duration", 10.0))
     threshold = float(options.get("threshold", 0.999))

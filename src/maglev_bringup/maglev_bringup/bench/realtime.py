@@ -33,8 +33,8 @@ implementation of that length could reach on this machine in that round. Its
 ``work_p99_us`` and ``slowdown_p99`` show how much slower the same work ran in
 the slow stretches of the machine.
 
-Several configurations (``configs``) are measured in turn, ``rounds`` times
-interleaved; every figure is the median over the rounds.
+The graph measured is the one that ships (:func:`.graphrun.shipped`: ``sim_rig --mode
+realtime`` with no option), ``rounds`` times; every figure is the median over the rounds.
 """
 
 from __future__ import annotations
@@ -46,44 +46,12 @@ from pathlib import Path
 from maglev_bringup.graph import on_time_fraction
 
 from .common import Proc, dds_env, finite, last_json_line, load_average, median, python_module, unique_ns
-from .graphrun import GraphConfig, GraphRun, levitate
+from .graphrun import GraphConfig, GraphRun, levitate, shipped
 from .probe import Probe
 
 PERIOD = 1.0e-3
 #: the timer floor's work per tick (before and after its command) is at most this fraction of the period
 FLOOR_MAX_WORK = 0.9
-
-#: name -> configuration (the first is the shipped default; the best measured one is reported)
-CONFIGS = {
-    "naive": GraphConfig(mode="realtime"),
-    "fifo": GraphConfig(mode="realtime", rt_priority=50),
-    "direct": GraphConfig(mode="realtime", compose="direct"),
-    "direct_fifo": GraphConfig(mode="realtime", compose="direct", rt_priority=50),
-    "direct_events": GraphConfig(mode="realtime", compose="direct", executor="events"),
-    "direct_events_fifo": GraphConfig(mode="realtime", compose="direct", executor="events", rt_priority=50),
-    "events_fifo": GraphConfig(mode="realtime", executor="events", rt_priority=50),
-    "direct_events_nice": GraphConfig(mode="realtime", compose="direct", executor="events", nice=-10),
-    "direct_events_fifo_truth10": GraphConfig(mode="realtime", compose="direct", executor="events",
-                                              rt_priority=50, sim_parameters={"truth_decimation": 10}),
-    "all_events_fifo_autogc": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
-                                          sim_parameters={"gc_in_slack": False}),
-    "all_events_fifo_async": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
-                                         publication_mode="ASYNCHRONOUS"),
-    "all_events_fifo_slack": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
-                                         sim_parameters={"publish_in_slack": True}),
-    "all_events_fifo_relay": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
-                                         relay=True),
-    # recorded (the recorder subscribes to every topic: four DDS copies a period, and the status)
-    "all_events_fifo_record": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50,
-                                          record=True),
-    "all_events_fifo_relay_record": GraphConfig(mode="realtime", compose="all", executor="events",
-                                                rt_priority=50, relay=True, record=True),
-    "all_events_fifo": GraphConfig(mode="realtime", compose="all", executor="events", rt_priority=50),
-    "all_events": GraphConfig(mode="realtime", compose="all", executor="events"),
-}
-#: the last is the shipped default (sim_rig / demo in real time), the one reported
-DEFAULT = ["naive", "direct_events_fifo", "all_events_fifo_autogc", "all_events_fifo_relay", "all_events_fifo"]
-
 
 def probe_priority(graph_priority: int) -> int:
     """The measuring processes run below the graph (SCHED_FIFO 10 lower): at the graph's own
@@ -247,31 +215,23 @@ def summarize(runs: list[dict]) -> dict:
 
 
 def run(options: dict | None = None) -> dict:
-    """``options``: ``configs`` (names of :data:`CONFIGS`), ``rounds`` (1), ``duration`` (20 s)."""
+    """``options``: ``rounds`` (1), ``duration`` (20 s)."""
     options = dict(options or {})
-    names = options.get("configs") or DEFAULT
     rounds = int(options.get("rounds", 1))
     duration = float(options.get("duration", 20.0))
     progress = options.get("progress") or (lambda _m: None)
-    runs: dict[str, list[dict]] = {n: [] for n in names}
+    cfg = shipped("realtime")
+    runs: list[dict] = []
     floors: list[dict] = []
     for r in range(rounds):
-        for n in names:
-            progress(f"realtime: round {r + 1}/{rounds} {n}")
-            runs[n].append(measure(CONFIGS[n], duration))
-        work_us, rest_us = floor_work(runs[names[-1]][-1])
+        progress(f"realtime: round {r + 1}/{rounds} {cfg.label()}")
+        runs.append(measure(cfg, duration))
+        work_us, rest_us = floor_work(runs[-1])
         progress(f"realtime: round {r + 1}/{rounds} timer floor ({work_us:.0f} + {rest_us:.0f} us "
                  "of work per tick)")
-        floors.append(timer_floor(duration, work_us, CONFIGS[names[-1]].rt_priority, rest_us))
-    configs = {n: summarize(runs[n]) for n in names}
-    ok = [n for n in names if configs[n].get("ok") and configs[n].get("on_time_fraction") is not None]
-    # the winner: most commands on time, then the lowest p99
-    chosen = (max(ok, key=lambda n: (configs[n]["on_time_fraction"], -configs[n].get("latency_p99_ms", 1e9)))
-              if ok else names[-1])
-    best = configs[chosen]
-    result = {k: best.get(k) for k in KEYS}
-    result.update({"period_s": PERIOD, "duration_s": duration, "selected": chosen,
-                   "cpu": best.get("cpu"), "configs": configs, "floor": summarize_floor(floors)})
+        floors.append(timer_floor(duration, work_us, cfg.rt_priority, rest_us))
+    result = summarize(runs)
+    result.update({"period_s": PERIOD, "duration_s": duration, "floor": summarize_floor(floors)})
     return finite(result)
 
 

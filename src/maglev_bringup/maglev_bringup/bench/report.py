@@ -49,7 +49,7 @@ def markdown(results: dict) -> str:
         row("floor: round trip p50 / p99 (µs)", "", f"{_f(fl.get('rtt_p50_us'))} / {_f(fl.get('rtt_p99_us'))}",
             str)
     if rt:
-        row(f"real time 1 kHz ({rt.get('selected')}): commands on time", "realtime_1khz.on_time_fraction",
+        row(f"real time 1 kHz ({rt.get('config')}): commands on time", "realtime_1khz.on_time_fraction",
             rt.get("on_time_fraction"), _pct)
         row("real time: latency p50 / p99 / max (ms)", "realtime_1khz.latency_p99_ms",
             f"{_f(rt.get('latency_p50_ms'))} / {_f(rt.get('latency_p99_ms'))} / {_f(rt.get('latency_max_ms'))}",
@@ -74,7 +74,7 @@ def markdown(results: dict) -> str:
         row("real time: CPU per process (1.0 = one core)", "",
             ", ".join(f"{k} {_f(v)}" for k, v in cpu.items()) or "n/a", str)
     if ls:
-        row(f"lockstep ({ls.get('selected')}): control steps per wall second", "lockstep.steps_per_second",
+        row(f"lockstep ({ls.get('config')}): control steps per wall second", "lockstep.steps_per_second",
             ls.get("steps_per_second"))
     if sim:
         row("simulator real-time factor", "sim.real_time_factor", sim.get("real_time_factor"))
@@ -103,20 +103,6 @@ def markdown(results: dict) -> str:
             lines.append(f"| {name} | {_f(v.get('hop_latency_us'))} | {_f(v.get('rtt_p50_us'))} | "
                          f"{_f(v.get('rtt_p99_us'))} | {_f(v.get('rtt_max_us'))} | {_f(v.get('lost'))} | "
                          f"{_f(v.get('late'))} | {_f(v.get('cpu_ping'))} | {cpu} |")
-    for title, block, cols in (
-            ("Real-time configurations (1 kHz)", rt,
-             ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "wake_p99_us",
-              "lost_samples", "overruns", "cpu_total")),
-            ("Lockstep configurations", ls, ("steps_per_second", "cpu_total", "missing_commands"))):
-        if block.get("configs"):
-            lines += ["", f"## {title}", "", "| config | " + " | ".join(cols) + " |",
-                      "|---|" + "---|" * len(cols)]
-            for name, c in block["configs"].items():
-                if not c.get("ok"):
-                    lines.append(f"| {name} | error: {c.get('error')} |" + " |" * (len(cols) - 1))
-                    continue
-                vals = [(_pct(c.get(k)) if k == "on_time_fraction" else _f(c.get(k))) for k in cols]
-                lines.append(f"| {name} ({c.get('config')}) | " + " | ".join(vals) + " |")
     if rec.get("runs"):
         lines += ["", "## Recorder", "", "| rate Hz/topic (requested) | achieved | written | dropped | all in bag |",
                   "|---|---|---|---|---|"]
@@ -130,32 +116,4 @@ def markdown(results: dict) -> str:
         for r in mr["runs"]:
             lines.append(f"| {r.get('rigs')} | {_pct(r.get('worst_on_time_fraction'))} | "
                          f"{_f(r.get('levitated'))} | {_f(r.get('cpu_total'))} |")
-    from .paired import SWITCHES
-
-    for which, label, off_label in (("slack", "observers' copies in the slack", "in the tick"),
-                                    ("relay", "observers' copies by the relay", "in the tick"),
-                                    ("fastlane", "the chain by calls (fast lane)", "through the messages"),
-                                    ("compiled", "compiled per-sample products", "numpy")):
-        sw = SWITCHES[which]
-        lines += _paired_table(results.get(which) or {}, which, sw.on, label, sw.off, off_label)
     return "\n".join(lines) + "\n"
-
-
-def _paired_table(ab: dict, which: str, on_key: str, label: str, off_key: str,
-                  off_label: str) -> list[str]:
-    """The rows of one paired A/B (:mod:`.paired`)."""
-    if not ab.get("ok"):
-        return ["", f"## {ab.get('parameter', which)} A/B: error: {ab['error']}"] if ab.get("error") else []
-    lines = ["", f"## {ab.get('parameter')} A/B in one graph ({ab.get('config')}, {ab.get('pairs')} pairs "
-             f"of {_f(ab.get('window_s'))} s windows, A B B A ...)", "",
-             "| setting | on time (median) | tick work p50 / p99 (µs, median) | windows |",
-             "|---|---|---|---|"]
-    for key, name in ((on_key, label), (off_key, off_label)):
-        v = ab.get(key) or {}
-        lines.append(f"| {name} | {_pct(v.get('on_time_fraction'))} | {_f(v.get('work_p50_us'))} / "
-                     f"{_f(v.get('work_p99_us'))} | " + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
-    diffs = [100.0 * d for d in ab.get("paired_differences", [])]   # points
-    med = ab.get("median_difference")
-    lines.append(f"| {which} minus {off_label}, pair by pair | median {_f(None if med is None else 100.0 * med)} "
-                 "points | | " + ", ".join(_f(d) for d in diffs) + " |")
-    return lines

@@ -1,6 +1,6 @@
 """Soak: ``minutes`` of simulated time in lockstep at 1 kHz (``./maglev soak``).
 
-The lockstep graph (configuration ``config`` of :mod:`.lockstep`) levitates
+The shipped lockstep graph (:func:`.graphrun.shipped`) levitates
 the ball for the whole run. Reported:
 
 - ``memory``: RSS of every process after lift-off + warm-up vs at the end,
@@ -29,8 +29,7 @@ import numpy as np
 from maglev_ros.stamps import stamp_seconds
 
 from .common import finite, load_average, median, unique_ns
-from .graphrun import GraphRun, levitate
-from .lockstep import CONFIGS
+from .graphrun import GraphRun, levitate, shipped
 from .probe import Probe
 
 
@@ -107,14 +106,14 @@ def _int(values: dict, key: str) -> int:
         return 0
 
 
-def run(minutes: float = 60.0, config: str = "all_events", window: float = 60.0,
-        warmup: float = 10.0, progress=lambda _m: None, log_dir: Path | None = None) -> dict:
+def run(minutes: float = 60.0, window: float = 60.0, warmup: float = 10.0,
+        progress=lambda _m: None, log_dir: Path | None = None) -> dict:
     """See the module docstring; returns the JSON-able result."""
-    return finite(_run(minutes, config, window, warmup, progress, log_dir))
+    return finite(_run(minutes, window, warmup, progress, log_dir))
 
 
-def _run(minutes, config, window, warmup, progress, log_dir) -> dict:
-    cfg = CONFIGS[config]
+def _run(minutes, window, warmup, progress, log_dir) -> dict:
+    cfg = shipped("lockstep")
     ns = unique_ns("soak")
     out: dict = {"minutes": minutes, "config": cfg.label(), "window_s": window}
     run_ = GraphRun(cfg, ns, log_dir=log_dir)

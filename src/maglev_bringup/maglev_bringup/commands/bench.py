@@ -12,16 +12,6 @@ sub-benchmarks by name (default: all, in this order):
 ``sim``       the offline simulator against python-control (maglev_sim.bench)
 ``recorder``  recorder throughput with zero drops
 ``multirig``  N rigs in separate namespaces at 1 kHz, N raised until deadlines break
-``slack``     the sim's ``publish_in_slack`` A/B in one running real-time graph: windows
-              of ``--duration`` s switched A B B A ... for ``--rounds`` pairs (not in the
-              default set: it repeats what ``realtime`` measures, paired)
-``relay``     the same for ``publish_by_relay`` on ``all_events_fifo_relay`` (the
-              observers' DDS copies written by a relay process, or in the tick)
-``fastlane``  the same for ``fast_lane`` on ``all_events_fifo`` (the chain by calls on
-              the cores' objects, or through the messages)
-``compiled``  the same for the estimator's and the controller's ``compiled`` on
-              ``all_events_fifo`` (the observer's and the law's per-sample products as
-              compiled calls, or numpy)
 
 ``--json`` prints one JSON object: ``machine`` plus one key per benchmark
 (``floor``, ``realtime_1khz``, ``lockstep``, ``sim``, ``recorder``,
@@ -42,10 +32,7 @@ import time
 HELP = "benchmark the graph: rclpy floor, real time at 1 kHz, lockstep, simulator, recorder, N rigs"
 
 KEYS = {"floor": "floor", "realtime": "realtime_1khz", "lockstep": "lockstep", "sim": "sim",
-        "recorder": "recorder", "multirig": "multirig", "slack": "slack", "relay": "relay",
-        "fastlane": "fastlane", "compiled": "compiled"}
-#: run when no name is given
-DEFAULT_NAMES = ("floor", "realtime", "lockstep", "sim", "recorder", "multirig")
+        "recorder": "recorder", "multirig": "multirig"}
 
 TARGETS = {
     "realtime_1khz.on_time_fraction": (">=", 0.999),
@@ -59,7 +46,7 @@ TARGETS = {
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("names", nargs="*", metavar="NAME",
-                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all but slack, relay, fastlane and compiled)")
+                        help=f"benchmarks to run: {', '.join(KEYS)} (default: all)")
     parser.add_argument("--json", action="store_true", help="print the results as one JSON object")
     parser.add_argument("--markdown", metavar="FILE", help="write a markdown table of the results")
     parser.add_argument("--quick", action="store_true", help="fewer variants, shorter runs (smoke test)")
@@ -68,8 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="wall seconds of each graph measurement")
     parser.add_argument("--variants", default=None, metavar="A,B",
                         help="floor: variant names (default: all)")
-    parser.add_argument("--configs", default=None, metavar="A,B",
-                        help="realtime/lockstep: configuration names (the last one is reported)")
     parser.add_argument("--max-rigs", type=int, default=None, help="multirig: largest N")
     parser.add_argument("--check", action="store_true", help="exit 1 when a target is missed")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
@@ -102,7 +87,7 @@ def check_targets(results: dict) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
-    names = args.names or list(DEFAULT_NAMES)
+    names = args.names or list(KEYS)
     unknown = [n for n in names if n not in KEYS]
     if unknown:
         print(f"error: benchmark = {unknown[0]!r}: expected one of {', '.join(KEYS)}", file=sys.stderr)
@@ -125,8 +110,6 @@ def run(args: argparse.Namespace) -> int:
         options["duration"] = args.duration
     if args.variants:
         options["variants"] = args.variants.split(",")
-    if args.configs:
-        options["configs"] = args.configs.split(",")
     if args.max_rigs is not None:
         options["max_rigs"] = args.max_rigs
     if args.quick:
@@ -137,13 +120,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     for name in names:
         opts = dict(options)
-        if name in ("realtime", "lockstep", "slack", "relay", "fastlane", "compiled") and args.configs is None:
-            opts.pop("configs", None)
         if name == "multirig":
-            opts.pop("configs", None)
             opts.pop("rounds", None)
-            if args.configs:
-                opts["config"] = args.configs.split(",")[-1]
         try:
             results[KEYS[name]] = _module(name).run(opts)
         except Exception as exc:  # noqa: BLE001 - one broken benchmark must not hide the others

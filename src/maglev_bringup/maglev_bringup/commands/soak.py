@@ -22,8 +22,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--minutes", type=float, default=60.0, help="simulated minutes (default 60)")
     parser.add_argument("--window", type=float, default=60.0, metavar="S",
                         help="statistics window in simulated seconds (default 60)")
-    parser.add_argument("--config", default="all_events",
-                        help="lockstep configuration of maglev_bringup.bench.lockstep.CONFIGS")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.add_argument("--quiet", "-q", action="store_true", help="no progress on stderr")
 
@@ -31,7 +29,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from maglev_bringup.bench import soak
     from maglev_bringup.bench.common import machine
-    from maglev_bringup.bench.lockstep import CONFIGS
 
     if not args.minutes > 0:
         print(f"error: --minutes = {args.minutes}: expected > 0", file=sys.stderr)
@@ -39,11 +36,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.window > 0:
         print(f"error: --window = {args.window}: expected > 0", file=sys.stderr)
         return 2
-    if args.config not in CONFIGS:
-        print(f"error: --config = {args.config!r}: expected one of {', '.join(CONFIGS)}", file=sys.stderr)
-        return 2
     progress = (lambda _m: None) if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    res = soak.run(args.minutes, args.config, min(args.window, args.minutes * 60.0), progress=progress)
+    res = soak.run(args.minutes, min(args.window, args.minutes * 60.0), progress=progress)
     res["machine"] = machine()
     growth = (res.get("memory") or {}).get("max_growth_percent")
     ok = bool(res.get("ok") and res.get("levitating_at_end") and not res.get("touched_pole_face")
