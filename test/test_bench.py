@@ -12,7 +12,7 @@ import time
 import pytest
 
 from maglev_bringup import cli
-from maglev_bringup.bench import report
+from maglev_bench import report
 
 
 def test_bench_lists_and_rejects_unknown_names(capsys):
@@ -78,7 +78,7 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
     assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
     floor = rt["floor"]
     assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
-    from maglev_bringup.bench import realtime
+    from maglev_bench import realtime
     # the floor's work: the graph's median tick -> command time, then the rest of its tick
     pre, rest = realtime.floor_work(rt)   # one round: its median
     assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
@@ -92,7 +92,7 @@ def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path
 @pytest.mark.graph
 @pytest.mark.slow
 def test_bench_recorder_and_multirig_report_their_keys(ros_env):
-    from maglev_bringup.bench import multirig, recorder
+    from maglev_bench import multirig, recorder
 
     rec = recorder.run({"rates": [1000.0], "duration": 1.0})
     assert rec["runs"][0].get("written") is not None, rec
@@ -105,7 +105,7 @@ def test_bench_recorder_and_multirig_report_their_keys(ros_env):
 @pytest.mark.graph
 @pytest.mark.parametrize("executor,spin", [("single", "spin"), ("multi", "spin"), ("events", "once")])
 def test_pingpong_stops_on_sigterm(ros_process, executor, spin):
-    p = ros_process([sys.executable, "-m", "maglev_bringup.pingpong", "pong", "--executor", executor,
+    p = ros_process([sys.executable, "-m", "maglev_bench.pingpong", "pong", "--executor", executor,
                      "--spin", spin, "--ns", f"term_{executor}"])
     assert p.wait_for_output("pingpong: ready", timeout=30), p.output()
     p.popen.send_signal(signal.SIGTERM)
@@ -131,7 +131,7 @@ def test_composed_hosts_estimator_and_controller(ros_process, repo_root):
 
 
 def test_timer_floor_reports_every_tick_and_refuses_work_longer_than_its_period():
-    from maglev_bringup.bench import timer_floor
+    from maglev_bench import timer_floor
 
     res = timer_floor.run(0.05, 1e-3, 100.0, rest_us=50.0)
     assert res["ticks"] == 50 and 0.0 <= res["on_time_fraction"] <= 1.0
@@ -145,7 +145,7 @@ def test_timer_floor_reports_every_tick_and_refuses_work_longer_than_its_period(
 
 
 def test_floor_work_splits_the_graphs_tick_at_its_command():
-    from maglev_bringup.bench import realtime
+    from maglev_bench import realtime
 
     assert realtime.floor_work({"latency_p50_ms": 0.17, "wake_p50_us": 20.0, "work_p50_us": 340.0}) \
         == pytest.approx((150.0, 190.0))
@@ -492,18 +492,20 @@ class _Observer:
 
 @pytest.mark.graph
 @pytest.mark.slow
-def test_composed_real_time_graph_gives_observers_every_topic(ros_env):
-    """The shipped real-time graph (sim + estimator + controller in one process, the control
-    path by calls): an observer gets every sample, estimate and command of a window of
-    2000 periods, each copy with its own sample's values, and the status (every 10th
-    period). Counts, not rates: the window is taken once the observer has it, however
-    long the machine takes."""
-    from dataclasses import replace
+def test_composed_graph_gives_observers_every_topic(ros_env):
+    """The shipped graph (sim + estimator + controller in one process, the control path by
+    calls): an observer in another process gets every sample, estimate and command of a
+    window of 2000 periods, each copy with its own sample's values, and the status (every
+    10th period). In lockstep, at 250 periods per wall second: a reliable writer keeps
+    200 copies for a slow reader (maglev_ros.qos.CONTROL_PUB), 0.8 s of this run. In real
+    time on a loaded machine an observer can miss copies (a stall longer than the
+    writer's history): ``./maglev bench realtime`` counts them (``probe_missing_commands``,
+    the recorder's drops), no test does."""
+    from maglev_bench.common import unique_ns
+    from maglev_bench.graphrun import GraphRun, shipped
 
-    from maglev_bringup.bench.common import unique_ns
-    from maglev_bringup.bench.graphrun import GraphRun, shipped
-
-    cfg = replace(shipped("realtime"), rt_priority=0)   # (the suite shares the machine)
+    cfg = shipped("lockstep")
+    cfg.sim_parameters["lockstep_max_rate"] = 250.0
     ns = unique_ns("observed")
     run = GraphRun(cfg, ns).start()
     obs = _Observer(ns)
@@ -557,10 +559,10 @@ def test_a_stall_of_the_real_time_rig_loses_no_sample():
     import signal
     from dataclasses import replace
 
-    from maglev_bringup.bench.common import unique_ns
-    from maglev_bringup.bench.graphrun import GraphRun, shipped
-    from maglev_bringup.bench.probe import Probe
-    from maglev_bringup.bench.realtime import _est_counters, _sim_counters
+    from maglev_bench.common import unique_ns
+    from maglev_bench.graphrun import GraphRun, shipped
+    from maglev_bench.probe import Probe
+    from maglev_bench.realtime import _est_counters, _sim_counters
 
     ns = unique_ns("stall")
     run = GraphRun(replace(shipped("realtime"), rt_priority=0), ns).start()

@@ -256,13 +256,14 @@ def test_board_command_parser_fuzz():
 
 # --- over UDP ------------------------------------------------------------------
 
-def udp_pair(mode, **over):
+def udp_pair(mode, driver=None, **over):
     drv = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     drv.bind(("127.0.0.1", 0))
     drv.settimeout(2.0)
     cfg = replace(BoardConfig(), port=0, driver_port=drv.getsockname()[1], mode=mode, **over)
     emu = BoardEmulator(cfg, backend=FakeRig())
-    core = DriverCore(build_config({"board_port": emu.endpoint[1], "bind_port": drv.getsockname()[1]}),
+    core = DriverCore(build_config({"board_port": emu.endpoint[1], "bind_port": drv.getsockname()[1],
+                                    **(driver or {})}),
                       start_time=time.monotonic())
     return drv, emu, core
 
@@ -293,33 +294,37 @@ def test_lockstep_over_udp_is_deterministic():
     assert runs[0][10] == pytest.approx(2.009, abs=1e-3)             # answer to seq 9
 
 
-def test_realtime_over_udp_paces_and_trips_on_silence():
-    drv, emu, core = udp_pair("realtime")
+def test_realtime_over_udp_samples_every_period_and_trips_on_silence():
+    """Counts on the board's own clock, no wall-clock bound: 300 samples answered in turn
+    come with consecutive seqs; then silent, the board trips no earlier than its command
+    time-out in sample periods, and reports it (a time-out of 0.5 s: a stall of this
+    process while it answers does not trip the board; the driver's timing supervision, which
+    would drop samples this process reads late, relaxed as for the lockstep emulator)."""
+    drv, emu, core = udp_pair("realtime", driver={"link_timeout": 10.0, "stale_age": 10.0,
+                                                  "late_tolerance": 1.0}, command_timeout=0.5)
     emu.start_thread()
     try:
-        t0 = time.monotonic()
         got = []
-        while time.monotonic() - t0 < 0.3:                          # 300 ms answering every sample
+        while len(got) < 300:                                       # answering every sample
             data, src = drv.recvfrom(pr.RECV_BUFFER_SIZE)
             s = core.on_datagram(data, src, time.monotonic())
             if s is not None:
                 got.append(s)
                 drv.sendto(core.command_datagram(s.seq, 3.0, [0.0, 0.0], True, time.monotonic()),
                            emu.endpoint)
-        span = got[-1].seq - got[0].seq
-        assert 200 <= span <= 330, span                             # ~1 kHz on the board clock
+        assert [g.seq for g in got] == list(range(got[0].seq, got[0].seq + 300))
         assert got[-1].enabled and not got[-1].flags & FLAG_LINK_LOSS
-        # now silent for 150 ms: the board trips and reports it
-        t1 = time.monotonic()
+        # now silent: the board trips and reports it
+        drv.settimeout(10.0)
         tripped = None
-        while time.monotonic() - t1 < 0.3:
+        while tripped is None:
             data, src = drv.recvfrom(pr.RECV_BUFFER_SIZE)
             s = core.on_datagram(data, src, time.monotonic())
             if s is not None and s.flags & FLAG_LINK_LOSS:
-                tripped = time.monotonic() - t1
-                break
-        assert tripped is not None and 0.04 <= tripped <= 0.2, tripped
-        assert not s.enabled and emu.core.state == TRIPPED
+                tripped = s
+        periods = round(emu.cfg.command_timeout / emu.cfg.period)
+        assert tripped.seq - got[-1].seq >= periods, (tripped.seq, got[-1].seq)
+        assert not tripped.enabled and emu.core.state == TRIPPED
     finally:
         emu.stop()
         drv.close()

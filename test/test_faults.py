@@ -5,7 +5,7 @@ import json
 import pytest
 
 from maglev_bringup import cli
-from maglev_bringup.bench import faults
+from maglev_bench import faults
 
 KEYS = ("name", "expected", "observed", "passed")
 

@@ -1,4 +1,4 @@
-"""./maglev faults judging (pure parts of maglev_bringup.bench.faults): the fault's effect is
+"""./maglev faults judging (pure parts of maglev_bench.faults): the fault's effect is
 computed from the recorded samples, never assumed; every graph case injects through the
 real graph (sim parameters or a kill), no relay."""
 
@@ -7,7 +7,7 @@ import inspect
 import numpy as np
 import pytest
 
-from maglev_bringup.bench import faults as F
+from maglev_bench import faults as F
 
 
 class _Probe:

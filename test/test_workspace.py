@@ -16,7 +16,7 @@ import pytest
 from catkin_pkg.package import parse_package
 
 PYTHON_PACKAGES = ['maglev_model', 'maglev_ros', 'maglev_sim', 'maglev_estimator',
-                   'maglev_control', 'maglev_driver', 'maglev_analysis', 'maglev_bringup']
+                   'maglev_control', 'maglev_driver', 'maglev_analysis', 'maglev_bringup', 'maglev_bench']
 ALL_PACKAGES = ['maglev_msgs'] + PYTHON_PACKAGES
 
 # Packages in which no module may touch ROS (docs/architecture.md).

@@ -5,7 +5,7 @@ package_name = 'maglev_bringup'
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, package_name + '.commands', package_name + '.bench'],
+    packages=[package_name, package_name + '.commands'],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -21,7 +21,6 @@ setup(
             'sim_rig = maglev_bringup.sim_rig:main',
             'rig = maglev_bringup.rig:main',
             'composed = maglev_bringup.composed:main',
-            'pingpong = maglev_bringup.pingpong:main',
         ],
     },
 )

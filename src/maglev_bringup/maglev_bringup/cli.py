@@ -1,13 +1,16 @@
 """``python -m maglev_bringup.cli <command> [args]``: the dispatcher behind ``./maglev``.
 
 Commands are the modules of :mod:`maglev_bringup.commands` (see its docstring
-for the protocol). Only the chosen command's module is imported to run it, so
+for the protocol) and those other packages register in the entry-point group
+``maglev.commands`` (``name = module``: the benchmarks' ``bench``, ``faults`` and
+``soak`` in ``maglev_bench``, which depends on this package). Only the chosen command's module is imported to run it, so
 one broken command does not break the others; listing the commands imports
 them all to read their ``HELP``.
 """
 
 import argparse
 import importlib
+import importlib.metadata
 import pkgutil
 import sys
 
@@ -23,15 +26,24 @@ WORKSPACE_COMMANDS = {
 }
 
 
+#: the entry-point group of the commands other packages provide
+ENTRY_POINT_GROUP = 'maglev.commands'
+
+
+def _registered() -> dict:
+    """Command name -> module of the commands registered by other packages."""
+    return {ep.name: ep.value for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
 def command_names() -> list:
     """Names of the command modules, sorted."""
-    return sorted(info.name for info in pkgutil.iter_modules(commands.__path__)
-                  if not info.name.startswith('_'))
+    return sorted({info.name for info in pkgutil.iter_modules(commands.__path__)
+                   if not info.name.startswith('_')} | set(_registered()))
 
 
 def load(name: str):
     """Import the module of command `name`."""
-    return importlib.import_module(f'{commands.__name__}.{name}')
+    return importlib.import_module(_registered().get(name) or f'{commands.__name__}.{name}')
 
 
 def command_help(name: str) -> str:

@@ -61,7 +61,7 @@ from typing import Callable, Sequence
 
 from maglev_ros.stamps import stamp_seconds
 
-from .pingpong import install_stop_handlers, make_executor, spin_until
+from .spinning import install_stop_handlers, make_executor, spin_until
 
 KNOWN = {
     "sim": "maglev_sim.sim_node:SimNode",
@@ -624,7 +624,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               + (f", relay pid {relay.process.pid}" if relay is not None else "")
               + (f", {note}" if note else ""), flush=True)
         # the events executor must be spun from the main thread (spin_once loop): from a
-        # worker thread it cannot be stopped (see maglev_bringup.pingpong._stop_executor)
+        # worker thread it cannot be stopped (see maglev_bringup.spinning._stop_executor)
         spin_until(executor, stop, "once" if args.executor == "events" else "spin",
                    done=lambda: (any(getattr(n, "finished", False) for n in nodes.values())
                                  or (path is not None and path.error is not None)))

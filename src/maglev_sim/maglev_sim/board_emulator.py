@@ -14,7 +14,10 @@ code path (sockets, codec, conversions, supervision) runs for real:
 - :class:`BoardEmulator`: the UDP endpoint around it, in real time (a pacing
   thread on its own clock) or lockstep (each tick waits for the command
   answering the previous sample; deterministic).
-- ``main()``: the ``board_emulator`` console entry point.
+- ``main()``: the ``board_emulator`` console entry point. In real time, SIGUSR1 prints
+  the board's view of the window of samples since the previous SIGUSR1 (one
+  line ``board_emulator: answers {json}``, :mod:`maglev_sim.answer_times`: each
+  sample datagram's send to its answer's receipt) and starts a new window.
 
 The backend is any object with the ``maglev_sim.rig.Rig`` API
 (``reset()``, ``sample()``, ``truth()``, ``step(command, dt)``).
@@ -23,8 +26,10 @@ from __future__ import annotations
 
 import argparse
 import select
+import json
 import signal
 import socket
+import struct
 import sys
 import threading
 import time
@@ -34,10 +39,16 @@ from typing import Any, Mapping, NamedTuple, Optional, Tuple
 from maglev_driver import conversions as cv
 from maglev_driver import protocol as pr
 
+from .answer_times import AnswerTimes
+
 WAITING, RUN, TRIPPED = "waiting", "run", "tripped"
 
 #: maglev_sim.rig Sample.flags bits (= RawSample FLAG_POLE_CONTACT, FLAG_ON_SUPPORT)
 _SIM_POLE, _SIM_SUPPORT = 2, 4
+
+#: Linux's SO_TIMESTAMPNS (a datagram's kernel receive time, CLOCK_REALTIME ns), if Python lacks it
+_SO_TIMESTAMPNS = getattr(socket, "SO_TIMESTAMPNS", 35)
+_TIMESPEC = struct.Struct("qq")
 
 #: s, tolerance of time comparisons (board times are multiples of the period in float)
 _TIME_EPS = 1e-9
@@ -348,8 +359,15 @@ class BoardEmulator:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((cfg.address, cfg.port))
         self.sock.setblocking(False)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+        except OSError:
+            pass      # then the receipt is the time the board read the datagram
         self.stop_event = threading.Event()
         self.overruns = 0
+        #: real time: each sample's send and its answer's receipt (:meth:`answer_window`)
+        self.answers = AnswerTimes(cfg.period_ns)
+        self.answers_lock = threading.Lock()
         self._thread: Optional[threading.Thread] = None
 
     @property
@@ -372,12 +390,14 @@ class BoardEmulator:
         while not self.stop_event.is_set():
             while True:
                 try:
-                    data, src = self.sock.recvfrom(pr.RECV_BUFFER_SIZE)
+                    data, ancillary, _flags, src = self.sock.recvmsg(pr.RECV_BUFFER_SIZE,
+                                                                     socket.CMSG_SPACE(_TIMESPEC.size))
                 except (BlockingIOError, InterruptedError):
                     break
                 except OSError:
                     break
-                self.core.receive(data, src, now_fn())
+                if self.core.receive(data, src, now_fn()) and not self.core.lockstep:
+                    self._note_answer(ancillary)
             if self.core.lockstep and self.core.answered():
                 return
             remaining = deadline - time.monotonic()
@@ -387,6 +407,21 @@ class BoardEmulator:
                 select.select([self.sock], [], [], min(remaining, 0.05))
             except (OSError, ValueError):
                 return
+
+    def _note_answer(self, ancillary) -> None:
+        """The accepted command's receipt (kernel stamp, else now) for the sample it answers."""
+        received = None
+        for level, kind, data in ancillary:
+            if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(data) >= _TIMESPEC.size:
+                sec, nsec = _TIMESPEC.unpack_from(data)
+                received = sec * 1_000_000_000 + nsec
+        with self.answers_lock:
+            self.answers.on_answer(self.core._last_accepted.seq, received or time.time_ns())
+
+    def answer_window(self) -> dict:
+        """The board's view of the samples since the previous call (:meth:`AnswerTimes.window`)."""
+        with self.answers_lock:
+            return self.answers.window()
 
     def run(self, duration: Optional[float] = None) -> None:
         """Run until stop() (or ``duration`` board seconds); blocking."""
@@ -401,15 +436,21 @@ class BoardEmulator:
                 self._send(core.tick())
             return
         t0 = time.monotonic()
+        wall = time.time_ns() - time.monotonic_ns()     # CLOCK_REALTIME - CLOCK_MONOTONIC
         while not self.stop_event.is_set() and (end_seq is None or core.seq < end_seq):
             deadline = t0 + (core.seq + 1) * dt
             self._drain(deadline - time.monotonic(), lambda: time.monotonic() - t0)
-            lag = time.monotonic() - deadline
+            woke = time.monotonic_ns()
+            lag = woke * 1e-9 - deadline
             if lag > dt:
                 self.overruns += 1
                 if lag > 50 * dt:     # far behind (suspended): re-anchor instead of bursting
                     t0 += lag
-            self._send(core.tick(now=(core.seq + 1) * dt))
+            datagram = core.tick(now=(core.seq + 1) * dt)
+            sent = time.time_ns()
+            with self.answers_lock:
+                self.answers.on_send(core.seq, int(deadline * 1e9) + wall, woke + wall, sent)
+            self._send(datagram)
 
     def start_thread(self, duration: Optional[float] = None) -> threading.Thread:
         self._thread = threading.Thread(target=self.run, args=(duration,), name="board", daemon=True)
@@ -459,11 +500,14 @@ def main(argv=None) -> int:
         print(f"board_emulator: error: {exc}", file=sys.stderr)
         return 1
 
+    window_asked = threading.Event()
+
     def _on_signal(signum, _frame):
         emu.stop_event.set()
 
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
+    signal.signal(signal.SIGUSR1, lambda _s, _f: window_asked.set())
     host, port = emu.endpoint
     print(f"board_emulator: listening on {host}:{port}, sending to {cfg.driver_address}:{cfg.driver_port}, "
           f"period {cfg.period * 1e3:g} ms, {cfg.mode}, command time-out {cfg.command_timeout * 1e3:g} ms",
@@ -474,6 +518,9 @@ def main(argv=None) -> int:
         while thread.is_alive() and not emu.stop_event.is_set():
             thread.join(timeout=0.1)
             core = emu.core
+            if window_asked.is_set():
+                window_asked.clear()
+                print("board_emulator: answers " + json.dumps(emu.answer_window()), flush=True)
             if core.state != last_state:
                 last_state = core.state
                 print(f"board_emulator: state {core.state} at seq {core.seq}", flush=True)

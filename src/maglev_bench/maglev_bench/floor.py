@@ -3,7 +3,7 @@ and the executor / spin / QoS / transport / publication-mode / composition matri
 
 Every variant is a ``ping`` process against an answering process (``pong``,
 or the two-node ``chain``, or ``est`` + ``ctl`` as two processes) of
-:mod:`maglev_bringup.pingpong`. The variants are run interleaved, round after
+:mod:`maglev_bench.pingpong`. The variants are run interleaved, round after
 round, so that a change of the machine's load hits all of them alike; each
 figure is the median over the rounds.
 """
@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, replace
 from .common import (CpuMeter, Proc, dds_env, last_json_line, load_average, median,
                      python_module, unique_ns)
 
-MODULE = "maglev_bringup.pingpong"
+MODULE = "maglev_bench.pingpong"
 
 
 @dataclass(frozen=True)

@@ -63,7 +63,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _module(name: str):
     import importlib
 
-    return importlib.import_module(f"maglev_bringup.bench.{name}")
+    return importlib.import_module(f"maglev_bench.{name}")
 
 
 def _get(results: dict, dotted: str):
@@ -100,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         print(f"error: --duration = {args.duration}: expected > 0", file=sys.stderr)
         return 2
-    from maglev_bringup.bench.common import finite, machine
+    from maglev_bench.common import finite, machine
 
     progress = None if args.quiet else (lambda m: print(f"bench: {m}", file=sys.stderr, flush=True))
     options = {"quick": args.quick, "progress": progress}
@@ -134,14 +134,14 @@ def run(args: argparse.Namespace) -> int:
             results.setdefault(k, v)
     results = finite(results)
     if args.markdown:
-        from maglev_bringup.bench.report import markdown
+        from maglev_bench.report import markdown
 
         with open(args.markdown, "w") as f:
             f.write(markdown(results))
     if args.json:
         print(json.dumps(results, indent=1, allow_nan=False))
     else:
-        from maglev_bringup.bench.report import markdown
+        from maglev_bench.report import markdown
 
         print(markdown(results))
     missed = [t for t in results["targets"] if not t["met"]]

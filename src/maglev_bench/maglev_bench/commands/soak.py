@@ -1,4 +1,4 @@
-"""``./maglev soak``: long lockstep run at 1 kHz (:mod:`maglev_bringup.bench.soak`).
+"""``./maglev soak``: long lockstep run at 1 kHz (:mod:`maglev_bench.soak`).
 
 ``./maglev soak --minutes 60 --json``: 60 min of simulated time in lockstep
 with the ball levitating; reports memory growth (RSS of each process after
@@ -27,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from maglev_bringup.bench import soak
-    from maglev_bringup.bench.common import machine
+    from maglev_bench import soak
+    from maglev_bench.common import machine
 
     if not args.minutes > 0:
         print(f"error: --minutes = {args.minutes}: expected > 0", file=sys.stderr)

@@ -1,4 +1,4 @@
-"""The machine's timer floor at 1 kHz, a process of its own (``python -m maglev_bringup.bench.timer_floor``).
+"""The machine's timer floor at 1 kHz, a process of its own (``python -m maglev_bench.timer_floor``).
 
 The real-time graph's deadlines are bounded by how punctually this machine runs
 a thread at all, and how fast it runs it. This process is the same ticking loop

@@ -47,7 +47,7 @@ def measure(rate: float, count: int, workdir: Path) -> dict:
         if not rec.wait_for_line("recording", 30.0):
             out["error"] = "recorder did not start: " + rec.output()[-400:]
             return out
-        flood = Proc(python_module("maglev_bringup.pingpong", "flood", "--ns", ns, "--count", str(count),
+        flood = Proc(python_module("maglev_bench.pingpong", "flood", "--ns", ns, "--count", str(count),
                                    "--rate", str(rate), "--timeout", "60"), env)
         code = flood.wait(count / max(rate, 500.0) + 90.0)
         if code is None:

@@ -77,9 +77,9 @@ def _est_counters(probe) -> dict:
 def start_latency_probe(ns: str, cfg: GraphConfig) -> Proc:
     """The latency probe process (:mod:`.latency_probe`) on ``ns``, ready, at the probes'
     priority: a reader of ``raw_sample`` and ``actuator_command`` in another process."""
-    lat = Proc(python_module("maglev_bringup.bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
+    lat = Proc(python_module("maglev_bench.latency_probe", "--ns", ns, "--period", str(PERIOD),
                              "--rt-priority", str(probe_priority(cfg.rt_priority))),
-               dds_env(transport=cfg.transport))
+               dds_env())
     lat.wait_for_line("latency_probe: ready", 20.0)
     return lat
 
@@ -253,7 +253,7 @@ def floor_work(measured: dict) -> tuple[float, float]:
 def timer_floor(duration: float, work_us: float, rt_priority: int, rest_us: float = 0.0) -> dict:
     """One run of :mod:`.timer_floor` (``work_us`` + ``rest_us`` per tick, SCHED_FIFO
     ``rt_priority``)."""
-    proc = Proc(python_module("maglev_bringup.bench.timer_floor", "--duration", str(duration),
+    proc = Proc(python_module("maglev_bench.timer_floor", "--duration", str(duration),
                               "--period", str(PERIOD), "--work-us", f"{work_us:.1f}",
                               "--rest-us", f"{rest_us:.1f}",
                               "--rt-priority", str(rt_priority)), dds_env())

@@ -1,4 +1,4 @@
-"""``./maglev faults``: fault injection against the running graph (:mod:`maglev_bringup.bench.faults`).
+"""``./maglev faults``: fault injection against the running graph (:mod:`maglev_bench.faults`).
 
 Cases (``--list``; select with ``--case NAME``, repeatable): kill the
 estimator, the controller, the recorder; Hall sensor h1 stuck, saturated,
@@ -32,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from maglev_bringup.bench import faults
-    from maglev_bringup.bench.common import finite, machine
+    from maglev_bench import faults
+    from maglev_bench.common import finite, machine
 
     names = faults.names()
     if args.list:

@@ -1,4 +1,4 @@
-"""Sample-to-command latency probe, a process of its own (``python -m maglev_bringup.bench.latency_probe``).
+"""Sample-to-command latency probe, a process of its own (``python -m maglev_bench.latency_probe``).
 
 Subscribes ``actuator_command`` of a real-time rig (namespace ``--ns``) and,
 for each command, records its seq and arrival (``CLOCK_REALTIME``) minus its
@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     from maglev_msgs.msg import ActuatorCommand
     from maglev_ros.qos import CONTROL
 
-    from maglev_bringup.pingpong import install_stop_handlers
+    from maglev_bringup.spinning import install_stop_handlers
 
     ros = ["--ros-args", "-r", f"__ns:=/{args.ns.strip('/')}"] if args.ns else []
     rclpy.init(args=["latency_probe", *ros], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
