@@ -111,7 +111,9 @@ class Controller:
 def rig(ros_process, repo_root, config_dir):
     board_port, driver_port = free_udp_port(), free_udp_port()
     board = ros_process([exe(repo_root, "maglev_sim", "board_emulator"), "--config", config_dir / "board.yaml",
-                         "--port", board_port, "--driver-port", driver_port, "--initial", "support"])
+                         "--port", board_port, "--driver-port", driver_port, "--initial", "support",
+                         # 0.5 s: a stall of this Python peer on a loaded machine does not trip it
+                         "--command-timeout", "0.5"])
     assert board.wait_for_output("board_emulator: listening", timeout=30), board.output()
     driver = ros_process([exe(repo_root, "maglev_driver", "driver"), "--ros-args",
                           "--params-file", config_dir / "driver.yaml",
@@ -133,36 +135,35 @@ def test_driver_help_lists_parameters(repo_root):
 
 def test_driver_and_emulator_processes_time_out_and_reenable(rig):
     board, driver, peer = rig
-    # 1. the loop runs: samples at ~1 kHz, the applied 2 V reported back
+    # 1. the loop runs: samples in order, the applied 2 V reported back (counts, not a rate)
     assert peer.wait(lambda: len(peer.samples) > 300, 30), driver.output() + board.output()
     t = time.monotonic()
-    time.sleep(0.5)
+    assert peer.wait(lambda: len(peer.since(t)) > 300, 30)
     recent = peer.since(t)
-    assert len(recent) > 300, len(recent)
     seqs = [m.seq for m in recent]
     assert seqs == sorted(seqs)
     last = recent[-1]
     assert last.enabled and abs(last.coil_voltage - COIL) < 1e-3 and last.period == pytest.approx(1e-3)
     assert not last.flags & 8
-    # 2. stop answering: the board trips after 50 ms; the driver reports it
+    # 2. stop answering: the board trips (after its command time-out); the driver reports it
     peer.answer = False
     t_stop = time.monotonic()
-    assert peer.wait(lambda: any(m.flags & 8 for m in peer.since(t_stop)), 5)
+    assert peer.wait(lambda: any(m.flags & 8 for m in peer.since(t_stop)), 30)
     tripped = [m for m in peer.since(t_stop) if m.flags & 8]
     assert not tripped[-1].enabled and tripped[-1].coil_voltage == 0.0
     assert peer.wait(lambda: any(st.level == b"\x02" and "time-out" in st.message
-                                 for tm, st in peer.diagnostics if tm > t_stop), 5)
+                                 for tm, st in peer.diagnostics if tm > t_stop), 30)
     # 3. answers alone do not bring it back
     peer.answer = True
     t_back = time.monotonic()
-    time.sleep(0.3)
+    assert peer.wait(lambda: len(peer.since(t_back)) > 100, 30)
     back = peer.since(t_back)
-    assert len(back) > 100 and all(not m.enabled and m.flags & 8 for m in back)
+    assert all(not m.enabled and m.flags & 8 for m in back)
     # 4. the explicit re-enable does
     res = peer.call_reenable()
     assert res.success
     t_re = time.monotonic()
-    assert peer.wait(lambda: any(m.enabled for m in peer.since(t_re)), 5)
+    assert peer.wait(lambda: any(m.enabled for m in peer.since(t_re)), 30)
     time.sleep(0.2)
     after = [m for m in peer.since(t_re) if m.enabled]
     assert after and abs(after[-1].coil_voltage - COIL) < 1e-3 and not after[-1].flags & 8

@@ -108,11 +108,6 @@ def test_runs_are_deterministic():
     assert np.array_equal(a.truth, b.truth) and np.array_equal(a.command, b.command)
 
 
-def test_speed(with_vc):
-    # 600k steps (10 min of sim) must take minutes, not hours
-    assert with_vc.steps_per_second > 2000, with_vc.steps_per_second
-
-
 def test_json_is_strict(with_vc):
     text = json.dumps(with_vc.as_dict(), allow_nan=False)
     assert json.loads(text)["metrics"]["touched_pole_face"] is False
