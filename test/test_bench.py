@@ -65,28 +65,74 @@ def test_bench_sim_prints_the_simulator_keys_at_top_level(capsys):
 @pytest.mark.graph
 @pytest.mark.slow
 def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path):
+    """The shipped graphs only: the simulated rig and the board emulator through the rig
+    host with the recorder on, each key with the same rounds' timer floor; lockstep."""
     md = tmp_path / "bench.md"
     assert cli.main(["bench", "realtime", "lockstep", "--json", "--quick", "--duration", "3",
-                     "--markdown", str(md), "-q"]) == 0
+                     "--rigs", "realtime_1khz,realtime_1khz_board_recorded", "--markdown", str(md),
+                     "-q"]) == 0
     res = json.loads(capsys.readouterr().out)
-    rt = res["realtime_1khz"]
-    for key in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
-                "cpu", "wake_p99_us", "probe_latency_p99_ms"):
-        assert key in rt, (key, rt)
-    assert rt["ok"] and rt["rounds"] == 1, rt
-    # the window's latency comes from the sim's own histogram, reset at the window's start
-    assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
-    floor = rt["floor"]
-    assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
+    assert "realtime_1khz_board" not in res and "realtime_1khz_recorded" not in res
     from maglev_bench import realtime
-    # the floor's work: the graph's median tick -> command time, then the rest of its tick
-    pre, rest = realtime.floor_work(rt)   # one round: its median
-    assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
-    assert rt["work_p50_us"] <= rt["work_p99_us"] <= rt["work_max_us"]
-    assert floor["work_p50_us"] <= floor["work_p99_us"] <= floor["work_max_us"]
-    assert "timer floor" in md.read_text()
+
+    for key, board in (("realtime_1khz", "/sim/"), ("realtime_1khz_board_recorded", "/emulator/")):
+        rt = res[key]
+        for name in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
+                     "lost_samples", "duration_s", "rounds", "cpu", "wake_p99_us", "work_p50_us",
+                     "probe_latency_p99_ms", "touched_pole_face"):
+            assert name in rt, (key, name, rt)
+        assert rt["ok"] and rt["rounds"] == 1 and board in rt["config"], rt
+        assert rt["config"] == realtime.shipped("realtime", *realtime.RIGS[key]).label()
+        assert 0.0 <= rt["on_time_fraction"] <= 1.0 and rt["lost_samples"] >= 0
+        # the window's latency from the sim's own histogram, or the board's own view
+        assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
+        assert rt["probe_samples"] > 0 and rt["probe_commands"] > 0, rt
+        floor = rt["floor"]
+        assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
+        # the floor's work: the graph's median work before its command, then the rest of its tick
+        pre, rest = realtime.floor_work(rt, res["realtime_1khz"]["floor"]["work_us"])   # one round
+        assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
+        assert floor["work_p50_us"] <= floor["work_p99_us"] <= floor["work_max_us"]
+        assert [r["floor_on_time_fraction"] for r in rt["runs"]] == [floor["on_time_fraction"]]
+        assert {t["key"] for t in res["targets"]} >= {f"{key}.on_time_fraction", f"{key}.touched_pole_face"}
+    assert "recorder" in res["realtime_1khz_board_recorded"]["cpu"], res["realtime_1khz_board_recorded"]["cpu"]
+    text = md.read_text()
+    assert "realtime_1khz_board_recorded" in text and "timer floor" in text
     assert res["lockstep"]["steps_per_second"] > 0, res["lockstep"]
-    assert "lockstep" in md.read_text()
+    assert "lockstep" in text
+
+
+def test_bench_check_judges_real_time_against_the_targets_or_the_same_rounds_floor():
+    from maglev_bench.commands import bench
+
+    good = {"on_time_fraction": 0.9995, "latency_p99_ms": 0.2, "lost_samples": 0, "touched_pole_face": False,
+            "floor": {"on_time_fraction": 0.9999}}
+    slow = {"on_time_fraction": 0.60, "latency_p99_ms": 20.0, "lost_samples": 3, "touched_pole_face": False,
+            "floor": {"on_time_fraction": 0.62}}
+    worse = dict(slow, on_time_fraction=0.10)
+    targets = bench.check_targets({"realtime_1khz": good, "realtime_1khz_board": slow,
+                                   "realtime_1khz_recorded": worse})
+    by_key = {t["key"]: t for t in targets}
+    assert all(by_key[f"realtime_1khz.{k}"]["met"] for k in bench.REALTIME_TARGETS)
+    # a slow host: within 0.5 points of its floor, never the pole face; p99 and losses not judged
+    assert by_key["realtime_1khz_board.on_time_fraction"] == {
+        "key": "realtime_1khz_board.on_time_fraction", "target": ">= 0.615", "value": 0.60, "met": False}
+    assert "realtime_1khz_board.latency_p99_ms" not in by_key
+    assert not by_key["realtime_1khz_recorded.on_time_fraction"]["met"]
+    assert bench.check_targets({"realtime_1khz": dict(slow, on_time_fraction=0.616)})[0]["met"]
+    assert not bench.check_targets({"realtime_1khz": dict(good, touched_pole_face=True)})[-1]["met"]
+
+
+def test_bench_check_exits_1_naming_the_missed_target(capsys, monkeypatch):
+    from maglev_bench import sim
+
+    monkeypatch.setattr(sim, "run", lambda _o: {"real_time_factor": 1.0, "speedup_vs_python_control": 20.0})
+    assert cli.main(["bench", "sim", "--json", "-q"]) == 0
+    capsys.readouterr()
+    assert cli.main(["bench", "sim", "--json", "--check", "-q"]) == 1
+    assert "target missed: sim.real_time_factor = 1.0, expected >= 50.0" in capsys.readouterr().err
+    assert cli.main(["bench", "realtime", "--stress", "-2"]) == 2
+    assert cli.main(["bench", "realtime", "--rigs", "nosuch"]) == 2
 
 
 @pytest.mark.graph
@@ -154,6 +200,10 @@ def test_floor_work_splits_the_graphs_tick_at_its_command():
     assert realtime.floor_work({"latency_p50_ms": 0.8, "wake_p50_us": 0.0, "work_p50_us": 1500.0}) \
         == pytest.approx((800.0, 100.0))
     assert realtime.floor_work({"latency_p50_ms": 1.8, "work_p50_us": 2500.0}) == pytest.approx((900.0, 0.0))
+    # the board: its own tick's work, then the control path's (not its latency: mostly waiting)
+    board = {"config": "realtime/emulator/direct", "latency_p50_ms": 0.73, "work_p50_us": 83.0}
+    assert realtime.floor_work(board, 90.0) == pytest.approx((173.0, 0.0))
+    assert realtime.floor_work(board) == pytest.approx((333.0, 0.0))
 
 
 def test_connect_direct_hands_estimates_and_status_over_by_calls():
@@ -561,14 +611,14 @@ def test_a_stall_of_the_real_time_rig_loses_no_sample():
 
     from maglev_bench.common import unique_ns
     from maglev_bench.graphrun import GraphRun, shipped
-    from maglev_bench.probe import Probe
     from maglev_bench.realtime import _est_counters, _sim_counters
+    from maglev_bringup.graph import RigClient
 
     ns = unique_ns("stall")
     run = GraphRun(replace(shipped("realtime"), rt_priority=0), ns).start()
     probe = None
     try:
-        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True)
+        probe = RigClient(ns, use_sim_time=False, truth=False, estimates=False)
 
         def counters():
             n = len(probe.diag_series("simulator"))   # a status made from now on

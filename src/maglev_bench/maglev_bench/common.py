@@ -301,6 +301,25 @@ class Proc:
             return None
 
 
+class Stress:
+    """``processes`` busy loops at normal priority beside the graph (``bench realtime
+    --stress``: a loaded machine, reproducible on a quiet one), started on entry and
+    always stopped on exit; none for 0."""
+
+    def __init__(self, processes: int = 0):
+        self.processes = int(processes)
+        self.procs: list[Proc] = []
+
+    def __enter__(self) -> "Stress":
+        self.procs = [Proc(python_module("maglev_bench.busy")) for _ in range(self.processes)]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for p in self.procs:
+            p.stop()
+        self.procs = []
+
+
 def python_module(module: str, *args: str) -> list[str]:
     return [sys.executable, "-m", module, *args]
 

@@ -56,7 +56,7 @@ import numpy as np
 
 from .common import dds_env, unique_ns
 from .graphrun import GraphConfig, GraphRun, levitate
-from .probe import Probe
+from maglev_bringup.graph import RigClient
 
 MODE_IDLE, MODE_LIFTOFF, MODE_LEVITATE, MODE_LANDING, MODE_ESTOP, MODE_FAULT = range(6)
 MODE_NAMES = {0: "IDLE", 1: "LIFTOFF", 2: "LEVITATE", 3: "LANDING", 4: "ESTOP", 5: "FAULT"}
@@ -89,15 +89,14 @@ class Case:
 
 
 class Context:
-    def __init__(self, run: GraphRun, probe: Probe, workdir: Path):
+    def __init__(self, run: GraphRun, probe: RigClient, workdir: Path):
         self.run = run
         self.probe = probe
         self.workdir = workdir
         self.notes: dict[str, Any] = {}
 
     def sim_time(self) -> float:
-        gt = self.probe.truth()
-        return float(gt[-1, 1]) if gt.size else math.nan
+        return self.probe.sim_time()
 
     def kill(self, name: str) -> tuple[str, bool]:
         child = self.run.graph.child(name)
@@ -131,7 +130,7 @@ def _bag_samples(bag: Path, ns: str) -> tuple[dict[str, np.ndarray] | None, str 
             "coil_voltage": a[:, 3], "enabled": a[:, 4].astype(bool)}, None
 
 
-def _diagnostic_text(probe: Probe, dead=(), skip: tuple = ()) -> str:
+def _diagnostic_text(probe: RigClient, dead=(), skip: tuple = ()) -> str:
     texts = [f"entry script: {c.name} exited with status {c.returncode}" for c in dead]
     st = probe.last_status
     if st is not None and list(st.faults):
@@ -159,7 +158,7 @@ def _binomial_ok(k: int, n: int, p: float, sigmas: float = 5.0) -> bool:
     return n > 0 and abs(k - p * n) <= sigmas * math.sqrt(max(n * p * (1.0 - p), 1.0)) + 1.0
 
 
-def _effect(case: Case, bag: dict | None, seq_fault: int, probe: Probe) -> tuple[bool | None, str]:
+def _effect(case: Case, bag: dict | None, seq_fault: int, probe: RigClient) -> tuple[bool | None, str]:
     """Check that the fault shows in the recorded samples; (ok or None when not applicable, text)."""
     if not case.effect:
         return None, ""
@@ -241,7 +240,7 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
     deadline = time.monotonic() + case.wall_budget
     try:
         run.start()
-        probe = Probe(ns, use_sim_time=True, commands=False, truth=True, status=True, diagnostics=True)
+        probe = RigClient(ns, use_sim_time=True, estimates=False)
         err = levitate(probe, timeout=90.0, settle_wall=0.0)
         if err:
             res.update(observed=f"could not levitate before the fault: {err}", passed=False,
@@ -251,7 +250,7 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
         t_lev = ctx.sim_time()
         probe.wait_for(lambda: ctx.sim_time() >= t_lev + 1.0, 60.0)
         t_fault = ctx.sim_time()
-        seq_fault = probe.last_gt_seq()
+        seq_fault = probe.latest_seq()
         modes_before = len(probe.modes)
         injected, injected_ok = case.inject(ctx)
         res["injected"] = injected
@@ -270,16 +269,17 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
                 break
             time.sleep(0.1)
         time.sleep(0.5)
-        gt = probe.truth()
+        gt = probe.truth()      # rows [t, seq, state(11), force(3), pole, support, stamp]
+        T, X, I, POLE, SUPPORT = 0, 2, 2 + 6, 16, 17
         modes = [MODE_NAMES.get(m, str(m)) for _, m in probe.modes[modes_before:]]
-        after = gt[gt[:, 1] >= t_fault] if gt.size else gt
-        followed = round(float(after[-1, 1]) - t_fault, 3) if after.size else 0.0
-        touched = bool(gt.size and gt[:, 5].any())
+        after = gt[gt[:, T] >= t_fault] if gt.size else gt
+        followed = round(float(after[-1, T]) - t_fault, 3) if after.size else 0.0
+        touched = bool(gt.size and gt[:, POLE].any())
         final_mode = probe.mode()
-        on_support = bool(after.size and after[-1, 6])
-        i_end = float(after[-1, 7]) if after.size else math.nan
-        max_x = float(np.abs(after[:, 2]).max()) if after.size else math.nan
-        min_gap = float((GAP0 + after[:, 2]).min()) if after.size else math.nan
+        on_support = bool(after.size and after[-1, SUPPORT])
+        i_end = float(after[-1, I]) if after.size else math.nan
+        max_x = float(np.abs(after[:, X]).max()) if after.size else math.nan
+        min_gap = float((GAP0 + after[:, X]).min()) if after.size else math.nan
         dead = run.graph.check()
         diag = _diagnostic_text(probe, dead)
         res.update({"modes_after_fault": modes, "final_mode": MODE_NAMES.get(final_mode, final_mode),
@@ -501,10 +501,9 @@ def case_bad_service_inputs(workdir: Path) -> dict:
     answers = []
     try:
         run.start()
-        probe = Probe(ns, use_sim_time=True, commands=False, truth=False, status=True, diagnostics=False)
+        probe = RigClient(ns, use_sim_time=True, truth=False, estimates=False)
         from maglev_msgs.srv import InjectDisturbance, Move, SetMode
 
-        probe.clients["move"] = probe.node.create_client(Move, "controller/move")
         missing = probe.wait_for_services(["set_mode", "inject_disturbance", "move"], 60.0)
         if missing:
             res.update(observed=f"services missing: {missing}", passed=False)
@@ -598,7 +597,9 @@ def case_bad_yaml(workdir: Path) -> dict:
 
 
 def case_board_link_loss(workdir: Path) -> dict:
-    """Board emulator + driver: the driver is frozen (SIGSTOP) so no command reaches the board."""
+    """Board emulator + the shipped rig host (``sim_rig --board emulator``'s composition, in
+    real time): the process hosting the driver is frozen (SIGSTOP), so no command reaches
+    the board."""
     res = {"name": "board_link_loss",
            "expected": "the board's command watchdog trips (command_timeout 50 ms) to the safe output "
                        "(coil 0 V): the ball drops onto the support, never onto the pole face; the "
@@ -609,11 +610,13 @@ def case_board_link_loss(workdir: Path) -> dict:
 
     cfg_dir = workdir / f"{ns}-config"
     shutil.copytree(G.repo_root() / "config", cfg_dir)
+    from .graphrun import shipped
+
+    cfg = shipped("realtime", "emulator")
     specs = G.sim_graph("realtime", "emulator", root=G.repo_root(), config_dir=cfg_dir,
-                        board_port=port, driver_port=port + 1)
-    env = dds_env()
-    env["MAGLEV_EXECUTOR"] = "events"
-    graph = G.Graph(specs, namespace=ns, env=env, log_dir=workdir / f"{ns}-logs", root=G.repo_root())
+                        board_port=port, driver_port=port + 1, compose=cfg.compose,
+                        executor=cfg.executor)
+    graph = G.Graph(specs, namespace=ns, env=dds_env(), log_dir=workdir / f"{ns}-logs", root=G.repo_root())
     probe = None
     try:
         graph.start()
@@ -625,10 +628,10 @@ def case_board_link_loss(workdir: Path) -> dict:
                 set_realtime(pid, 50)
         # the probe (a Python callback per sample) below the graph: at its priority it
         # took a core from the control path during lift-off (an estimate gap of 189 ms)
-        from .realtime import probe_priority
+        from .graphrun import probe_priority
 
-        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True,
-                      rt_priority=probe_priority(50))
+        probe = RigClient(ns, use_sim_time=False, truth=False, estimates=False,
+                          rt_priority=probe_priority(50))
         from maglev_msgs.msg import RawSample
         from maglev_ros.qos import CONTROL
 
@@ -637,7 +640,8 @@ def case_board_link_loss(workdir: Path) -> dict:
                                        lambda m: flags.append((m.seq, m.flags, m.enabled)), CONTROL)
         err = levitate(probe, timeout=60.0, settle_wall=1.0)
         levitated = err is None
-        driver = graph.child("driver")
+        # the driver's own process, or the rig host's that has it among its nodes
+        driver = next(c for c in graph.children if c.name == "driver" or "driver" in c.spec.args)
         seq_fault = flags[-1][0] if flags else 0
         driver.signal_group(signal.SIGSTOP)
         time.sleep(1.0)

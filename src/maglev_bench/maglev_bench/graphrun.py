@@ -176,3 +176,63 @@ def levitate(probe, timeout: float = 60.0, settle_wall: float = 1.0) -> str | No
         return f"no LEVITATE (mode {probe.mode()})"
     time.sleep(settle_wall)
     return None
+
+
+def probe_priority(graph_priority: int) -> int:
+    """The measuring processes run below the graph (SCHED_FIFO 10 lower): at the graph's own
+    priority they took the CPU from it, on 2 cores, at the moments it was due."""
+    return max(0, int(graph_priority) - 10) if graph_priority else 0
+
+
+def measure_graph(cfg: GraphConfig, body, prefix: str, *, use_sim_time: bool,
+                  levitate_timeout: float = 30.0, settle_wall: float = 1.0,
+                  require_levitation: bool = False, log_dir: Path | None = None,
+                  namespace: str | None = None, **client_options) -> dict:
+    """One measurement of a started, levitating graph: the scaffolding of every benchmark.
+
+    Starts the graph of ``cfg`` in a namespace of its own (``prefix`` + a counter), a
+    :class:`maglev_bringup.graph.RigClient` on it (controller status and ``/diagnostics``;
+    no per-sample subscription unless ``client_options`` ask for one; below the graph's
+    priority), lifts the ball off, promotes the
+    graph's threads, then calls ``body(run, probe, out)`` to measure into ``out``. A
+    refused lift-off is reported as ``levitate_error`` and measured all the same (the
+    controller answers every estimate in every mode) unless ``require_levitation`` or no
+    controller status came at all (``error``). Any exception is reported as ``error``;
+    the graph is always stopped (``exit_codes``).
+
+    Returns
+    -------
+    dict
+        ``config``, ``levitated``, ``fifo_threads`` and what ``body`` wrote.
+    """
+    from maglev_bringup.graph import RigClient
+
+    from .common import unique_ns
+
+    ns = namespace or unique_ns(prefix)
+    out: dict = {"config": cfg.label()}
+    run = GraphRun(cfg, ns, log_dir=log_dir)
+    probe = None
+    try:
+        run.start()
+        probe = RigClient(ns, use_sim_time=use_sim_time, rt_priority=probe_priority(cfg.rt_priority),
+                          **{"truth": False, "estimates": False, **client_options})
+        err = levitate(probe, timeout=levitate_timeout, settle_wall=settle_wall)
+        out["levitated"] = err is None
+        out["fifo_threads"] = run.promote()
+        if err:
+            out["levitate_error"] = err
+            if probe.last_status is not None:
+                out["controller_faults"] = list(probe.last_status.faults)
+            if require_levitation or probe.mode() is None:
+                out["error"] = err
+                return out
+        body(run, probe, out)
+        return out
+    except Exception as exc:  # noqa: BLE001 - report, do not abort the whole bench
+        out["error"] = f"{type(exc).__name__}: {exc}"
+        return out
+    finally:
+        if probe is not None:
+            probe.close()
+        out["exit_codes"] = run.stop()

@@ -2,12 +2,15 @@
 
 Subscribes ``actuator_command`` of a real-time rig (namespace ``--ns``) and,
 for each command, records its seq and arrival (``CLOCK_REALTIME``) minus its
-header stamp (the stamp of the answered sample, the sim's wall-clock tick).
+header stamp (the stamp of the answered sample, the sim's wall-clock tick);
+and ``raw_sample``, counting the samples flagged ``FLAG_POLE_CONTACT`` (the
+sim's and the board emulator's: the ball touches the pole face).
 Runs the C++ ``EventsExecutor`` from a ``spin_once`` loop in the main thread
 (light, and it stops on SIGINT/SIGTERM), optionally at SCHED_FIFO
 (``--rt-priority``) so that its own wake-up delay stays out of the figures.
 On SIGINT/SIGTERM it prints one JSON line: count, missing seqs, latency
-percentiles (ms) and the fraction that arrived within one period.
+percentiles (ms), the fraction that arrived within one period, the samples
+and those with the ball at the pole face.
 """
 
 from __future__ import annotations
@@ -38,7 +41,7 @@ def main(argv=None) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.node import Node
 
-    from maglev_msgs.msg import ActuatorCommand
+    from maglev_msgs.msg import ActuatorCommand, RawSample
     from maglev_ros.qos import CONTROL
 
     from maglev_bringup.spinning import install_stop_handlers
@@ -59,7 +62,15 @@ def main(argv=None) -> int:
             lat[i] = (now - (msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)) * 1e-9
             n[0] = i + 1
 
+    samples = [0, 0]     # all, at the pole face
+
+    def on_sample(msg):
+        samples[0] += 1
+        if msg.flags & RawSample.FLAG_POLE_CONTACT:
+            samples[1] += 1
+
     node.create_subscription(ActuatorCommand, "actuator_command", on_cmd, CONTROL)
+    node.create_subscription(RawSample, "raw_sample", on_sample, CONTROL)
     ex = EventsExecutor()
     ex.add_node(node)
     print("latency_probe: ready", flush=True)
@@ -68,7 +79,7 @@ def main(argv=None) -> int:
             ex.spin_once(timeout_sec=0.05)
     finally:
         k = n[0]
-        out: dict = {"commands": int(k)}
+        out: dict = {"commands": int(k), "samples": samples[0], "pole_contact_samples": samples[1]}
         if k:
             s = np.unique(seqs[:k])
             out["missing_commands"] = int(s[-1] - s[0] + 1 - len(s))

@@ -11,11 +11,9 @@ with no per-step subscription (only ``/diagnostics`` and the decimated
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
-from .common import finite, load_average, median, unique_ns
-from .graphrun import GraphConfig, GraphRun, levitate, shipped
-from .probe import Probe
+from .common import finite, load_average, median
+from .graphrun import GraphConfig, measure_graph, shipped
 
 def _seq(values) -> int | None:
     try:
@@ -24,23 +22,10 @@ def _seq(values) -> int | None:
         return None
 
 
-def measure(cfg: GraphConfig, duration: float = 15.0, log_dir: Path | None = None,
-            namespace: str | None = None) -> dict:
-    ns = namespace or unique_ns("ls")
-    out: dict = {"config": cfg.label(), "duration_s": duration}
-    run = GraphRun(cfg, ns, log_dir=log_dir)
-    probe = None
-    try:
-        run.start()
-        probe = Probe(ns, use_sim_time=True, commands=False, status=True, diagnostics=True)
-        err = levitate(probe, timeout=90.0, settle_wall=0.5)
-        out["levitated"] = err is None
-        out["fifo_threads"] = run.promote()
-        if err:
-            out["levitate_error"] = err
-            if probe.mode() is None:
-                out["error"] = err
-                return out
+def measure(cfg: GraphConfig, duration: float = 15.0) -> dict:
+    """One measurement (see the module docstring), on :func:`.graphrun.measure_graph`."""
+
+    def body(run, probe, out: dict) -> None:
         n0 = len(probe.diag_series("simulator"))
         probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, 10.0)
         first = probe.diag_series("simulator")[-1]
@@ -54,12 +39,14 @@ def measure(cfg: GraphConfig, duration: float = 15.0, log_dir: Path | None = Non
         s0, s1 = _seq(first[1]), _seq(last[1])
         if s0 is None or s1 is None or last[0] <= first[0]:
             out["error"] = "no sim diagnostics with seq"
-            return out
+            return
+        out["duration_s"] = duration
         out["steps"] = s1 - s0
         out["wall_s"] = last[0] - first[0]
         out["steps_per_second"] = (s1 - s0) / (last[0] - first[0])
         try:
-            out["missing_commands"] = int(last[1].get("missing_commands", 0)) - int(first[1].get("missing_commands", 0))
+            out["missing_commands"] = (int(last[1].get("missing_commands", 0))
+                                       - int(first[1].get("missing_commands", 0)))
         except ValueError:
             pass
         out["cpu"] = cpu
@@ -68,14 +55,8 @@ def measure(cfg: GraphConfig, duration: float = 15.0, log_dir: Path | None = Non
         out["mode_at_end"] = probe.mode()
         out["dead"] = run.dead()
         out["ok"] = True
-        return out
-    except Exception as exc:  # noqa: BLE001
-        out["error"] = f"{type(exc).__name__}: {exc}"
-        return out
-    finally:
-        if probe is not None:
-            probe.close()
-        out["exit_codes"] = run.stop()
+
+    return measure_graph(cfg, body, "ls", use_sim_time=True, levitate_timeout=90.0, settle_wall=0.5)
 
 
 def summarize(runs: list[dict]) -> dict:

@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import time
 
-from maglev_bringup.graph import on_time_fraction
+from maglev_bringup.graph import RigClient, on_time_fraction
 
 from .common import finite, load_average, unique_ns
 from .graphrun import GraphRun, levitate
-from .probe import Probe
 from .graphrun import shipped
-from .realtime import _sim_counters, probe_priority
+from .graphrun import probe_priority
+from .realtime import _sim_counters
 
 
 def measure_n(n: int, cfg, duration: float) -> dict:
@@ -34,8 +34,8 @@ def measure_n(n: int, cfg, duration: float) -> dict:
             runs.append(run)
             run.start()
         for run in runs:
-            probes.append(Probe(run.namespace, commands=False, status=True, diagnostics=True,
-                                rt_priority=probe_priority(cfg.rt_priority)))
+            probes.append(RigClient(run.namespace, use_sim_time=False, truth=False, estimates=False,
+                                    rt_priority=probe_priority(cfg.rt_priority)))
         errors = [levitate(p, timeout=60.0, settle_wall=0.0) for p in probes]
         out["levitated"] = sum(e is None for e in errors)
         for run in runs:

@@ -31,7 +31,6 @@ def markdown(results: dict) -> str:
              "(shared machine: other jobs ran alongside).", ""]
     lines += ["| figure | value | target |", "|---|---|---|"]
     fl = results.get("floor") or {}
-    rt = results.get("realtime_1khz") or {}
     ls = results.get("lockstep") or {}
     sim = results.get("sim") or {}
     rec = results.get("recorder") or {}
@@ -48,31 +47,37 @@ def markdown(results: dict) -> str:
             fl.get("hop_latency_us"))
         row("floor: round trip p50 / p99 (µs)", "", f"{_f(fl.get('rtt_p50_us'))} / {_f(fl.get('rtt_p99_us'))}",
             str)
-    if rt:
-        row(f"real time 1 kHz ({rt.get('config')}): commands on time", "realtime_1khz.on_time_fraction",
-            rt.get("on_time_fraction"), _pct)
-        row("real time: latency p50 / p99 / max (ms)", "realtime_1khz.latency_p99_ms",
+    from .realtime import RIGS
+
+    for key in RIGS:
+        rt = results.get(key) or {}
+        if not rt:
+            continue
+        stress = f", {rt['stress_processes']} busy processes beside it" if rt.get("stress_processes") else ""
+        tf = rt.get("floor") or {}
+        row(f"{key} ({rt.get('config')}{stress}): commands on time; the same rounds' timer floor",
+            f"{key}.on_time_fraction",
+            f"{_pct(rt.get('on_time_fraction'))}; floor {_pct(tf.get('on_time_fraction'))}", str)
+        row(f"{key}: latency p50 / p99 / max (ms)", f"{key}.latency_p99_ms",
             f"{_f(rt.get('latency_p50_ms'))} / {_f(rt.get('latency_p99_ms'))} / {_f(rt.get('latency_max_ms'))}",
             str)
-        row("real time: sim thread wake-up after its deadline p50 / p99 / max (µs)", "",
-            f"{_f(rt.get('wake_p50_us'))} / {_f(rt.get('wake_p99_us'))} / {_f(rt.get('wake_max_us'))}", str)
-        row("real time: sim thread's whole work per tick p50 / p99 / max (µs)", "",
-            f"{_f(rt.get('work_p50_us'))} / {_f(rt.get('work_p99_us'))} / {_f(rt.get('work_max_us'))}", str)
-        tf = rt.get("floor") or {}
+        row(f"{key}: lost samples; ball at the pole face", f"{key}.lost_samples",
+            f"{_f(rt.get('lost_samples'))}; {_f(rt.get('touched_pole_face'))}", str)
+        row(f"{key}: tick's wake-up after its due time p50 / p99 / max (µs); its work p50 / p99", "",
+            f"{_f(rt.get('wake_p50_us'))} / {_f(rt.get('wake_p99_us'))} / {_f(rt.get('wake_max_us'))}; "
+            f"{_f(rt.get('work_p50_us'))} / {_f(rt.get('work_p99_us'))}", str)
         if tf.get("ok"):
-            row(f"machine timer floor, same rounds: bare loop with {_f(tf.get('work_us'))} + "
-                f"{_f(tf.get('rest_us'))} µs of work per tick (before + after its command), on time", "",
-                tf.get("on_time_fraction"), _pct)
-            row("machine timer floor: wake-up p50 / p99 / p99.9 / max (µs)", "",
-                f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_p999_us'))} / "
-                f"{_f(tf.get('wake_max_us'))}", str)
-            row("machine timer floor: the same work's wall time p50 / p99 / max (µs), p99 slowdown", "",
-                f"{_f(tf.get('work_p50_us'))} / {_f(tf.get('work_p99_us'))} / {_f(tf.get('work_max_us'))}, "
+            row(f"{key}: timer floor: {_f(tf.get('work_us'))} + {_f(tf.get('rest_us'))} µs of work per tick, "
+                "wake-up p50 / p99 / max (µs), p99 slowdown", "",
+                f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_max_us'))}, "
                 f"{_f(tf.get('slowdown_p99'))}x", str)
-        row("real time: lost samples", "realtime_1khz.lost_samples", rt.get("lost_samples"))
         cpu = rt.get("cpu") or {}
-        row("real time: CPU per process (1.0 = one core)", "",
+        row(f"{key}: CPU per process (1.0 = one core)", "",
             ", ".join(f"{k} {_f(v)}" for k, v in cpu.items()) or "n/a", str)
+        if rt.get("runs"):
+            row(f"{key}: rounds, on time (graph / floor)", "",
+                ", ".join(f"{_pct(r.get('on_time_fraction'))} / {_pct(r.get('floor_on_time_fraction'))}"
+                          for r in rt["runs"]), str)
     if ls:
         row(f"lockstep ({ls.get('config')}): control steps per wall second", "lockstep.steps_per_second",
             ls.get("steps_per_second"))
@@ -86,7 +91,7 @@ def markdown(results: dict) -> str:
     if mr:
         row(f"rigs at 1 kHz side by side with ≥ {_pct(mr.get('threshold'))} on time", "",
             mr.get("max_rigs_on_time"))
-    for name, key in (("floor", "floor"), ("realtime", "realtime_1khz"), ("lockstep", "lockstep"),
+    for name, key in (("floor", "floor"), *((k, k) for k in RIGS), ("lockstep", "lockstep"),
                       ("sim", "sim"), ("recorder", "recorder"), ("multirig", "multirig")):
         err = (results.get(key) or {}).get("error")
         if err:

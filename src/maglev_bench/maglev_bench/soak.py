@@ -28,15 +28,14 @@ import numpy as np
 
 from maglev_ros.stamps import stamp_seconds
 
-from .common import finite, load_average, median, unique_ns
-from .graphrun import GraphRun, levitate, shipped
-from .probe import Probe
+from .common import finite, load_average, median
+from .graphrun import measure_graph, shipped
 
 
 class ErrorTap:
     """Subscribes ground_truth and state_estimate; per-window estimate error statistics."""
 
-    def __init__(self, probe: Probe, window: float):
+    def __init__(self, probe, window: float):
         from maglev_msgs.msg import GroundTruth, StateEstimate
         from maglev_ros.qos import CONTROL, STATUS
 
@@ -113,20 +112,12 @@ def run(minutes: float = 60.0, window: float = 60.0, warmup: float = 10.0,
 
 
 def _run(minutes, window, warmup, progress, log_dir) -> dict:
-    cfg = shipped("lockstep")
-    ns = unique_ns("soak")
-    out: dict = {"minutes": minutes, "config": cfg.label(), "window_s": window}
-    run_ = GraphRun(cfg, ns, log_dir=log_dir)
-    probe = None
     t_wall0 = time.monotonic()
-    try:
-        run_.start()
-        probe = Probe(ns, use_sim_time=True, commands=False, truth=False, status=True, diagnostics=True)
+
+    def body(run_, probe, out: dict) -> None:
+        out.update(minutes=minutes, window_s=window)
         tap = ErrorTap(probe, window)
-        err = levitate(probe, timeout=120.0, settle_wall=0.0)
-        if err:
-            out["error"] = err
-            return out
+        probe.wait_for(lambda: not math.isnan(tap.last_t), 60.0)
         t_start = tap.last_t
         probe.wait_for(lambda: tap.last_t >= t_start + warmup, 600.0)
         t0 = tap.last_t
@@ -197,12 +188,8 @@ def _run(minutes, window, warmup, progress, log_dir) -> dict:
             out["stalled"] = stalled
         out["load_average"] = load_average()
         out["ok"] = out["sim_minutes_done"] >= minutes * 0.999
-        return out
-    except Exception as exc:  # noqa: BLE001
-        out["error"] = f"{type(exc).__name__}: {exc}"
-        return out
-    finally:
-        if probe is not None:
-            probe.close()
-        out["exit_codes"] = run_.stop()
-        out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
+
+    out = measure_graph(shipped("lockstep"), body, "soak", use_sim_time=True, levitate_timeout=120.0,
+                        settle_wall=0.0, require_levitation=True, log_dir=log_dir)
+    out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
+    return out

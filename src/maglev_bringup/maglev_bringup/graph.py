@@ -47,11 +47,13 @@ not share one clock.
 
 The client
 ----------
-:class:`RigClient` is the rclpy node of ``./maglev demo`` and of the graph
-tests: it calls the services (``controller/set_mode``, ``controller/move``,
-``sim/inject_disturbance``), waits on sim time, and records
-``ground_truth`` (and ``controller_status``, ``move_progress``) into growing
-numpy buffers.
+:class:`RigClient` is the rclpy node of ``./maglev demo``, of the benchmarks, the
+soak and the fault cases (``maglev_bench``) and of the graph tests: it calls the
+services (``controller/set_mode``, ``controller/move``, ``sim/inject_disturbance``,
+``sim/reset_statistics``, ``sim/set_parameters``), waits on sim time, records
+``ground_truth`` (and ``controller_status``, ``move_progress``,
+``state_estimate``) into growing numpy buffers, and keeps this rig's
+``/diagnostics`` by status name (the latest, and a bounded history).
 """
 
 from __future__ import annotations
@@ -902,7 +904,10 @@ class RigClient:
     the process), a node ``maglev_client``, subscriptions to ``ground_truth``,
     ``controller_status`` and ``move_progress``, service clients, and a
     spinning thread. :meth:`close` tears all of it down (idempotent; also the
-    context manager's exit).
+    context manager's exit). ``truth=False``, ``estimates=False``: no per-sample
+    subscription (a measuring client that must not load the graph); ``rt_priority``:
+    its spinning thread at that SCHED_FIFO priority (below the graph's, so that its own
+    wake-ups do not delay what it waits for).
 
     Ground truth rows: ``[t, seq, state(11), force(3), pole_contact, on_support, stamp]``,
     ``t`` the sim time of the sample: its header stamp in lockstep (the sim's
@@ -912,8 +917,12 @@ class RigClient:
 
     GT_WIDTH = 19
 
+    #: entries of the /diagnostics history kept per status name
+    DIAG_HISTORY = 4096
+
     def __init__(self, namespace: str = "", use_sim_time: bool = True, name: str = "maglev_client",
-                 period: float | None = None, estimates: bool = True):
+                 period: float | None = None, estimates: bool = True, truth: bool = True,
+                 rt_priority: int = 0):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -921,6 +930,7 @@ class RigClient:
 
         from maglev_msgs.msg import ControllerStatus, GroundTruth, MoveProgress, StateEstimate
         from maglev_msgs.srv import InjectDisturbance, Move, SetMode
+        from rcl_interfaces.srv import SetParameters
         from std_srvs.srv import Trigger
 
         global _CLIENT_COUNT
@@ -945,8 +955,11 @@ class RigClient:
         self._status = _Buffer(4)  # t, seq, mode, move_active
         self._est = _Buffer(11)  # t, seq, state(9)
         self._progress: list[tuple[float, Any]] = []
+        self.rt_priority = int(rt_priority)
         self.last_status = None
         self.last_progress = None
+        #: ``(monotonic time, mode)`` each time the controller's mode changed
+        self.modes: list[tuple[float, int]] = []
         #: ``(stamp, mode_name, faults)`` each time the controller's mode or fault list changed
         self.fault_log: list[tuple[float, str, tuple[str, ...]]] = []
         # deep reader queue: the client is not in the lockstep loop and may lag behind
@@ -954,7 +967,8 @@ class RigClient:
 
         deep = QoSProfile(history=STATUS.history, depth=5000, reliability=STATUS.reliability,
                           durability=STATUS.durability)
-        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, deep)
+        if truth:
+            self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, deep)
         self.node.create_subscription(ControllerStatus, "controller_status", self._on_status, STATUS)
         if estimates:  # 1 kHz: a real-time client leaves it to the recorder
             self.node.create_subscription(StateEstimate, "state_estimate", self._on_estimate, deep)
@@ -963,9 +977,14 @@ class RigClient:
 
         #: latest /diagnostics status of this rig's nodes, by name (``<fq node>: <what>``)
         self.diagnostics: dict[str, dict[str, str]] = {}
+        #: ... its level and message, and the history of its values with their arrival
+        #: (``time.monotonic()``)
+        self.diag_messages: dict[str, tuple[int, str]] = {}
+        self.diag_history: dict[str, list[tuple[float, dict[str, str]]]] = {}
         self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diagnostics, STATUS)
         self.types = {"SetMode": SetMode, "Move": Move, "InjectDisturbance": InjectDisturbance,
-                      "Trigger": Trigger, "ControllerStatus": ControllerStatus}
+                      "Trigger": Trigger, "ControllerStatus": ControllerStatus,
+                      "SetParameters": SetParameters}
         self.clients = {
             "set_mode": self.node.create_client(SetMode, "controller/set_mode"),
             "move": self.node.create_client(Move, "controller/move"),
@@ -973,6 +992,7 @@ class RigClient:
             "inject_disturbance": self.node.create_client(InjectDisturbance, "sim/inject_disturbance"),
             "reset": self.node.create_client(Trigger, "sim/reset"),
             "reset_statistics": self.node.create_client(Trigger, "sim/reset_statistics"),
+            "sim_set_parameters": self.node.create_client(SetParameters, "sim/set_parameters"),
         }
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
@@ -983,6 +1003,11 @@ class RigClient:
 
     # -- spinning ----------------------------------------------------------------
     def _spin(self) -> None:
+        if self.rt_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+            except OSError:
+                pass      # not permitted: normal scheduling
         while not self._stop.is_set() and self.context.ok():
             try:
                 self.executor.spin_once(timeout_sec=0.05)
@@ -1040,6 +1065,8 @@ class RigClient:
         if not self.fault_log or self.fault_log[-1][1:] != (msg.mode_name, faults):
             self.fault_log.append((self._stamp(msg.header), msg.mode_name, faults))
         self.last_status = msg
+        if not self.modes or self.modes[-1][1] != msg.mode:
+            self.modes.append((time.monotonic(), int(msg.mode)))
         with self._gt_lock:
             r = self._status.row()
             r[0] = self._stamp(msg.header) if self.use_sim_time else msg.seq * self.period
@@ -1055,6 +1082,26 @@ class RigClient:
                 values = {kv.key: kv.value for kv in st.values}
                 values["_message"] = st.message
                 self.diagnostics[st.name] = values
+                level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+                self.diag_messages[st.name] = (int(level), st.message)
+                hist = self.diag_history.setdefault(st.name, [])
+                hist.append((time.monotonic(), values))
+                if len(hist) > self.DIAG_HISTORY:
+                    del hist[:self.DIAG_HISTORY // 2]
+
+    def diag(self, name_part: str) -> dict[str, str]:
+        """The latest values of the first status whose name contains ``name_part`` ({} before one)."""
+        for name, values in list(self.diagnostics.items()):
+            if name_part in name:
+                return values
+        return {}
+
+    def diag_series(self, name_part: str) -> list[tuple[float, dict[str, str]]]:
+        """``(arrival, values)`` of that status, oldest first (the latest :data:`DIAG_HISTORY` at most)."""
+        for name, hist in list(self.diag_history.items()):
+            if name_part in name:
+                return list(hist)
+        return []
 
     def sim_counters(self) -> dict[str, int] | None:
         """The simulator's deadline counters (its latest ``/diagnostics``): ``seq`` (ticks),
@@ -1206,6 +1253,21 @@ class RigClient:
         req = InjectDisturbance.Request(kind=codes[kind], force=[float(f) for f in force],
                                         start_time=float(start_time), duration=float(duration))
         return self.call("inject_disturbance", req, timeout)
+
+    def trigger(self, name: str, timeout: float = 10.0) -> tuple[bool, str] | None:
+        """Call a std_srvs/Trigger service of :attr:`clients`; ``(success, message)``, None on time-out."""
+        res = self.call(name, self.types["Trigger"].Request(), timeout)
+        return None if res is None else (bool(res.success), str(res.message))
+
+    def set_sim_parameter(self, name: str, value: Any, timeout: float = 10.0) -> tuple[bool, str] | None:
+        """Set one parameter of the ``sim`` node; ``(successful, reason)``, None on time-out."""
+        from rclpy.parameter import Parameter
+
+        req = self.types["SetParameters"].Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
+        res = self.call("sim_set_parameters", req, timeout)
+        if res is None:
+            return None
+        return bool(res.results[0].successful), str(res.results[0].reason)
 
     def mode(self) -> int | None:
         return None if self.last_status is None else int(self.last_status.mode)
