@@ -164,7 +164,7 @@ def levitate(probe, timeout: float = 60.0, settle_wall: float = 1.0) -> str | No
     """Wait for the controller, request LEVITATE, wait for it; returns an error text or None."""
     from maglev_msgs.msg import ControllerStatus
 
-    missing = probe.wait_for_services(["set_mode"], min(60.0, timeout))
+    missing = probe.wait_for_services(["set_mode"], timeout)
     if missing:
         return "controller/set_mode not available"
     if not probe.wait_for(lambda: probe.mode() is not None, timeout):
@@ -187,14 +187,15 @@ def probe_priority(graph_priority: int) -> int:
 def measure_graph(cfg: GraphConfig, body, prefix: str, *, use_sim_time: bool,
                   levitate_timeout: float = 30.0, settle_wall: float = 1.0,
                   require_levitation: bool = False, log_dir: Path | None = None,
-                  namespace: str | None = None, **client_options) -> dict:
+                  namespace: str | None = None, on_client=None, **client_options) -> dict:
     """One measurement of a started, levitating graph: the scaffolding of every benchmark.
 
     Starts the graph of ``cfg`` in a namespace of its own (``prefix`` + a counter), a
     :class:`maglev_bringup.graph.RigClient` on it (controller status and ``/diagnostics``;
     no per-sample subscription unless ``client_options`` ask for one; below the graph's
     priority), lifts the ball off, promotes the
-    graph's threads, then calls ``body(run, probe, out)`` to measure into ``out``. A
+    graph's threads, then calls ``body(run, probe, out)`` to measure into ``out``
+    (``on_client(probe)``, if given, runs before the lift-off: subscriptions of its own). A
     refused lift-off is reported as ``levitate_error`` and measured all the same (the
     controller answers every estimate in every mode) unless ``require_levitation`` or no
     controller status came at all (``error``). Any exception is reported as ``error``;
@@ -217,6 +218,8 @@ def measure_graph(cfg: GraphConfig, body, prefix: str, *, use_sim_time: bool,
         run.start()
         probe = RigClient(ns, use_sim_time=use_sim_time, rt_priority=probe_priority(cfg.rt_priority),
                           **{"truth": False, "estimates": False, **client_options})
+        if on_client is not None:
+            on_client(probe)
         err = levitate(probe, timeout=levitate_timeout, settle_wall=settle_wall)
         out["levitated"] = err is None
         out["fifo_threads"] = run.promote()

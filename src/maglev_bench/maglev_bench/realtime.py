@@ -190,7 +190,8 @@ def measure(cfg: GraphConfig, duration: float = 60.0, stress: int = 0) -> dict:
             out["estimator_seq_gaps"] = e1.get("seq_gaps", 0) - e0.get("seq_gaps", 0)
         out["ok"] = "on_time_fraction" in out
 
-    return measure_graph(cfg, body, "rt", use_sim_time=False)
+    # (a start-up budget: the recorded board graph took more than 30 s to offer its services)
+    return measure_graph(cfg, body, "rt", use_sim_time=False, levitate_timeout=120.0)
 
 
 KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",

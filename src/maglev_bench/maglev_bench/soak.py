@@ -113,10 +113,11 @@ def run(minutes: float = 60.0, window: float = 60.0, warmup: float = 10.0,
 
 def _run(minutes, window, warmup, progress, log_dir) -> dict:
     t_wall0 = time.monotonic()
+    taps: list[ErrorTap] = []
 
     def body(run_, probe, out: dict) -> None:
         out.update(minutes=minutes, window_s=window)
-        tap = ErrorTap(probe, window)
+        tap = taps[0]
         probe.wait_for(lambda: not math.isnan(tap.last_t), 60.0)
         t_start = tap.last_t
         probe.wait_for(lambda: tap.last_t >= t_start + warmup, 600.0)
@@ -190,6 +191,7 @@ def _run(minutes, window, warmup, progress, log_dir) -> dict:
         out["ok"] = out["sim_minutes_done"] >= minutes * 0.999
 
     out = measure_graph(shipped("lockstep"), body, "soak", use_sim_time=True, levitate_timeout=120.0,
-                        settle_wall=0.0, require_levitation=True, log_dir=log_dir)
+                        settle_wall=0.0, require_levitation=True, log_dir=log_dir,
+                        on_client=lambda probe: taps.append(ErrorTap(probe, window)))
     out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
     return out

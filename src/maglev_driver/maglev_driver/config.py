@@ -198,13 +198,8 @@ def build_config(values: Mapping[str, Any] | None = None) -> DriverConfig:
     )
 
 
-def flatten_yaml(section: Mapping[str, Any], prefix: str = "") -> Dict[str, Any]:
-    """Nested YAML mapping -> dotted ROS parameter names."""
-    out: Dict[str, Any] = {}
-    for key, value in section.items():
-        name = f"{prefix}{key}"
-        if isinstance(value, Mapping):
-            out.update(flatten_yaml(value, name + "."))
-        else:
-            out[name] = value
-    return out
+def flatten_yaml(section: Mapping[str, Any]) -> Dict[str, Any]:
+    """Nested YAML mapping -> dotted ROS parameter names (:func:`maglev_model.params.flatten_parameters`)."""
+    from maglev_model.params import flatten_parameters
+
+    return flatten_parameters(section)

@@ -42,7 +42,7 @@ import numpy as np
 from maglev_model.compiled import kernel
 from maglev_model.hall import hall_nonlinear, hall_steady_voltages
 from maglev_model.linear import discretize_matrices, linear_model
-from maglev_model.params import ModelParams
+from maglev_model.params import ModelParams, flatten_parameters
 from maglev_model.signals import N_INPUTS, N_OUTPUTS, N_STATES, Output, State
 from maglev_model.synthesis import DiscreteKalman, kalman_continuous, kalman_discrete
 from maglev_model.validation import check_bool
@@ -176,7 +176,7 @@ class ObserverConfig:
         weight section: ``source`` -> ``kalman.*``, ``accurate`` ->
         ``kalman_accurate.*``. Keys the core does not use are ignored.
         """
-        f = _flatten(d)
+        f = flatten_parameters(d)
         profile = f.get("weights_profile", "source")
         if profile not in WEIGHT_PROFILES:
             raise ValueError(f"weights_profile = {profile!r}: expected one of {list(WEIGHT_PROFILES)}")
@@ -210,17 +210,6 @@ WEIGHT_PROFILES = {
     "source": ("kalman", SOURCE_Q, SOURCE_R),
     "accurate": ("kalman_accurate", ACCURATE_Q, ACCURATE_R),
 }
-
-
-def _flatten(d: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in d.items():
-        full = f"{prefix}.{key}" if prefix else str(key)
-        if isinstance(value, Mapping):
-            out.update(_flatten(value, full))
-        else:
-            out[full] = value
-    return out
 
 
 # ----------------------------------------------------------------------------

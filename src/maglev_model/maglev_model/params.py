@@ -490,17 +490,31 @@ def load_ros_parameters(path: str | os.PathLike[str], name: str = "params_file")
         raise ParameterError(
             f"{name} = {str(path)!r}: expected a '/**: ros__parameters:' section"
         )
+    return flatten_parameters(section)
+
+
+def flatten_parameters(mapping: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A nested mapping as ROS 2 names its parameters: ``{"a": {"b": 1}}`` -> ``{"a.b": 1}``.
+
+    Parameters
+    ----------
+    mapping
+        Nested mappings (a ``ros__parameters`` section).
+    prefix
+        Prepended to every name, with a dot.
+
+    Returns
+    -------
+    dict
+        Dotted name -> leaf value.
+    """
     flat: dict[str, Any] = {}
-
-    def walk(prefix: str, mapping: Mapping[str, Any]) -> None:
-        for key, value in mapping.items():
-            full = f"{prefix}.{key}" if prefix else str(key)
-            if isinstance(value, Mapping):
-                walk(full, value)
-            else:
-                flat[full] = value
-
-    walk("", section)
+    for key, value in mapping.items():
+        full = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            flat.update(flatten_parameters(value, full))
+        else:
+            flat[full] = value
     return flat
 
 
