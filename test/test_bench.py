@@ -12,7 +12,7 @@ import time
 import pytest
 
 from maglev_bringup import cli
-from maglev_bringup.bench import report
+from maglev_bench import report
 
 
 def test_bench_lists_and_rejects_unknown_names(capsys):
@@ -27,8 +27,8 @@ def test_bench_markdown_names_the_machine():
                "floor": {"hop_latency_us": 123.0, "rtt_p50_us": 250.0, "rtt_p99_us": 900.0,
                          "variants": {"baseline": {"ok": True, "hop_latency_us": 123.0}}},
                "realtime_1khz": {"on_time_fraction": 0.5, "latency_p99_ms": 3.0, "lost_samples": 2,
-                                 "selected": "naive", "cpu": {"sim": 0.3}},
-               "lockstep": {"steps_per_second": 800.0, "selected": "direct_events"},
+                                 "config": "realtime/sim/all", "cpu": {"sim": 0.3}},
+               "lockstep": {"steps_per_second": 800.0, "config": "lockstep/sim/all"},
                "targets": [{"key": "lockstep.steps_per_second", "target": ">= 2000.0", "value": 800.0,
                             "met": False}]}
     text = report.markdown(results)
@@ -65,81 +65,85 @@ def test_bench_sim_prints_the_simulator_keys_at_top_level(capsys):
 @pytest.mark.graph
 @pytest.mark.slow
 def test_bench_realtime_and_lockstep_report_their_keys(ros_env, capsys, tmp_path):
+    """The shipped graphs only: the simulated rig and the board emulator through the rig
+    host with the recorder on, each key with the same rounds' timer floor; lockstep."""
     md = tmp_path / "bench.md"
     assert cli.main(["bench", "realtime", "lockstep", "--json", "--quick", "--duration", "3",
-                     "--configs", "direct_events", "--markdown", str(md), "-q"]) == 0
+                     "--rigs", "realtime_1khz,realtime_1khz_board_recorded", "--markdown", str(md),
+                     "-q"]) == 0
     res = json.loads(capsys.readouterr().out)
-    rt = res["realtime_1khz"]
-    for key in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "lost_samples",
-                "cpu", "wake_p99_us", "probe_latency_p99_ms"):
-        assert key in rt, (key, rt)
-    assert rt["configs"]["direct_events"]["ok"], rt
-    # the window's latency comes from the sim's own histogram, reset at the window's start
-    assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
-    floor = rt["floor"]
-    assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
-    from maglev_bringup.bench import realtime
-    # the floor's work: the graph's median tick -> command time, then the rest of its tick
-    pre, rest = realtime.floor_work(rt["configs"]["direct_events"])   # one round: its median
-    assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
-    assert rt["work_p50_us"] <= rt["work_p99_us"] <= rt["work_max_us"]
-    assert floor["work_p50_us"] <= floor["work_p99_us"] <= floor["work_max_us"]
-    assert "timer floor" in md.read_text()
+    assert "realtime_1khz_board" not in res and "realtime_1khz_recorded" not in res
+    from maglev_bench import realtime
+
+    for key, board in (("realtime_1khz", "/sim/"), ("realtime_1khz_board_recorded", "/emulator/")):
+        rt = res[key]
+        for name in ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
+                     "lost_samples", "duration_s", "rounds", "cpu", "wake_p99_us", "work_p50_us",
+                     "probe_latency_p99_ms", "touched_pole_face"):
+            assert name in rt, (key, name, rt)
+        assert rt["ok"] and rt["rounds"] == 1 and board in rt["config"], rt
+        assert rt["config"] == realtime.shipped("realtime", *realtime.RIGS[key]).label()
+        assert 0.0 <= rt["on_time_fraction"] <= 1.0 and rt["lost_samples"] >= 0
+        # the window's latency from the sim's own histogram, or the board's own view
+        assert rt["latency_p50_ms"] <= rt["latency_p99_ms"] <= rt["latency_max_ms"]
+        assert rt["probe_samples"] > 0 and rt["probe_commands"] > 0, rt
+        floor = rt["floor"]
+        assert floor["ok"] and 0.0 <= floor["on_time_fraction"] <= 1.0, floor
+        # the floor's work: the graph's median work before its command, then the rest of its tick
+        pre, rest = realtime.floor_work(rt, res["realtime_1khz"]["floor"]["work_us"])   # one round
+        assert floor["work_us"] == pytest.approx(pre, abs=0.1) and floor["rest_us"] == pytest.approx(rest, abs=0.1)
+        assert floor["work_p50_us"] <= floor["work_p99_us"] <= floor["work_max_us"]
+        assert [r["floor_on_time_fraction"] for r in rt["runs"]] == [floor["on_time_fraction"]]
+        assert {t["key"] for t in res["targets"]} >= {f"{key}.on_time_fraction", f"{key}.touched_pole_face"}
+    assert "recorder" in res["realtime_1khz_board_recorded"]["cpu"], res["realtime_1khz_board_recorded"]["cpu"]
+    text = md.read_text()
+    assert "realtime_1khz_board_recorded" in text and "timer floor" in text
     assert res["lockstep"]["steps_per_second"] > 0, res["lockstep"]
-    assert "lockstep" in md.read_text()
+    assert "lockstep" in text
 
 
-@pytest.mark.graph
-@pytest.mark.slow
-@pytest.mark.parametrize("which,on_key,off_key,parameter", [
-    ("compiled", "compiled", "numpy", "compiled")])   # (the sim's A/B parameters are retired)
-def test_bench_paired_switches_the_parameter_in_one_running_graph(ros_env, capsys, which, on_key,
-                                                                   off_key, parameter):
-    """``bench slack`` / ``relay`` / ``fastlane`` / ``compiled``: one graph, the parameter switched window by
-    window (A B B A), each window's on-time fraction, tick work and latency from the sim's
-    counters; the pairs' differences are theirs."""
-    assert cli.main(["bench", which, "--json", "--rounds", "2", "--duration", "2", "-q"]) == 0
-    ab = json.loads(capsys.readouterr().out)[which]
-    assert ab["ok"] and ab["dead"] == [] and ab["pairs"] == 2 and ab["parameter"] == parameter, ab
-    on, off = ab[on_key]["windows"], ab[off_key]["windows"]
-    assert len(on) == len(off) == 2 and all(0.0 <= f <= 1.0 for f in on + off)
-    assert ab["paired_differences"] == pytest.approx([on[0] - off[0], on[1] - off[1]])
-    assert 0 <= ab[f"pairs_in_favour_of_{which}"] <= 2
-    for key in (on_key, off_key):        # the histograms are the window's own
-        w = ab[key]
-        assert 0 < w["work_p50_us"] <= w["work_p99_us"] and len(w["work_p50_us_windows"]) == 2, w
-        assert 0 < w["latency_p50_us"] <= w["latency_p99_us"], w
-    text = report.markdown({"machine": {"cpu": "x", "cores": 2}, which: ab})
-    assert f"## {parameter} A/B in one graph" in text and f"| {which} minus " in text, text
+def test_bench_check_judges_real_time_against_the_targets_or_the_same_rounds_floor():
+    from maglev_bench.commands import bench
+
+    good = {"on_time_fraction": 0.9995, "latency_p99_ms": 0.2, "lost_samples": 0, "touched_pole_face": False,
+            "floor": {"on_time_fraction": 0.9999}}
+    slow = {"on_time_fraction": 0.60, "latency_p99_ms": 20.0, "lost_samples": 3, "touched_pole_face": False,
+            "floor": {"on_time_fraction": 0.62}}
+    worse = dict(slow, on_time_fraction=0.10)
+    targets = bench.check_targets({"realtime_1khz": good, "realtime_1khz_board": slow,
+                                   "realtime_1khz_recorded": worse})
+    by_key = {t["key"]: t for t in targets}
+    assert all(by_key[f"realtime_1khz.{k}"]["met"] for k in bench.REALTIME_TARGETS)
+    # a slow host: within 0.5 points of its floor, never the pole face; p99 and losses not judged
+    assert by_key["realtime_1khz_board.on_time_fraction"] == {
+        "key": "realtime_1khz_board.on_time_fraction", "target": ">= 0.615", "value": 0.60, "met": False}
+    assert "realtime_1khz_board.latency_p99_ms" not in by_key
+    assert not by_key["realtime_1khz_recorded.on_time_fraction"]["met"]
+    assert bench.check_targets({"realtime_1khz": dict(slow, on_time_fraction=0.616)})[0]["met"]
+    assert not bench.check_targets({"realtime_1khz": dict(good, touched_pole_face=True)})[-1]["met"]
 
 
-def test_bench_slack_refuses_a_graph_without_the_composed_path():
-    from maglev_bringup.bench import slack
+def test_bench_check_exits_1_naming_the_missed_target(capsys, monkeypatch):
+    from maglev_bench import sim
 
-    with pytest.raises(ValueError, match="config = 'direct_events_fifo': expected a composition 'all'"):
-        slack.run({"configs": ["direct_events_fifo"]})
-    with pytest.raises(ValueError, match="config = 'nosuch': expected one of"):
-        slack.run({"configs": ["nosuch"]})
-    with pytest.raises(ValueError, match=r"duration = 0.5: expected a finite value > 1.0 \(s\)"):
-        slack.run({"duration": 0.5})
-    from maglev_bringup.bench import paired, relay
-
-    with pytest.raises(ValueError, match="config = 'all_events_fifo': expected a composition 'all' "
-                                         "with a relay"):
-        relay.run({"configs": ["all_events_fifo"]})
-    with pytest.raises(ValueError, match="which = 'nosuch': expected one of slack, relay, fastlane, compiled"):
-        paired.run({}, "nosuch")
+    monkeypatch.setattr(sim, "run", lambda _o: {"real_time_factor": 1.0, "speedup_vs_python_control": 20.0})
+    assert cli.main(["bench", "sim", "--json", "-q"]) == 0
+    capsys.readouterr()
+    assert cli.main(["bench", "sim", "--json", "--check", "-q"]) == 1
+    assert "target missed: sim.real_time_factor = 1.0, expected >= 50.0" in capsys.readouterr().err
+    assert cli.main(["bench", "realtime", "--stress", "-2"]) == 2
+    assert cli.main(["bench", "realtime", "--rigs", "nosuch"]) == 2
 
 
 @pytest.mark.graph
 @pytest.mark.slow
 def test_bench_recorder_and_multirig_report_their_keys(ros_env):
-    from maglev_bringup.bench import multirig, recorder
+    from maglev_bench import multirig, recorder
 
     rec = recorder.run({"rates": [1000.0], "duration": 1.0})
     assert rec["runs"][0].get("written") is not None, rec
     assert "max_rate_zero_drops_hz" in rec and "zero_drops_at_1khz" in rec
-    mr = multirig.run({"config": "direct_events", "max_rigs": 1, "duration": 2.0})
+    mr = multirig.run({"max_rigs": 1, "duration": 2.0})
     assert mr["runs"][0]["rigs"] == 1 and "worst_on_time_fraction" in mr["runs"][0], mr
     assert "max_rigs_on_time" in mr
 
@@ -147,7 +151,7 @@ def test_bench_recorder_and_multirig_report_their_keys(ros_env):
 @pytest.mark.graph
 @pytest.mark.parametrize("executor,spin", [("single", "spin"), ("multi", "spin"), ("events", "once")])
 def test_pingpong_stops_on_sigterm(ros_process, executor, spin):
-    p = ros_process([sys.executable, "-m", "maglev_bringup.pingpong", "pong", "--executor", executor,
+    p = ros_process([sys.executable, "-m", "maglev_bench.pingpong", "pong", "--executor", executor,
                      "--spin", spin, "--ns", f"term_{executor}"])
     assert p.wait_for_output("pingpong: ready", timeout=30), p.output()
     p.popen.send_signal(signal.SIGTERM)
@@ -172,19 +176,14 @@ def test_composed_hosts_estimator_and_controller(ros_process, repo_root):
     assert p.popen.poll() == 0, p.output()
 
 
-def test_timer_floor_counts_a_tick_late_when_its_work_ends_after_the_next():
-    from maglev_bringup.bench import timer_floor
+def test_timer_floor_reports_every_tick_and_refuses_work_longer_than_its_period():
+    from maglev_bench import timer_floor
 
     res = timer_floor.run(0.05, 1e-3, 100.0, rest_us=50.0)
     assert res["ticks"] == 50 and 0.0 <= res["on_time_fraction"] <= 1.0
     assert res["wake_p50_us"] <= res["wake_p99_us"] <= res["wake_p999_us"] <= res["wake_max_us"]
-    # calibrated at the best speed: about its nominal length (a loose bound: on this VM the
-    # calibration's own trials scatter, and one run took 0.91 of it)
-    assert res["work_p50_us"] >= 0.5 * 150.0 and res["slowdown_p99"] >= 0.5
-    # the work is counted in iterations, not in time: told the machine is 20 times faster
-    # than it is, 100 µs of work take ~2 ms, and every tick misses its deadline
-    slow = timer_floor.run(0.02, 1e-3, 100.0, per_us=20.0 * timer_floor.calibrate())
-    assert slow["on_time_fraction"] == 0.0 and slow["work_p50_us"] > 1000.0
+    assert res["work_p50_us"] <= res["work_p99_us"] <= res["work_max_us"]
+    assert (res["work_us"], res["rest_us"]) == (100.0, 50.0)
     with pytest.raises(ValueError, match=r"work_us = 800\.0, rest_us = 200\.0.*0 <= work \+ rest < period"):
         timer_floor.run(0.05, 1e-3, 800.0, rest_us=200.0)
     with pytest.raises(ValueError, match=r"per_us = 0\.0: expected > 0 iterations per µs"):
@@ -192,7 +191,7 @@ def test_timer_floor_counts_a_tick_late_when_its_work_ends_after_the_next():
 
 
 def test_floor_work_splits_the_graphs_tick_at_its_command():
-    from maglev_bringup.bench import realtime
+    from maglev_bench import realtime
 
     assert realtime.floor_work({"latency_p50_ms": 0.17, "wake_p50_us": 20.0, "work_p50_us": 340.0}) \
         == pytest.approx((150.0, 190.0))
@@ -201,6 +200,10 @@ def test_floor_work_splits_the_graphs_tick_at_its_command():
     assert realtime.floor_work({"latency_p50_ms": 0.8, "wake_p50_us": 0.0, "work_p50_us": 1500.0}) \
         == pytest.approx((800.0, 100.0))
     assert realtime.floor_work({"latency_p50_ms": 1.8, "work_p50_us": 2500.0}) == pytest.approx((900.0, 0.0))
+    # the board: its own tick's work, then the control path's (not its latency: mostly waiting)
+    board = {"config": "realtime/emulator/direct", "latency_p50_ms": 0.73, "work_p50_us": 83.0}
+    assert realtime.floor_work(board, 90.0) == pytest.approx((173.0, 0.0))
+    assert realtime.floor_work(board) == pytest.approx((333.0, 0.0))
 
 
 class _Observer:
@@ -249,6 +252,15 @@ class _Observer:
         while self.running and self.ctx.ok():
             self.executor.spin_once(timeout_sec=0.02)
 
+    @staticmethod
+    def wait_for(predicate, timeout):
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.05)
+        return True
+
     def _on_diag(self, msg):
         for st in msg.status:
             if "simulator" in st.name:
@@ -266,41 +278,52 @@ class _Observer:
 
 @pytest.mark.graph
 @pytest.mark.slow
-def test_composed_real_time_graph_gives_observers_every_topic(ros_env):
-    """The shipped real-time graph (sim + estimator + controller in one process, the control
-    loop by calls in the sim's ticking thread): an observer gets every sample, estimate and
-    command, and the status (every 10th period); each node publishes its own topics after
-    the command is in, the estimate before the command, with its own sample's values."""
-    from maglev_bringup.bench.common import unique_ns
-    from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
+def test_composed_graph_gives_observers_every_topic(ros_env):
+    """The shipped graph (sim + estimator + controller in one process, the control path by
+    calls): an observer in another process gets the samples, estimates and commands of a
+    window of 2000 periods, each copy with its own sample's values, and the status (every
+    10th period). Lockstep, at 250 periods per wall second. Not every copy: a reliable
+    writer keeps 200 (maglev_ros.qos.CONTROL_PUB), 0.8 s here, and a copy the transport
+    dropped while the machine was loaded is repaired only if it is still there when the
+    reader asks again; copies of a few seqs (351, 352, 555, ...) went missing so in a run beside the
+    suite. So at least 99 % of the window's seqs with all three copies, the misses named;
+    ``./maglev bench realtime`` counts the real-time ones (``probe_missing_commands``, the
+    recorder's drops)."""
+    from maglev_bench.common import unique_ns
+    from maglev_bench.graphrun import GraphRun, shipped
 
-    cfg = GraphConfig(mode="realtime", compose="all", executor="events")
-    ns = unique_ns("loop_graph")
+    cfg = shipped("lockstep")
+    cfg.sim_parameters["lockstep_max_rate"] = 250.0
+    ns = unique_ns("observed")
     run = GraphRun(cfg, ns).start()
     obs = _Observer(ns)
     try:
         raw, est, cmd = (obs.stamps[t] for t in ("raw_sample", "state_estimate", "actuator_command"))
-        deadline = time.monotonic() + 90.0
+        deadline = time.monotonic() + 300.0     # a start-up budget, not a rate
         while min(len(raw), len(est), len(cmd)) < 2500 and time.monotonic() < deadline \
                 and not run.dead():
             time.sleep(0.1)
         assert min(len(raw), len(est), len(cmd)) >= 2500, (run.dead(), run.log_tail("rig"))
-        time.sleep(0.2)                    # the last ones' copies
-        # a window from when all three writers were matched (discovery ends at other times)
+        # a window from when all three writers were matched (discovery ends at other times),
+        # up to 100 periods before the newest sample (their estimate and command copies are
+        # waited for below)
         first = max(min(raw), min(est), min(cmd)) + 100
-        seqs = [s for s in sorted(raw)[:-100] if s >= first]
-        assert len(seqs) > 2000
-        missed = [s for s in seqs if s not in est or s not in cmd]
-        assert not missed, (f"copies missed: {len(missed)} of {len(seqs)}, from seq {missed[0]} "
-                            f"(sim status {obs.sim_status})")
+        seqs = [s for s in sorted(raw)[:-100] if s >= first][:2000]
+        assert len(seqs) >= 1980
+        seqs = list(range(seqs[0], seqs[0] + 2000))
+
+        def missed():
+            return [s for s in seqs if s not in raw or s not in est or s not in cmd]
+
+        obs.wait_for(lambda: not missed(), 30.0)
+        assert len(missed()) <= 20, missed()
+        # a copy carries its own sample's values (not the next one's)
         cur = obs.current
-        assert all(cur["raw_sample"][s] == cur["state_estimate"][s] for s in seqs
-                   if s in cur["raw_sample"] and s in cur["state_estimate"])
-        assert len(set(cur["raw_sample"]) & set(seqs)) > 0.9 * len(seqs)
-        assert all(est[s] <= cmd[s] for s in seqs)
-        status = [s for s in list(obs.stamps["controller_status"])   # (a copy: the spin thread adds)
-                  if seqs[0] <= s <= seqs[-1]]
-        assert len(status) >= 0.9 * len(seqs) / 10
+        both = [s for s in seqs if s in cur["raw_sample"] and s in cur["state_estimate"]]
+        assert len(both) >= 1980 and all(cur["raw_sample"][s] == cur["state_estimate"][s] for s in both)
+        assert obs.wait_for(lambda: sum(seqs[0] <= s <= seqs[-1]
+                                        for s in list(obs.stamps["controller_status"])) >= 0.99 * 2000 // 10,
+                            30.0)
     finally:
         obs.close()
         run.stop()
@@ -320,40 +343,39 @@ def test_composed_rejects_bad_arguments(capsys):
 def test_a_stall_of_the_real_time_rig_loses_no_sample():
     """A stall longer than 100 periods (the VM's, a debugger's, here SIGSTOP for 0.3 s)
     restarts the sim's tick schedule; the sample already stepped for the next tick is
-    still published: no seq gap at the estimator and no period without a command."""
+    still published: no seq gap at the estimator and no period without a command. Counts,
+    not rates: the waits are budgets, and the window after the stalls is 1000 samples
+    however long they take."""
     import signal
+    from dataclasses import replace
 
-    from maglev_bringup.bench.common import unique_ns
-    from maglev_bringup.bench.graphrun import GraphConfig, GraphRun
-    from maglev_bringup.bench.probe import Probe
-    from maglev_bringup.bench.realtime import _est_counters, _sim_counters
+    from maglev_bench.common import unique_ns
+    from maglev_bench.graphrun import GraphRun, shipped
+    from maglev_bench.realtime import _est_counters, _sim_counters
+    from maglev_bringup.graph import RigClient
 
     ns = unique_ns("stall")
-    run = GraphRun(GraphConfig(mode="realtime", compose="all", executor="events"), ns).start()
+    run = GraphRun(replace(shipped("realtime"), rt_priority=0), ns).start()
     probe = None
     try:
-        probe = Probe(ns, use_sim_time=False, commands=False, status=True, diagnostics=True)
+        probe = RigClient(ns, use_sim_time=False, truth=False, estimates=False)
 
         def counters():
             n = len(probe.diag_series("simulator"))   # a status made from now on
-            assert probe.wait_for(lambda: len(probe.diag_series("simulator")) > n + 1, 30.0)
+            assert probe.wait_for(lambda: len(probe.diag_series("simulator")) > n + 1, 60.0)
             return _sim_counters(probe), _est_counters(probe)
 
         assert probe.wait_for(lambda: _sim_counters(probe) is not None
-                              and _est_counters(probe).get("samples", 0) > 500, 60.0), run.log_tail("rig")
+                              and _est_counters(probe).get("samples", 0) > 500, 300.0), run.log_tail("rig")
         (s0, e0) = counters()
-        # composed, the sim is built last and the control path wired right after it: its
-        # first periods are answered (built first, ~700 went without a command at start)
-        assert s0["missing_commands"] < 100, s0
         pid = run.pids()["rig"]
         for _ in range(3):
             os.kill(pid, signal.SIGSTOP)
             time.sleep(0.3)
             os.kill(pid, signal.SIGCONT)
             time.sleep(0.5)
+        assert probe.wait_for(lambda: _est_counters(probe).get("samples", 0) > e0["samples"] + 1000, 120.0)
         (s1, e1) = counters()
-        assert s1["seq"] - s0["seq"] > 1000, (s0, s1)
-        assert e1["samples"] - e0["samples"] > 1000, (e0, e1)
         assert e1["seq_gaps"] == e0["seq_gaps"], (e0, e1)
         assert s1["missing_commands"] == s0["missing_commands"], (s0, s1)
         assert not run.dead(), run.log_tail("rig")

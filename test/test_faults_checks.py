@@ -1,4 +1,4 @@
-"""./maglev faults judging (pure parts of maglev_bringup.bench.faults): the fault's effect is
+"""./maglev faults judging (pure parts of maglev_bench.faults): the fault's effect is
 computed from the recorded samples, never assumed; every graph case injects through the
 real graph (sim parameters or a kill), no relay."""
 
@@ -7,7 +7,7 @@ import inspect
 import numpy as np
 import pytest
 
-from maglev_bringup.bench import faults as F
+from maglev_bench import faults as F
 
 
 class _Probe:
@@ -110,8 +110,7 @@ def test_link_fault_cases_inject_through_the_sim_node(repo_root):
     assert cases["sample_loss_30pct"].effect == {"sample_loss": 0.30}
     assert cases["late_commands"].effect == {"late": 0.10}
     assert cases["kill_controller"].outcome == "safe_output" and cases["kill_controller"].effect
-    # the fault relay process that once stood between nodes is gone: the sim injects the
-    # faults itself
+    # no process stands between nodes: the sim injects the faults itself
     assert "relay" not in inspect.getsource(F)
 
 

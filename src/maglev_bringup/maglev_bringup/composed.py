@@ -67,7 +67,7 @@ from maglev_model.loop import ControlLoop
 from maglev_ros.run import make_executor
 from maglev_ros.stamps import Stamped, stamp_seconds
 
-from .pingpong import install_stop_handlers, spin_until
+from .spinning import install_stop_handlers, spin_until
 
 KNOWN = {
     "sim": "maglev_sim.sim_node:SimNode",
@@ -450,7 +450,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"composed: running {', '.join(nodes)}" + (" (direct)" if args.direct else "")
               + (f", {note}" if note else ""), flush=True)
         # the events executor must be spun from the main thread (spin_once loop): from a
-        # worker thread it cannot be stopped (see maglev_bringup.pingpong._stop_executor)
+        # worker thread it cannot be stopped (see maglev_bringup.spinning._stop_executor)
         spin_until(executor, stop, "once" if args.executor == "events" else "spin",
                    done=lambda: (any(getattr(n, "finished", False) for n in nodes.values())
                                  or (host is not None and host.error is not None)))

@@ -31,7 +31,6 @@ def markdown(results: dict) -> str:
              "(shared machine: other jobs ran alongside).", ""]
     lines += ["| figure | value | target |", "|---|---|---|"]
     fl = results.get("floor") or {}
-    rt = results.get("realtime_1khz") or {}
     ls = results.get("lockstep") or {}
     sim = results.get("sim") or {}
     rec = results.get("recorder") or {}
@@ -48,33 +47,39 @@ def markdown(results: dict) -> str:
             fl.get("hop_latency_us"))
         row("floor: round trip p50 / p99 (µs)", "", f"{_f(fl.get('rtt_p50_us'))} / {_f(fl.get('rtt_p99_us'))}",
             str)
-    if rt:
-        row(f"real time 1 kHz ({rt.get('selected')}): commands on time", "realtime_1khz.on_time_fraction",
-            rt.get("on_time_fraction"), _pct)
-        row("real time: latency p50 / p99 / max (ms)", "realtime_1khz.latency_p99_ms",
+    from .realtime import RIGS
+
+    for key in RIGS:
+        rt = results.get(key) or {}
+        if not rt:
+            continue
+        stress = f", {rt['stress_processes']} busy processes beside it" if rt.get("stress_processes") else ""
+        tf = rt.get("floor") or {}
+        row(f"{key} ({rt.get('config')}{stress}): commands on time; the same rounds' timer floor",
+            f"{key}.on_time_fraction",
+            f"{_pct(rt.get('on_time_fraction'))}; floor {_pct(tf.get('on_time_fraction'))}", str)
+        row(f"{key}: latency p50 / p99 / max (ms)", f"{key}.latency_p99_ms",
             f"{_f(rt.get('latency_p50_ms'))} / {_f(rt.get('latency_p99_ms'))} / {_f(rt.get('latency_max_ms'))}",
             str)
-        row("real time: sim thread wake-up after its deadline p50 / p99 / max (µs)", "",
-            f"{_f(rt.get('wake_p50_us'))} / {_f(rt.get('wake_p99_us'))} / {_f(rt.get('wake_max_us'))}", str)
-        row("real time: sim thread's whole work per tick p50 / p99 / max (µs)", "",
-            f"{_f(rt.get('work_p50_us'))} / {_f(rt.get('work_p99_us'))} / {_f(rt.get('work_max_us'))}", str)
-        tf = rt.get("floor") or {}
+        row(f"{key}: lost samples; ball at the pole face", f"{key}.lost_samples",
+            f"{_f(rt.get('lost_samples'))}; {_f(rt.get('touched_pole_face'))}", str)
+        row(f"{key}: tick's wake-up after its due time p50 / p99 / max (µs); its work p50 / p99", "",
+            f"{_f(rt.get('wake_p50_us'))} / {_f(rt.get('wake_p99_us'))} / {_f(rt.get('wake_max_us'))}; "
+            f"{_f(rt.get('work_p50_us'))} / {_f(rt.get('work_p99_us'))}", str)
         if tf.get("ok"):
-            row(f"machine timer floor, same rounds: bare loop with {_f(tf.get('work_us'))} + "
-                f"{_f(tf.get('rest_us'))} µs of work per tick (before + after its command), on time", "",
-                tf.get("on_time_fraction"), _pct)
-            row("machine timer floor: wake-up p50 / p99 / p99.9 / max (µs)", "",
-                f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_p999_us'))} / "
-                f"{_f(tf.get('wake_max_us'))}", str)
-            row("machine timer floor: the same work's wall time p50 / p99 / max (µs), p99 slowdown", "",
-                f"{_f(tf.get('work_p50_us'))} / {_f(tf.get('work_p99_us'))} / {_f(tf.get('work_max_us'))}, "
+            row(f"{key}: timer floor: {_f(tf.get('work_us'))} + {_f(tf.get('rest_us'))} µs of work per tick, "
+                "wake-up p50 / p99 / max (µs), p99 slowdown", "",
+                f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_max_us'))}, "
                 f"{_f(tf.get('slowdown_p99'))}x", str)
-        row("real time: lost samples", "realtime_1khz.lost_samples", rt.get("lost_samples"))
         cpu = rt.get("cpu") or {}
-        row("real time: CPU per process (1.0 = one core)", "",
+        row(f"{key}: CPU per process (1.0 = one core)", "",
             ", ".join(f"{k} {_f(v)}" for k, v in cpu.items()) or "n/a", str)
+        if rt.get("runs"):
+            row(f"{key}: rounds, on time (graph / floor)", "",
+                ", ".join(f"{_pct(r.get('on_time_fraction'))} / {_pct(r.get('floor_on_time_fraction'))}"
+                          for r in rt["runs"]), str)
     if ls:
-        row(f"lockstep ({ls.get('selected')}): control steps per wall second", "lockstep.steps_per_second",
+        row(f"lockstep ({ls.get('config')}): control steps per wall second", "lockstep.steps_per_second",
             ls.get("steps_per_second"))
     if sim:
         row("simulator real-time factor", "sim.real_time_factor", sim.get("real_time_factor"))
@@ -86,7 +91,7 @@ def markdown(results: dict) -> str:
     if mr:
         row(f"rigs at 1 kHz side by side with ≥ {_pct(mr.get('threshold'))} on time", "",
             mr.get("max_rigs_on_time"))
-    for name, key in (("floor", "floor"), ("realtime", "realtime_1khz"), ("lockstep", "lockstep"),
+    for name, key in (("floor", "floor"), *((k, k) for k in RIGS), ("lockstep", "lockstep"),
                       ("sim", "sim"), ("recorder", "recorder"), ("multirig", "multirig")):
         err = (results.get(key) or {}).get("error")
         if err:
@@ -103,20 +108,6 @@ def markdown(results: dict) -> str:
             lines.append(f"| {name} | {_f(v.get('hop_latency_us'))} | {_f(v.get('rtt_p50_us'))} | "
                          f"{_f(v.get('rtt_p99_us'))} | {_f(v.get('rtt_max_us'))} | {_f(v.get('lost'))} | "
                          f"{_f(v.get('late'))} | {_f(v.get('cpu_ping'))} | {cpu} |")
-    for title, block, cols in (
-            ("Real-time configurations (1 kHz)", rt,
-             ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms", "wake_p99_us",
-              "lost_samples", "overruns", "cpu_total")),
-            ("Lockstep configurations", ls, ("steps_per_second", "cpu_total", "missing_commands"))):
-        if block.get("configs"):
-            lines += ["", f"## {title}", "", "| config | " + " | ".join(cols) + " |",
-                      "|---|" + "---|" * len(cols)]
-            for name, c in block["configs"].items():
-                if not c.get("ok"):
-                    lines.append(f"| {name} | error: {c.get('error')} |" + " |" * (len(cols) - 1))
-                    continue
-                vals = [(_pct(c.get(k)) if k == "on_time_fraction" else _f(c.get(k))) for k in cols]
-                lines.append(f"| {name} ({c.get('config')}) | " + " | ".join(vals) + " |")
     if rec.get("runs"):
         lines += ["", "## Recorder", "", "| rate Hz/topic (requested) | achieved | written | dropped | all in bag |",
                   "|---|---|---|---|---|"]
@@ -130,32 +121,4 @@ def markdown(results: dict) -> str:
         for r in mr["runs"]:
             lines.append(f"| {r.get('rigs')} | {_pct(r.get('worst_on_time_fraction'))} | "
                          f"{_f(r.get('levitated'))} | {_f(r.get('cpu_total'))} |")
-    from .paired import SWITCHES
-
-    for which, label, off_label in (("slack", "observers' copies in the slack", "in the tick"),
-                                    ("relay", "observers' copies by the relay", "in the tick"),
-                                    ("fastlane", "the chain by calls (fast lane)", "through the messages"),
-                                    ("compiled", "compiled per-sample products", "numpy")):
-        sw = SWITCHES[which]
-        lines += _paired_table(results.get(which) or {}, which, sw.on, label, sw.off, off_label)
     return "\n".join(lines) + "\n"
-
-
-def _paired_table(ab: dict, which: str, on_key: str, label: str, off_key: str,
-                  off_label: str) -> list[str]:
-    """The rows of one paired A/B (:mod:`.paired`)."""
-    if not ab.get("ok"):
-        return ["", f"## {ab.get('parameter', which)} A/B: error: {ab['error']}"] if ab.get("error") else []
-    lines = ["", f"## {ab.get('parameter')} A/B in one graph ({ab.get('config')}, {ab.get('pairs')} pairs "
-             f"of {_f(ab.get('window_s'))} s windows, A B B A ...)", "",
-             "| setting | on time (median) | tick work p50 / p99 (µs, median) | windows |",
-             "|---|---|---|---|"]
-    for key, name in ((on_key, label), (off_key, off_label)):
-        v = ab.get(key) or {}
-        lines.append(f"| {name} | {_pct(v.get('on_time_fraction'))} | {_f(v.get('work_p50_us'))} / "
-                     f"{_f(v.get('work_p99_us'))} | " + ", ".join(_pct(x) for x in v.get("windows", [])) + " |")
-    diffs = [100.0 * d for d in ab.get("paired_differences", [])]   # points
-    med = ab.get("median_difference")
-    lines.append(f"| {which} minus {off_label}, pair by pair | median {_f(None if med is None else 100.0 * med)} "
-                 "points | | " + ", ".join(_f(d) for d in diffs) + " |")
-    return lines

@@ -11,26 +11,9 @@ with no per-step subscription (only ``/diagnostics`` and the decimated
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
-from .common import finite, load_average, median, unique_ns
-from .graphrun import GraphConfig, GraphRun, levitate
-from .probe import Probe
-
-CONFIGS = {
-    "naive": GraphConfig(mode="lockstep"),
-    "events": GraphConfig(mode="lockstep", executor="events"),
-    "composed": GraphConfig(mode="lockstep", compose="composed"),
-    "direct": GraphConfig(mode="lockstep", compose="direct"),
-    "direct_events": GraphConfig(mode="lockstep", compose="direct", executor="events"),
-    "direct_events_nice": GraphConfig(mode="lockstep", compose="direct", executor="events", nice=-10),
-    "naive_nice": GraphConfig(mode="lockstep", nice=-10),
-    "all_events": GraphConfig(mode="lockstep", compose="all", executor="events"),
-    "all_single": GraphConfig(mode="lockstep", compose="all", executor="single"),
-}
-#: the last is the shipped default (sim_rig / demo), the one reported
-DEFAULT = ["naive", "events", "direct_events", "all_events"]
-
+from .common import finite, load_average, median
+from .graphrun import GraphConfig, measure_graph, shipped
 
 def _seq(values) -> int | None:
     try:
@@ -39,23 +22,10 @@ def _seq(values) -> int | None:
         return None
 
 
-def measure(cfg: GraphConfig, duration: float = 15.0, log_dir: Path | None = None,
-            namespace: str | None = None) -> dict:
-    ns = namespace or unique_ns("ls")
-    out: dict = {"config": cfg.label(), "duration_s": duration}
-    run = GraphRun(cfg, ns, log_dir=log_dir)
-    probe = None
-    try:
-        run.start()
-        probe = Probe(ns, use_sim_time=True, commands=False, status=True, diagnostics=True)
-        err = levitate(probe, timeout=90.0, settle_wall=0.5)
-        out["levitated"] = err is None
-        out["fifo_threads"] = run.promote()
-        if err:
-            out["levitate_error"] = err
-            if probe.mode() is None:
-                out["error"] = err
-                return out
+def measure(cfg: GraphConfig, duration: float = 15.0) -> dict:
+    """One measurement (see the module docstring), on :func:`.graphrun.measure_graph`."""
+
+    def body(run, probe, out: dict) -> None:
         n0 = len(probe.diag_series("simulator"))
         probe.wait_for(lambda: len(probe.diag_series("simulator")) > n0, 10.0)
         first = probe.diag_series("simulator")[-1]
@@ -69,12 +39,14 @@ def measure(cfg: GraphConfig, duration: float = 15.0, log_dir: Path | None = Non
         s0, s1 = _seq(first[1]), _seq(last[1])
         if s0 is None or s1 is None or last[0] <= first[0]:
             out["error"] = "no sim diagnostics with seq"
-            return out
+            return
+        out["duration_s"] = duration
         out["steps"] = s1 - s0
         out["wall_s"] = last[0] - first[0]
         out["steps_per_second"] = (s1 - s0) / (last[0] - first[0])
         try:
-            out["missing_commands"] = int(last[1].get("missing_commands", 0)) - int(first[1].get("missing_commands", 0))
+            out["missing_commands"] = (int(last[1].get("missing_commands", 0))
+                                       - int(first[1].get("missing_commands", 0)))
         except ValueError:
             pass
         out["cpu"] = cpu
@@ -83,14 +55,8 @@ def measure(cfg: GraphConfig, duration: float = 15.0, log_dir: Path | None = Non
         out["mode_at_end"] = probe.mode()
         out["dead"] = run.dead()
         out["ok"] = True
-        return out
-    except Exception as exc:  # noqa: BLE001
-        out["error"] = f"{type(exc).__name__}: {exc}"
-        return out
-    finally:
-        if probe is not None:
-            probe.close()
-        out["exit_codes"] = run.stop()
+
+    return measure_graph(cfg, body, "ls", use_sim_time=True, levitate_timeout=90.0, settle_wall=0.5)
 
 
 def summarize(runs: list[dict]) -> dict:
@@ -113,19 +79,17 @@ def summarize(runs: list[dict]) -> dict:
 
 
 def run(options: dict | None = None) -> dict:
+    """``options``: ``rounds`` (1), ``duration`` (15 s): the shipped lockstep graph
+    (:func:`.graphrun.shipped`), the median over the rounds."""
     options = dict(options or {})
-    names = options.get("configs") or DEFAULT
     rounds = int(options.get("rounds", 1))
     duration = float(options.get("duration", 15.0))
     progress = options.get("progress") or (lambda _m: None)
-    runs: dict[str, list[dict]] = {n: [] for n in names}
+    cfg = shipped("lockstep")
+    runs: list[dict] = []
     for r in range(rounds):
-        for n in names:
-            progress(f"lockstep: round {r + 1}/{rounds} {n}")
-            runs[n].append(measure(CONFIGS[n], duration))
-    configs = {n: summarize(runs[n]) for n in names}
-    ok = [n for n in names if configs[n].get("ok")]
-    chosen = max(ok, key=lambda n: configs[n]["steps_per_second"]) if ok else names[-1]
-    best = configs[chosen]
-    return finite({"steps_per_second": best.get("steps_per_second"), "selected": chosen,
-                   "cpu": best.get("cpu"), "duration_s": duration, "configs": configs})
+        progress(f"lockstep: round {r + 1}/{rounds} {cfg.label()}")
+        runs.append(measure(cfg, duration))
+    out = summarize(runs)
+    out["duration_s"] = duration
+    return finite(out)

@@ -1,6 +1,6 @@
 """Soak: ``minutes`` of simulated time in lockstep at 1 kHz (``./maglev soak``).
 
-The lockstep graph (configuration ``config`` of :mod:`.lockstep`) levitates
+The shipped lockstep graph (:func:`.graphrun.shipped`) levitates
 the ball for the whole run. Reported:
 
 - ``memory``: RSS of every process after lift-off + warm-up vs at the end,
@@ -28,16 +28,14 @@ import numpy as np
 
 from maglev_ros.stamps import stamp_seconds
 
-from .common import finite, load_average, median, unique_ns
-from .graphrun import GraphRun, levitate
-from .lockstep import CONFIGS
-from .probe import Probe
+from .common import finite, load_average, median
+from .graphrun import measure_graph, shipped
 
 
 class ErrorTap:
     """Subscribes ground_truth and state_estimate; per-window estimate error statistics."""
 
-    def __init__(self, probe: Probe, window: float):
+    def __init__(self, probe, window: float):
         from maglev_msgs.msg import GroundTruth, StateEstimate
         from maglev_ros.qos import CONTROL, STATUS
 
@@ -107,27 +105,20 @@ def _int(values: dict, key: str) -> int:
         return 0
 
 
-def run(minutes: float = 60.0, config: str = "all_events", window: float = 60.0,
-        warmup: float = 10.0, progress=lambda _m: None, log_dir: Path | None = None) -> dict:
+def run(minutes: float = 60.0, window: float = 60.0, warmup: float = 10.0,
+        progress=lambda _m: None, log_dir: Path | None = None) -> dict:
     """See the module docstring; returns the JSON-able result."""
-    return finite(_run(minutes, config, window, warmup, progress, log_dir))
+    return finite(_run(minutes, window, warmup, progress, log_dir))
 
 
-def _run(minutes, config, window, warmup, progress, log_dir) -> dict:
-    cfg = CONFIGS[config]
-    ns = unique_ns("soak")
-    out: dict = {"minutes": minutes, "config": cfg.label(), "window_s": window}
-    run_ = GraphRun(cfg, ns, log_dir=log_dir)
-    probe = None
+def _run(minutes, window, warmup, progress, log_dir) -> dict:
     t_wall0 = time.monotonic()
-    try:
-        run_.start()
-        probe = Probe(ns, use_sim_time=True, commands=False, truth=False, status=True, diagnostics=True)
-        tap = ErrorTap(probe, window)
-        err = levitate(probe, timeout=120.0, settle_wall=0.0)
-        if err:
-            out["error"] = err
-            return out
+    taps: list[ErrorTap] = []
+
+    def body(run_, probe, out: dict) -> None:
+        out.update(minutes=minutes, window_s=window)
+        tap = taps[0]
+        probe.wait_for(lambda: not math.isnan(tap.last_t), 60.0)
         t_start = tap.last_t
         probe.wait_for(lambda: tap.last_t >= t_start + warmup, 600.0)
         t0 = tap.last_t
@@ -198,12 +189,9 @@ def _run(minutes, config, window, warmup, progress, log_dir) -> dict:
             out["stalled"] = stalled
         out["load_average"] = load_average()
         out["ok"] = out["sim_minutes_done"] >= minutes * 0.999
-        return out
-    except Exception as exc:  # noqa: BLE001
-        out["error"] = f"{type(exc).__name__}: {exc}"
-        return out
-    finally:
-        if probe is not None:
-            probe.close()
-        out["exit_codes"] = run_.stop()
-        out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
+
+    out = measure_graph(shipped("lockstep"), body, "soak", use_sim_time=True, levitate_timeout=120.0,
+                        settle_wall=0.0, require_levitation=True, log_dir=log_dir,
+                        on_client=lambda probe: taps.append(ErrorTap(probe, window)))
+    out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
+    return out
