@@ -17,6 +17,8 @@
   <exec_depend>maglev_ros</exec_depend>
   <exec_depend>maglev_sim</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>maglev_estimator</exec_depend>
+  <exec_depend>maglev_control</exec_depend>
   <!-- rosbags (bag reading and writing) is installed with pip: tools/requirements.in -->
 
   <test_depend>python3-pytest</test_depend>
