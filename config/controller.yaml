@@ -16,8 +16,10 @@
       r_diag: [1.0, 200.0, 200.0]
     # --- controller node (maglev_control.controller_node; every entry is a declared parameter,
     # maglev_control/node_config.py; design entries are read-only: the gains are designed at start)
-    # Levitation law: lqg (LQR gains on the filtered estimate, (4.10)) | lqi (constant current, (6.2)-(6.7)).
-    levitation_law: lqg
+    # Levitation law: gap_integral (LQR with the integral of the estimated gap: holds the levitation
+    # point under plant error, docs/control.md) | lqg (LQR gains on the filtered estimate, (4.10),
+    # the thesis) | lqi (constant current, (6.2)-(6.7)).
+    levitation_law: gap_integral
     # Horizontal vibration control through the slider (false: slider commands 0, Fig. 4.9).
     vibration_control: true
     # The state feedback as one compiled (numba) call (false: numpy, the same law); at run time too.
@@ -27,6 +29,25 @@
       q_integral: 50.0
       # |w| clamp (A s), anti-windup; w = 0.5 A s is 3.3 V of coil voltage.
       integral_limit: 0.5
+    gap_integral:
+      # Weight of w = -int x dt (1/(m s)^2) in the LQR of [x; w; c_k-1]: integral pole about -12 rad/s.
+      # Its clamp is derived: the integral alone may ask for at most limits.current of coil current.
+      q_integral: 1.0e+8
+      # Pre-charge level (fraction of the model's lift-off current) and the blend of the current
+      # feed-forward from it to the equilibrium at the start of the lift-off ramp: a ball up to 30 %
+      # lighter than the model's (or a stronger magnet) stays on the support during the pre-charge.
+      precharge_level: 0.6
+      blend_time: 0.3        # s
+    # Supervision from the estimate (no gap sensor): lift-off confirmation (gap_integral waits for
+    # it), failed lift-off, ball resting on the support, ball at the pole face.
+    supervision:
+      liftoff_tolerance: 0.3e-3   # m, |x_hat - x_ref| that counts as lifted off
+      liftoff_confirm: 0.2        # s within the tolerance -> levitate
+      liftoff_timeout: 2.0        # s after the ramp without confirmation -> lift-off failed: landing, fault
+      resting_margin: 0.5e-3      # m, x_hat above support_x - margin counts as on the support
+      resting_time: 0.3           # s on the support while levitating -> landing, fault
+      pole_margin: 1.0e-3         # m, x_hat below -(X1 - margin) counts as at the pole face
+      pole_time: 0.02             # s at the pole face -> coil cut, fault
     limits:
       coil_voltage: [-15.0, 15.0]   # V, command range (the simulated amplifier's +-15 V)
       current: 2.0                  # A, coil current limit

@@ -61,11 +61,13 @@ from maglev_model.validation import (
     check_int,
     check_nonnegative,
     check_positive,
+    check_range,
 )
 
 from .design import ControllerWeights, design_discrete_lqr
 from .lqi import design_discrete_lqi
-from .modes import Mode, ModeConfig, ModeMachine, Reference
+from .modes import Mode, ModeConfig, ModeMachine, Reference, minimum_jerk
+from .supervision import SupervisionConfig, Supervisor
 
 try:  # the contract's Command (docs/architecture.md)
     from maglev_model.signals import Command
@@ -75,8 +77,12 @@ except ImportError:  # pragma: no cover - same fields until maglev_model has it
 __all__ = ["Command", "ControllerStatusData", "Gains", "LAWS", "LevitationConfig",
            "LevitationController", "design_gains", "equilibrium_feedforward"]
 
-#: levitation laws: LQR gains on the filtered estimate (LQG), or with the current integral (LQI)
-LAWS = ("lqg", "lqi")
+#: levitation laws: LQR gains on the filtered estimate (LQG), with the current integral (LQI),
+#: or with the integral of the estimated gap (gap_integral, the default: holds the levitation
+#: point under plant error)
+LAWS = ("lqg", "lqi", "gap_integral")
+#: laws with an integral state ``w`` (LQI: current, A s; gap_integral: gap, m s)
+_INTEGRAL_LAWS = ("lqi", "gap_integral")
 #: scenario/servo vocabulary -> ConveyorConfig.servo_mode
 SERVO_LAWS = {"two_dof": "2dof", "2dof": "2dof", "optimal": "optimal", "integral": "integral",
               "none": "none"}
@@ -97,10 +103,14 @@ class LevitationConfig:
 
     weights: ControllerWeights = field(default_factory=lambda: ControllerWeights(
         q_diag=(50.0,) * 7 + (200.0, 200.0), r_diag=(1.0, 200.0, 200.0)))
-    levitation_law: str = "lqg"
+    levitation_law: str = "gap_integral"
     vibration_control: bool = True
     q_integral: float = 50.0  #: LQI weight of w, (6.7)
     integral_limit: float = 0.5  #: A s, |w| clamp (anti-windup)
+    gap_q_integral: float = 1.0e8  #: gap_integral: weight of w = -int x dt, 1/(m s)^2
+    gap_precharge_level: float = 0.6  #: gap_integral: fraction of the lift-off current in the pre-charge
+    gap_blend_time: float = 0.3  #: s, gap_integral: feed-forward blend pre-charge -> equilibrium
+    supervision: Any = None  #: SupervisionConfig, or None for its defaults
     coil_voltage_limits: tuple[float, float] = (-15.0, 15.0)  #: V, the amplifier's range
     current_limit: float = 2.0  #: A
     slider_speed_limit: float = 0.5  #: m/s
@@ -121,6 +131,11 @@ class LevitationConfig:
         object.__setattr__(self, "vibration_control", check_bool("vibration_control", self.vibration_control))
         check_nonnegative("lqi.q_integral", self.q_integral)
         check_positive("lqi.integral_limit", self.integral_limit, "A s")
+        check_positive("gap_integral.q_integral", self.gap_q_integral, "1/(m s)^2")
+        check_range("gap_integral.precharge_level", self.gap_precharge_level, 0.0, 0.99)
+        check_positive("gap_integral.blend_time", self.gap_blend_time, "s")
+        if self.supervision is None:
+            object.__setattr__(self, "supervision", SupervisionConfig())
         lo, hi = (float(v) for v in self.coil_voltage_limits)
         if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0.0 < hi):
             raise ParameterError(f"limits.coil_voltage = {[lo, hi]!r}: expected [min < 0 < max] (V)")
@@ -158,6 +173,9 @@ class LevitationConfig:
         kw: dict[str, Any] = {"weights": weights}
         simple = {"levitation_law": ("levitation_law", str), "vibration_control": ("vibration_control", bool),
                   "lqi.q_integral": ("q_integral", float), "lqi.integral_limit": ("integral_limit", float),
+                  "gap_integral.q_integral": ("gap_q_integral", float),
+                  "gap_integral.precharge_level": ("gap_precharge_level", float),
+                  "gap_integral.blend_time": ("gap_blend_time", float),
                   "limits.current": ("current_limit", float),
                   "limits.slider_speed": ("slider_speed_limit", float),
                   "feedforward": ("feedforward", bool), "liftoff.precharge_gain": ("precharge_gain", float), "fault.invalid_count": ("invalid_count", int),
@@ -172,6 +190,7 @@ class LevitationConfig:
         if "limits.coil_voltage" in f:
             kw["coil_voltage_limits"] = tuple(float(v) for v in f["limits.coil_voltage"])
         kw["modes"] = ModeConfig.from_mapping(f)
+        kw["supervision"] = SupervisionConfig.from_mapping(f)
         conv = {k[len("conveyor."):]: v for k, v in f.items() if k.startswith("conveyor.")}
         if "servo_law" in f:
             law = str(f["servo_law"])
@@ -198,18 +217,24 @@ class Gains:
     lqi_Ku: np.ndarray
     lqg_poles_s: np.ndarray
     lqi_poles_s: np.ndarray
+    gap_Kx: np.ndarray  #: (3, 9), gap_integral
+    gap_Kw: np.ndarray  #: (3,)
+    gap_Ku: np.ndarray
+    gap_poles_s: np.ndarray
 
 
 def design_gains(params: ModelParams, config: LevitationConfig, dt: float) -> Gains:
-    """LQG (discrete LQR with delay) and LQI gains at ``dt`` from the model and ``config``."""
+    """LQG (discrete LQR with delay), LQI and gap-integral gains at ``dt`` from the model and ``config``."""
     d = design_discrete_lqr(params, config.weights, dt, delay=1)
     q = design_discrete_lqi(params, config.weights, config.q_integral, dt)
-    for name, poles in (("lqg", d.poles), ("lqi", q.poles)):
+    gi = design_discrete_lqi(params, config.weights, config.gap_q_integral, dt, integrated=State.X)
+    for name, poles in (("lqg", d.poles), ("lqi", q.poles), ("gap_integral", gi.poles)):
         if not np.all(np.abs(poles) < 1.0):
             raise ParameterError(f"{name} design at dt = {dt!r} s: closed loop not stable (max |z| = "
                                  f"{float(np.max(np.abs(poles)))!r}); check lqr.q_diag, lqr.r_diag")
     return Gains(dt=dt, lqg_Kx=d.Kx, lqg_Ku=d.Ku, lqi_Kx=q.Kx, lqi_Kw=q.Kw, lqi_Ku=q.Ku,
-                 lqg_poles_s=d.poles_s, lqi_poles_s=q.poles_s)
+                 lqg_poles_s=d.poles_s, lqi_poles_s=q.poles_s, gap_Kx=gi.Kx, gap_Kw=gi.Kw, gap_Ku=gi.Ku,
+                 gap_poles_s=gi.poles_s)
 
 
 def equilibrium_feedforward(params: ModelParams, ref: Reference) -> tuple[float, float]:
@@ -230,7 +255,7 @@ class ControllerStatusData:
     seq: int = 0
     mode: int = 0
     mode_name: str = "idle"
-    levitation_law: str = "lqg"
+    levitation_law: str = "gap_integral"
     servo_law: str = "two_dof"
     move_active: bool = False
     move_id: int = 0
@@ -273,7 +298,14 @@ class LevitationController:
         g = self.gains
         self._kernel_gains = {
             "lqg": tuple(np.ascontiguousarray(a, dtype=float) for a in (g.lqg_Kx, g.lqg_Ku, np.zeros(N_INPUTS))),
-            "lqi": tuple(np.ascontiguousarray(a, dtype=float) for a in (g.lqi_Kx, g.lqi_Ku, g.lqi_Kw))}
+            "lqi": tuple(np.ascontiguousarray(a, dtype=float) for a in (g.lqi_Kx, g.lqi_Ku, g.lqi_Kw)),
+            "gap_integral": tuple(np.ascontiguousarray(a, dtype=float) for a in (g.gap_Kx, g.gap_Ku, g.gap_Kw))}
+        # gap integral clamp: at most the current limit as its steady share of the coil current
+        # (DC of c = -Kx_i di - Ku c - Kw w with di = c / R, the ball held still)
+        self._gap_w_limit = config.current_limit * (
+            p.R * (1.0 + float(g.gap_Ku[0, 0])) + float(g.gap_Kx[0, State.I])) / abs(float(g.gap_Kw[0]))
+        self.supervisor = Supervisor(config.supervision, config.modes.support_x, p.X1)
+        self._i_liftoff = equilibrium_feedforward(params, Reference(config.modes.support_x))[0]
         self.compiled = config.compiled
         self.reset()
 
@@ -304,6 +336,8 @@ class LevitationController:
         self.last_estimate_t: float | None = None
         self.last_slider_position = np.zeros(2)
         self.invalid_run = 0
+        if hasattr(self, "supervisor"):
+            self.supervisor.reset()
         self.voltage_saturated = False
         self.current_limited = False
         self.integrator_clamped = False
@@ -387,6 +421,10 @@ class LevitationController:
         finite = x.shape == (N_STATES,) and math.isfinite(i_meas) and (
             self._finite(x) if self._kernel is not None else bool(np.isfinite(x).all()))
         precharge = modes.mode == Mode.LIFTOFF and modes.present.precharge is not None
+        law_next = self._pending_law or self.law
+        modes.confirm_required = law_next == "gap_integral"
+        modes.precharge_level = (self.config.gap_precharge_level if law_next == "gap_integral"
+                                 else modes.config.precharge_level)
         if modes.coil_on and not precharge:
             if not finite:
                 modes.cut("estimate not finite: coil cut", t)
@@ -402,6 +440,8 @@ class LevitationController:
                     modes.fault(f"estimator: {detail}", t)
             else:
                 self.invalid_run = 0
+            if finite and modes.coil_on:
+                self._supervise(t, x, i_meas)
         ref = modes.reference(t)
         if precharge and ref.precharge is None and not (finite and bool(getattr(estimate, "valid", True))):
             detail = str(getattr(estimate, "fault_detail", "") or "estimate invalid")
@@ -423,22 +463,25 @@ class LevitationController:
         ur[:] = 0.0
         if self.config.feedforward and modes.mode != Mode.LEVITATE:  # at the nominal point x_r = u_r = 0
             i_now, _ = equilibrium_feedforward(self.params, ref)
-            xr[State.X], xr[State.X_DOT], xr[State.I] = ref.x, ref.v, i_now - self.I_eq
             ahead = modes_reference_at(modes, t + 1.5 * dt, ref)
             _, e_next = equilibrium_feedforward(self.params, ahead)
+            if self.law == "gap_integral" and modes.mode == Mode.LIFTOFF:
+                i_now *= self._liftoff_blend(t)
+                e_next *= self._liftoff_blend(t + 1.5 * dt)
+            xr[State.X], xr[State.X_DOT], xr[State.I] = ref.x, ref.v, i_now - self.I_eq
             ur[0] = e_next - self.E1
         i_ref = self.I_eq + xr[State.I]
         law = self.law
         if self._pending_law is not None:
             law = self._switch_law(self._pending_law, x - xr)
+        Kx, Ku, kw = self._kernel_gains[law]
         if self._kernel is not None:     # the same, compiled, in one call
-            Kx, Ku, kw = self._kernel_gains[law]
             c = self._c
-            self._kernel(Kx, Ku, kw, self.w if law == "lqi" else 0.0, x, xr, ur, self._d_prev, c)
-        elif law == "lqi":
-            c = ur - g.lqi_Kx @ (x - xr) - g.lqi_Ku @ self._d_prev - g.lqi_Kw * self.w
+            self._kernel(Kx, Ku, kw, self.w if law in _INTEGRAL_LAWS else 0.0, x, xr, ur, self._d_prev, c)
+        elif law in _INTEGRAL_LAWS:
+            c = ur - Kx @ (x - xr) - Ku @ self._d_prev - kw * self.w
         else:
-            c = ur - g.lqg_Kx @ (x - xr) - g.lqg_Ku @ self._d_prev
+            c = ur - Kx @ (x - xr) - Ku @ self._d_prev
         e_abs = self.E1 + float(c[0])
         # limits
         lo, hi = self.config.coil_voltage_limits
@@ -466,13 +509,18 @@ class LevitationController:
         vmax = self.config.slider_speed_limit
         uy = min(max(uy, -vmax), vmax)
         uz = min(max(uz, -vmax), vmax)
-        # integral (LQI): measured current, only at the nominal point, anti-windup
-        err = i_ref - i_meas
+        # integral: LQI on the measured current, only at the nominal point; gap_integral on the
+        # estimated gap along the reference (lift-off, levitation, landing); anti-windup
         clamped = False
         if law == "lqi" and modes.mode == Mode.LEVITATE:
-            if not _integration_blocked(err, e_abs, sat, climited, hi, lo, float(g.lqi_Kw[0])):
+            err, lim = i_ref - i_meas, self.config.integral_limit
+        elif law == "gap_integral":
+            err, lim = xr[State.X] - float(x[State.X]), self._gap_w_limit
+        else:
+            err = lim = None
+        if err is not None:
+            if not _integration_blocked(err, e_abs, sat, climited, hi, lo, float(kw[0])):
                 self.w += dt * err
-            lim = self.config.integral_limit
             if abs(self.w) > lim:
                 self.w = math.copysign(lim, self.w)
                 clamped = True
@@ -502,19 +550,53 @@ class LevitationController:
         return Command(e_abs, (0.0, 0.0), True)
 
     def _switch_law(self, law: str, dx: np.ndarray) -> str:
-        """Bumpless LQG -> LQI: start the integral where the coil command does not jump."""
-        g = self.gains
-        if law == "lqi" and self.modes.coil_on and abs(g.lqi_Kw[0]) > 0:
-            c_lqg = -(g.lqg_Kx @ dx + g.lqg_Ku @ self._d_prev)[0]
-            c_lqi0 = -(g.lqi_Kx @ dx + g.lqi_Ku @ self._d_prev)[0]
-            w = (c_lqi0 - c_lqg) / g.lqi_Kw[0]
-            lim = self.config.integral_limit
+        """Bumpless switch to a law with an integral: start it where the coil command does not jump."""
+        Kx0, Ku0, kw0 = self._kernel_gains[self.law]
+        Kx, Ku, kw = self._kernel_gains[law]
+        if law in _INTEGRAL_LAWS and self.modes.coil_on and abs(kw[0]) > 0:
+            w_old = self.w if self.law in _INTEGRAL_LAWS else 0.0
+            c_old = -(Kx0 @ dx + Ku0 @ self._d_prev)[0] - kw0[0] * w_old
+            c_new0 = -(Kx @ dx + Ku @ self._d_prev)[0]
+            w = (c_new0 - c_old) / kw[0]
+            lim = self.config.integral_limit if law == "lqi" else self._gap_w_limit
             self.w = max(-lim, min(lim, w))
-        elif law == "lqi":
+        elif law in _INTEGRAL_LAWS or not self.modes.coil_on:
             self.w = 0.0
         self.law = law
         self._pending_law = None
         return law
+
+    def _liftoff_blend(self, t: float) -> float:
+        """gap_integral lift-off: fraction of the equilibrium feed-forward at ``t`` (s).
+
+        Rises along a minimum-jerk blend from the pre-charge level to 1 over
+        ``gap_integral.blend_time`` s after the pre-charge, so that the current
+        does not step from the pre-charge to the lift-off current (a ball lighter
+        than the model's leaves the support on the way, under the full law).
+        """
+        end = self.modes.liftoff_ramp_end()
+        if end is None:
+            return 1.0
+        start = end - self.modes.config.liftoff_duration
+        level = self.config.gap_precharge_level
+        s, _, _ = minimum_jerk((t - start) / self.config.gap_blend_time)
+        return level + (1.0 - level) * s
+
+    def _supervise(self, t: float, x: np.ndarray, i_meas: float) -> None:
+        """Failed lift-off, ball on the support, ball at the pole face (:mod:`.supervision`)."""
+        modes = self.modes
+        verdict = self.supervisor.update(
+            t, float(x[State.X]), float(modes.present.x), levitating=modes.mode == Mode.LEVITATE,
+            ramp_end=modes.liftoff_ramp_end(), awaiting=modes.confirm_required, current=i_meas,
+            liftoff_current=self._i_liftoff)
+        if verdict is None:
+            return
+        if verdict.kind == "confirm":
+            modes.confirm_liftoff()
+        elif verdict.kind == "pole":
+            modes.cut(verdict.reason, t)
+        else:
+            modes.fault(verdict.reason, t)
 
     # -- watchdog (node timer) -------------------------------------------------------------
     def watchdog(self, age: float) -> Command | None:

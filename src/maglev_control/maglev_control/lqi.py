@@ -1,4 +1,4 @@
-"""Discrete LQI constant-current design (6.2)-(6.7) with the one-sample delay (pure).
+"""Discrete LQI designs with the one-sample delay (pure): constant current (6.2)-(6.7), or gap integral.
 
 The source's LQI adds the integral of the current error to the LQR state,
 ``w = int (r - i) dt`` with ``r = 0`` on deviations (6.3)-(6.4), and solves
@@ -20,6 +20,16 @@ command. The integral weight ``q_w`` is ``lqi.q_integral`` of
 ``config/controller.yaml`` (50, (6.7)); with it the integral pole is about
 -0.84 rad/s, slow enough not to cost phase margin (Fig. 6.11), fast enough
 for a drift whose time constant is minutes.
+
+The same recursion on another state, ``integrated = State.X``, is the gap
+integral of the ``gap_integral`` law (not in the source)::
+
+    w_{k+1} = w_k - dt x_k|k                        (x: estimated gap deviation, m)
+
+It holds the *estimated* gap at the reference whatever the force and
+resistance constants of the plant are: the Table 4.1 observer's position
+follows the Hall sensors, whose reading depends on the gap and the current
+only, not on m, k or R (``docs/control.md``: measured limits).
 """
 
 from __future__ import annotations
@@ -67,14 +77,21 @@ class LqiDesign:
 
 
 def design_discrete_lqi(params: ModelParams, weights: ControllerWeights, q_integral: float = 50.0,
-                        dt: float | None = None) -> LqiDesign:
+                        dt: float | None = None, integrated: int = State.I) -> LqiDesign:
     """Discrete LQI of the module docstring at ``dt`` (default ``weights.loop_period``).
 
     Parameters
     ----------
     weights : the LQR weights Q_f, R_f (the first 9 / 3 entries of Q_e, R_e).
-    q_integral : weight of the current-error integral ``w`` (A^-2 s^-2), the
-        10th entry of Q_e; 50 in (6.7).
+    q_integral : weight of the integral ``w``, the 10th entry of Q_e: 50 in
+        (6.7) for the current integral (A^-2 s^-2); (m s)^-2 for the gap integral.
+    integrated : the state whose deviation is integrated, ``State.I`` (the
+        source's LQI) or ``State.X`` (gap integral).
+
+    Returns
+    -------
+    LqiDesign
+        Gains on ``[x (9), w, c_{k-1} (3)]`` and the closed-loop poles.
     """
     dt = check_positive("period", weights.loop_period if dt is None else dt, "s")
     q_integral = check_nonnegative("lqi.q_integral", q_integral)
@@ -90,7 +107,7 @@ def design_discrete_lqi(params: ModelParams, weights: ControllerWeights, q_integ
     Aa = np.zeros((size, size))
     Aa[np.ix_(idx_x, idx_x)] = Ad1[:n, :n]
     Aa[np.ix_(idx_x, idx_c)] = Ad1[:n, n:]
-    Aa[n, State.I] = -dt
+    Aa[n, int(integrated)] = -dt
     Aa[n, n] = 1.0
     Ba = np.zeros((size, m))
     Ba[idx_c] = Ba1[n:]

@@ -19,7 +19,9 @@ and :class:`maglev_estimator.observer.Observer` run):
   Q_k = diag(q_x, q_v, 1e-3, 1, 1e-3, 1, q_i, 100, 100) (Sec. 4.3);
 - ``lqi``: the LQG filter plus ``w_{k+1} = w_k - dt (i_k - I_eq)`` on the
   measured current, ``c_k = -Kx x_k|k - Kw w_k - Ku c_{k-1}``
-  (:mod:`maglev_control.lqi`).
+  (:mod:`maglev_control.lqi`);
+- ``gap_integral``: the LQG filter plus ``w_{k+1} = w_k - dt x_k|k[x]`` on the
+  filtered gap estimate, ``c_k = -Kx x_k|k - Kw w_k - Ku c_{k-1}`` (the default law).
 
 The observer is fed the controller's own command (the board reports the
 command it latched, so an actuator gain error sits after the break; feeding
@@ -113,11 +115,13 @@ def controller_state_feedback(Kx: Any, Ku: Any, dt: float, Kw: Any | None = None
 
 
 def controller_lqg(Ad: Any, Bd: Any, Cm: Any, M: Any, Kx: Any, Ku: Any, dt: float,
-                   Kw: Any | None = None, current_output: int = 0) -> tuple:
-    """Filter-form LQG (optionally LQI) of the module docstring, input y (p outputs).
+                   Kw: Any | None = None, current_output: int = 0, integrated_state: int | None = None) -> tuple:
+    """Filter-form LQG (optionally with an integral) of the module docstring, input y (p outputs).
 
     State ``[x_{k-1|k-1} (n), c_{k-2} (m), c_{k-1} (m) [, w]]``.
     ``Kx`` may be wider than 9 (augmented filters): the extra states get zero gain.
+    With ``Kw``: ``w_{k+1} = w_k - dt y_k[current_output]`` (LQI), or, with
+    ``integrated_state``, ``w_{k+1} = w_k - dt x_k|k[integrated_state]`` (gap integral).
     """
     Ad, Bd, Cm, M = (np.asarray(a, float) for a in (Ad, Bd, Cm, M))
     Kx, Ku = np.asarray(Kx, float), np.asarray(Ku, float)
@@ -145,7 +149,13 @@ def controller_lqg(Ad: Any, Bd: Any, Cm: Any, M: Any, Kx: Any, Ku: Any, dt: floa
     if nw:
         Kw = np.asarray(Kw, float).reshape(m)
         A[-1, -1] = 1.0
-        B[-1, current_output] = -dt
+        if integrated_state is None:
+            B[-1, current_output] = -dt
+        else:  # the posterior's row: xh = G Ad x + G Bd a2 + M y
+            r = int(integrated_state)
+            A[-1, sx] = -dt * (G @ Ad)[r]
+            A[-1, s2] = -dt * (G @ Bd)[r]
+            B[-1] = -dt * M[r]
         Cc[:, -1] = -Kw
     A[s1] = Cc
     B[s1] = Dc
@@ -265,7 +275,8 @@ def _observer_base(estimator: Any):
 
 def design_loops(params: ModelParams, weights: ControllerWeights, estimator: Any = None,
                  dt: float | None = None, *, ltr_settings: Iterable[Sequence] = DEFAULT_LTR_SETTINGS,
-                 q_integral: float = 50.0, n_grid: int = 4000) -> list[LoopResponse]:
+                 q_integral: float = 50.0, gap_q_integral: float | None = None,
+                 n_grid: int = 4000) -> list[LoopResponse]:
     """Broken-loop responses of every design and input channel (module docstring).
 
     Parameters
@@ -277,6 +288,8 @@ def design_loops(params: ModelParams, weights: ControllerWeights, estimator: Any
         (Hall rows, Q discretisation) apply to the LTR rows too.
     ltr_settings : ``(name, q_i, q_x, q_v)`` rows of the LTR study.
     q_integral : LQI integral weight (``lqi.q_integral``).
+    gap_q_integral : gap-integral weight (``gap_integral.q_integral``; None: the
+        :class:`~maglev_control.levitation.LevitationConfig` default).
     """
     from maglev_estimator.observer import design_filter, ltr_observer
 
@@ -284,6 +297,11 @@ def design_loops(params: ModelParams, weights: ControllerWeights, estimator: Any
     base = _observer_base(estimator)
     dlqr = design_discrete_lqr(params, weights, dt, delay=1)
     lqi = design_discrete_lqi(params, weights, q_integral, dt)
+    if gap_q_integral is None:
+        from .levitation import LevitationConfig
+
+        gap_q_integral = LevitationConfig().gap_q_integral
+    gap = design_discrete_lqi(params, weights, gap_q_integral, dt, integrated=State.X)
     w = frequency_grid(dt, n_grid)
     Ad, Bd = dlqr.Ad, dlqr.Bd
     rows: list[tuple[str, tuple, np.ndarray]] = [
@@ -295,6 +313,8 @@ def design_loops(params: ModelParams, weights: ControllerWeights, estimator: Any
     f = design_filter(params, base, dt)
     rows.append(("lqg_configured", controller_lqg(f.Ad, f.Bd, f.C, f.M, dlqr.Kx, dlqr.Ku, dt), f.C))
     rows.append(("lqi", controller_lqg(f.Ad, f.Bd, f.C, f.M, lqi.Kx, lqi.Ku, dt, Kw=lqi.Kw), f.C))
+    rows.append(("gap_integral", controller_lqg(f.Ad, f.Bd, f.C, f.M, gap.Kx, gap.Ku, dt, Kw=gap.Kw,
+                                                integrated_state=State.X), f.C))
     out = []
     for name, ctrl, Cy in rows:
         # an augmented filter predicts more states than the plant has: pad the plant
@@ -314,7 +334,7 @@ def margin_table(params: ModelParams, weights: ControllerWeights, estimator: Any
                  dt: float | None = None, **kwargs: Any) -> list[dict]:
     """Entries ``{design, loop, gain_margin_db, phase_margin_deg, sensitivity_peak, ...}``.
 
-    One per design (``lqr``, the LTR rows, ``lqg_configured``, ``lqi``) and
+    One per design (``lqr``, the LTR rows, ``lqg_configured``, ``lqi``, ``gap_integral``) and
     input channel (``e``, ``uy``, ``uz``); strict JSON: a margin that does not
     exist (``inf``) is ``None``. See :func:`design_loops`.
     """

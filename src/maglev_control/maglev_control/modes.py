@@ -17,7 +17,11 @@ Gap reference ``x_ref(t)`` (x positive down, 0 = nominal gap):
   "falling" ball); the observer converges meanwhile. Then a minimum-jerk ramp
   ``support_x -> 0`` of ``duration`` s under the full controller. Minimum jerk
   ``s(u) = 10u^3 - 15u^4 + 6u^5`` starts and ends with zero velocity and
-  acceleration, so the equilibrium feed-forward has no step.
+  acceleration, so the equilibrium feed-forward has no step. With
+  ``confirm_required`` (the ``gap_integral`` law) LIFTOFF does not end with
+  the ramp: the reference stays at the nominal point until the controller's
+  supervision calls :meth:`ModeMachine.confirm_liftoff` (the estimated gap
+  has settled there) or declares the lift-off failed (:meth:`ModeMachine.fault`).
 - LANDING: minimum-jerk from the present reference to ``support_x +
   overtravel`` (the ball is pressed onto the support), then the coil is cut.
 
@@ -132,6 +136,10 @@ class ModeMachine:
         self._fault_landing = False
         self._last_t = 0.0
         self._ref = Reference(self.config.support_x)
+        #: fraction of the lift-off current reached in the pre-charge (the law's; default the config's)
+        self.precharge_level = self.config.precharge_level
+        #: LIFTOFF ends only on :meth:`confirm_liftoff` (False: at the end of the ramp)
+        self.confirm_required = False
 
     # -- queries --------------------------------------------------------------------
     @property
@@ -211,7 +219,8 @@ class ModeMachine:
         if self.mode == Mode.LIFTOFF:
             r = self.peek(t)
             if t - self._t0 >= c.liftoff_hold + c.liftoff_duration:
-                self.mode = Mode.LEVITATE
+                if not self.confirm_required:
+                    self.mode = Mode.LEVITATE
                 r = Reference(self._to)
             self._ref = r
         elif self.mode == Mode.LANDING:
@@ -239,12 +248,24 @@ class ModeMachine:
             return self._ramp(tau, c.landing_duration)
         if tau < c.liftoff_hold:
             s, _, _ = minimum_jerk(tau / c.precharge_ramp)
-            return Reference(self._from, precharge=c.precharge_level * s)
+            return Reference(self._from, precharge=self.precharge_level * s)
         return self._ramp(tau - c.liftoff_hold, c.liftoff_duration)
 
     @property
     def present(self) -> Reference:
         return self._ref
+
+    def liftoff_ramp_end(self) -> float | None:
+        """Time (s) at which the present lift-off ramp ends (None: not lifting off, or not started)."""
+        if self.mode != Mode.LIFTOFF or self._t0 is None:
+            return None
+        return self._t0 + self.config.liftoff_hold + self.config.liftoff_duration
+
+    def confirm_liftoff(self) -> None:
+        """The ball holds the nominal gap: LIFTOFF -> LEVITATE (after the ramp only)."""
+        if self.mode == Mode.LIFTOFF and self._t0 is not None and self._last_t >= self.liftoff_ramp_end():
+            self.mode = Mode.LEVITATE
+            self._ref = Reference(0.0)
 
     def abort_liftoff(self, reason: str, t: float | None = None) -> None:
         """Back to IDLE (coil off) during the pre-charge, the ball never left the support."""

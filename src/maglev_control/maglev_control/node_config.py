@@ -11,12 +11,14 @@ from maglev_ros.params import ParamSpec
 from .conveyor import ConveyorConfig
 from .levitation import LAWS, LevitationConfig
 from .modes import ModeConfig
+from .supervision import SupervisionConfig
 
 __all__ = ["SPECS", "CONVEYOR_SPECS"]
 
 _L = LevitationConfig()
 _M = ModeConfig()
 _C = ConveyorConfig()
+_S = SupervisionConfig()
 
 
 def _two(value) -> str | None:
@@ -88,6 +90,24 @@ SPECS = (
               "1/(A s)^2", 0.0, 1.0e9, read_only=True),
     ParamSpec("lqi.integral_limit", _L.integral_limit, "clamp of the current-error integral (anti-windup)",
               "A s", 1.0e-6, 100.0, read_only=True),
+    ParamSpec("gap_integral.q_integral", _L.gap_q_integral, "gap_integral: weight of the gap integral w",
+              "1/(m s)^2", 1.0e-9, 1.0e15, read_only=True),
+    ParamSpec("gap_integral.precharge_level", _L.gap_precharge_level,
+              "gap_integral: fraction of the lift-off current in the pre-charge", "", 0.0, 0.99, read_only=True),
+    ParamSpec("gap_integral.blend_time", _L.gap_blend_time,
+              "gap_integral: feed-forward blend from the pre-charge to the equilibrium", "s", 1.0e-3, 10.0,
+              read_only=True),
+) + tuple(
+    ParamSpec(f"supervision.{name}", getattr(_S, name), text, unit, 1.0e-6, 60.0, read_only=True)
+    for name, text, unit in (
+        ("liftoff_tolerance", "|x_hat - x_ref| that counts as lifted off", "m"),
+        ("liftoff_confirm", "time within the tolerance before levitate (gap_integral)", "s"),
+        ("liftoff_timeout", "time after the ramp without confirmation: lift-off failed", "s"),
+        ("resting_margin", "x_hat above support_x - margin counts as on the support", "m"),
+        ("resting_time", "time on the support while levitating: landing, fault", "s"),
+        ("pole_margin", "x_hat below -(X1 - margin) counts as at the pole face", "m"),
+        ("pole_time", "time at the pole face: coil cut", "s"))
+) + (
     ParamSpec("limits.coil_voltage", list(_L.coil_voltage_limits), "coil voltage command range [min, max]",
               "V", -100.0, 100.0, read_only=True, check=_two),
     ParamSpec("limits.current", _L.current_limit, "coil current limit", "A", 0.01, 20.0, read_only=True),

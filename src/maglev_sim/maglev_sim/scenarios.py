@@ -15,7 +15,7 @@ read it. Schema (SI units; every key but ``duration`` optional)::
     sim: {anti_alias_filter: true}    # SimOptions overrides (keys of config/sim.yaml)
     controller:                       # controller options, passed through to the
       levitation_law: lqg             #   controller (free-form mapping of scalars/lists;
-      servo_law: none                 #   vocabulary: levitation_law lqg|lqi,
+      servo_law: none                 #   vocabulary: levitation_law lqg|lqi|gap_integral,
       vibration_control: false        #   vibration_control bool, servo_law
                                       #   none|optimal|integral|two_dof, servo_W, ...)
     mode_requests:                    # timed controller mode requests
@@ -229,7 +229,7 @@ def scenario_from_dict(d: Mapping[str, Any], name: str = "", path: str = "") -> 
         requests.append(ModeRequest(
             _time(f"{pre}.time", require_key(r, "time", pre, "s"), duration),
             check_choice(f"{pre}.request", require_key(r, "request", pre), MODE_REQUESTS),
-            check_choice(f"{pre}.levitation_law", r.get("levitation_law", ""), ("", "lqg", "lqi"))))
+            check_choice(f"{pre}.levitation_law", r.get("levitation_law", ""), ("", "lqg", "lqi", "gap_integral"))))
 
     disturbances = []
     for n, r in enumerate(_list("disturbances", d.get("disturbances"))):
