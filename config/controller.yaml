@@ -36,7 +36,7 @@
       # Pre-charge level (fraction of the model's lift-off current) and the blend of the current
       # feed-forward from it to the equilibrium at the start of the lift-off ramp: a ball up to 30 %
       # lighter than the model's (or a stronger magnet) stays on the support during the pre-charge.
-      precharge_level: 0.6
+      precharge_level: 0.7
       blend_time: 0.3        # s
     # Supervision from the estimate (no gap sensor): lift-off confirmation (gap_integral waits for
     # it), failed lift-off, ball resting on the support, ball at the pole face.
@@ -73,6 +73,7 @@
     watchdog:
       periods: 20            # no state_estimate for 20 periods -> controlled landing
       cut_periods: 200       # ... for 200 periods -> coil off
+    diagnostics_period: 0.5  # s, /diagnostics: mode, law, fault reasons (failed lift-off, resting ball, ...)
     status_decimation: 10    # controller_status every 10th estimate (and on every mode change)
     # Conveyance (maglev_control.conveyor.ConveyorConfig), wired to controller/move.
     conveyor:

@@ -1,12 +1,15 @@
 """ROS node ``controller``: ``state_estimate`` -> ``actuator_command`` (same seq), mode and move services.
 
 A thin shell around :class:`maglev_control.levitation.LevitationController`
-(pure core: LQG/LQI with the one-sample delay, mode machine, conveyor).
+(pure core: gap-integral LQG (default), LQG or LQI with the one-sample delay,
+mode machine with lift-off supervision, conveyor).
 Every StateEstimate is answered by one ActuatorCommand carrying its seq and
 stamp; ``controller_status`` every ``status_decimation`` estimates and on
 every change of mode, ``move_progress`` while a move runs and when it ends.
 A timer on the node clock (sim time in lockstep) checks the age of the last
-estimate (watchdog). SIGINT/SIGTERM end the spin loop, the node is torn down
+estimate (watchdog); another publishes ``/diagnostics`` (mode, law, the
+fault reasons: a failed lift-off, a ball resting on the support or at the
+pole face, ...) every ``diagnostics_period``. SIGINT/SIGTERM end the spin loop, the node is torn down
 (maglev_ros.run).
 """
 from __future__ import annotations
@@ -20,7 +23,7 @@ from maglev_ros.stamps import stamp_seconds
 
 from .node_config import SPECS
 
-SUMMARY = """controller: levitation (LQG or LQI constant-current, discrete with the one-sample
+SUMMARY = """controller: levitation (gap-integral LQG by default, the thesis' LQG or LQI constant-current, discrete with the one-sample
 command delay) and horizontal vibration control through the slider (SPEC section 7),
 lift-off/landing mode machine, conveyance moves (Conveyor, 2-DOF servo).
 Answers each state_estimate with an actuator_command of the same seq.
@@ -30,6 +33,7 @@ TOPICS = ("sub state_estimate (maglev_msgs/StateEstimate)",
           "pub actuator_command (maglev_msgs/ActuatorCommand)",
           "pub controller_status (maglev_msgs/ControllerStatus)",
           "pub move_progress (maglev_msgs/MoveProgress)",
+          "pub /diagnostics (diagnostic_msgs/DiagnosticArray)",
           "srv controller/set_mode (maglev_msgs/SetMode)",
           "srv controller/move (maglev_msgs/Move)",
           "srv controller/cancel_move (std_srvs/Trigger)")
@@ -59,6 +63,7 @@ def _make_node_class():
     from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, StateEstimate
     from maglev_msgs.srv import Move, SetMode
     from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.node import Node
     from std_srvs.srv import Trigger
 
@@ -87,6 +92,8 @@ def _make_node_class():
             self.create_service(Move, "controller/move", self._on_move)
             self.create_service(Trigger, "controller/cancel_move", self._on_cancel_move)
             self.create_timer(max(self.dt, 0.5 * self.core.config.watchdog_periods * self.dt), self._on_watchdog)
+            self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
+            self.create_timer(float(self.values["diagnostics_period"]), self._publish_diagnostics)
             self.get_logger().info(
                 f"controller: law {self.core.law}, vibration control {self.core.vibration_control}, "
                 f"period {self.dt * 1e3:g} ms, plant {self.plant_path}")
@@ -106,6 +113,17 @@ def _make_node_class():
                 self.core.set_vibration_control(bool(value))
             elif name == "compiled":
                 self.core.compiled = bool(value)
+
+        def _publish_diagnostics(self) -> None:
+            """Mode, law and the fault reasons (failed lift-off, resting ball, ...) on /diagnostics."""
+            level, message, values = self.core.diagnostics()
+            levels = {"ok": DiagnosticStatus.OK, "warn": DiagnosticStatus.WARN, "error": DiagnosticStatus.ERROR}
+            status = DiagnosticStatus(level=levels[level], name=f"{self.get_fully_qualified_name()}: levitation",
+                                      message=message, hardware_id="maglev controller",
+                                      values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
+            arr = DiagnosticArray(status=[status])
+            arr.header.stamp = self.get_clock().now().to_msg()
+            self.diag_pub.publish(arr)
 
         def _now(self) -> float:
             return self.get_clock().now().nanoseconds * 1e-9

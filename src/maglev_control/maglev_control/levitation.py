@@ -108,7 +108,7 @@ class LevitationConfig:
     q_integral: float = 50.0  #: LQI weight of w, (6.7)
     integral_limit: float = 0.5  #: A s, |w| clamp (anti-windup)
     gap_q_integral: float = 1.0e8  #: gap_integral: weight of w = -int x dt, 1/(m s)^2
-    gap_precharge_level: float = 0.6  #: gap_integral: fraction of the lift-off current in the pre-charge
+    gap_precharge_level: float = 0.7  #: gap_integral: fraction of the lift-off current in the pre-charge
     gap_blend_time: float = 0.3  #: s, gap_integral: feed-forward blend pre-charge -> equilibrium
     supervision: Any = None  #: SupervisionConfig, or None for its defaults
     coil_voltage_limits: tuple[float, float] = (-15.0, 15.0)  #: V, the amplifier's range
@@ -304,6 +304,7 @@ class LevitationController:
         # (DC of c = -Kx_i di - Ku c - Kw w with di = c / R, the ball held still)
         self._gap_w_limit = config.current_limit * (
             p.R * (1.0 + float(g.gap_Ku[0, 0])) + float(g.gap_Kx[0, State.I])) / abs(float(g.gap_Kw[0]))
+        self._bump_decay = math.exp(-3.0 * self.dt / config.gap_blend_time)
         self.supervisor = Supervisor(config.supervision, config.modes.support_x, p.X1)
         self._i_liftoff = equilibrium_feedforward(params, Reference(config.modes.support_x))[0]
         self.compiled = config.compiled
@@ -331,6 +332,8 @@ class LevitationController:
         self._d_prev = np.zeros(N_INPUTS)  # c_{k-1} - u_r(k-1), deviation of the last command sent
         self._c_prev = np.zeros(N_INPUTS)  # c_{k-1} deviation from (E1, 0, 0)
         self.w = 0.0
+        self._from_precharge = False
+        self._bump = 0.0  # V, gap_integral: the pre-charge -> law command step still taken out
         self.seq = 0
         self.t = 0.0
         self.last_estimate_t: float | None = None
@@ -482,6 +485,15 @@ class LevitationController:
             c = ur - Kx @ (x - xr) - Ku @ self._d_prev - kw * self.w
         else:
             c = ur - Kx @ (x - xr) - Ku @ self._d_prev
+        if law == "gap_integral" and modes.mode == Mode.LIFTOFF:
+            # bumpless from the pre-charge: the step of the coil command is taken out and fades
+            # over the blend (the estimate of a ball resting on the support carries a velocity
+            # bias that would otherwise drive the full voltage into the coil at once)
+            if self._from_precharge:
+                self._bump = float(c[0]) - self._c_prev[0]
+            c[0] -= self._bump
+            self._bump *= self._bump_decay
+        self._from_precharge = False
         e_abs = self.E1 + float(c[0])
         # limits
         lo, hi = self.config.coil_voltage_limits
@@ -547,6 +559,7 @@ class LevitationController:
         _, e_r = equilibrium_feedforward(self.params, Reference(ref.x))
         self._d_prev[:] = self._c_prev - (e_r - self.E1, 0.0, 0.0)
         self.w = 0.0
+        self._from_precharge = True
         return Command(e_abs, (0.0, 0.0), True)
 
     def _switch_law(self, law: str, dx: np.ndarray) -> str:
@@ -619,6 +632,29 @@ class LevitationController:
         return None
 
     # -- status ------------------------------------------------------------------------------
+    def diagnostics(self) -> tuple[str, str, dict]:
+        """``(level, message, values)`` for ``/diagnostics``: level ``ok``, ``warn`` or ``error``.
+
+        ``error`` in FAULT (the message is the first fault's reason: a failed lift-off,
+        a ball resting on the support or at the pole face, a sensor fault ...), ``warn``
+        while a fault lands the ball or in ESTOP, ``ok`` otherwise.
+        """
+        modes = self.modes
+        faults = list(modes.faults)
+        if modes.mode == Mode.FAULT:
+            level = "error"
+        elif faults or modes.mode == Mode.ESTOP:
+            level = "warn"
+        else:
+            level = "ok"
+        message = faults[0] if faults else f"mode = {modes.name}, law = {self.law}"
+        values = {"mode": modes.name, "levitation_law": self.law, "faults": "; ".join(faults) or "none",
+                  "gap_reference_m": f"{modes.present.x:.6g}", "integral": f"{self.w:.6g}",
+                  "liftoff_awaiting_confirmation": str(modes.mode == Mode.LIFTOFF and modes.confirm_required
+                                                       and modes.liftoff_ramp_end() is not None
+                                                       and self.t >= modes.liftoff_ramp_end()).lower()}
+        return level, message, values
+
     def status(self) -> ControllerStatusData:
         prog = self.conveyor.progress
         active = bool(self.conveyor.active)

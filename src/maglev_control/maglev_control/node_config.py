@@ -145,6 +145,8 @@ SPECS = (
               "", 1, 1000000, read_only=True),
     ParamSpec("watchdog.cut_periods", _L.watchdog_cut_periods, "no state_estimate for this many periods: coil off",
               "", 1, 1000000, read_only=True),
+    ParamSpec("diagnostics_period", 0.5, "period of /diagnostics (mode, law, fault reasons)", "s", 0.01, 60.0,
+              read_only=True),
     ParamSpec("status_decimation", 10, "publish controller_status every n-th estimate (and on every change)", "",
               1, 100000),
 ) + CONVEYOR_SPECS

@@ -8,7 +8,9 @@ reason that names the numbers:
 
 - **lift-off confirmed** (laws that wait for it, ``ModeMachine.confirm_required``):
   after the ramp, ``|x_hat - x_ref| <= liftoff_tolerance`` for ``liftoff_confirm`` s;
-- **lift-off failed**: not confirmed ``liftoff_timeout`` s after the ramp;
+- **lift-off failed**: not confirmed ``liftoff_timeout`` s after the ramp; for
+  the laws that do not wait (LQG, LQI): the ball is still on the support
+  (below) when the ramp ends;
 - **resting on the support** (any law, in LEVITATE): ``x_hat > support_x -
   resting_margin`` for ``resting_time`` s (a ball too heavy for the law's
   current lies on the support while the reference says levitate);
@@ -118,9 +120,11 @@ class Supervisor:
                                           f"(model lift-off current {liftoff_current:.3f} A)")
         else:
             self._resting_since = None
-        if ramp_end is None or t < ramp_end or not awaiting:
+        if ramp_end is None or t < ramp_end:
             self._near_since = None
             return None
+        if not awaiting:  # the ramp ends now: LEVITATE next, unless the ball is still on the support
+            return self._failed(x_hat, on_support, 0.0, current, liftoff_current) if on_support else None
         if abs(x_hat - x_ref) <= c.liftoff_tolerance:
             self._near_since = t if self._near_since is None else self._near_since
             if t - self._near_since >= c.liftoff_confirm - 1e-9:
@@ -128,9 +132,13 @@ class Supervisor:
         else:
             self._near_since = None
         if t - ramp_end >= c.liftoff_timeout:
-            where = "on the support" if on_support else "away from the nominal gap"
-            return Verdict("failed", f"lift-off failed: estimated x = {x_hat * 1e3:.2f} mm ({where}) "
-                                     f"{c.liftoff_timeout:g} s after the ramp (tolerance "
-                                     f"{c.liftoff_tolerance * 1e3:.2f} mm), coil current {current:.3f} A "
-                                     f"(model lift-off current {liftoff_current:.3f} A)")
+            return self._failed(x_hat, on_support, c.liftoff_timeout, current, liftoff_current)
         return None
+
+    def _failed(self, x_hat: float, on_support: bool, after: float, current: float,
+                liftoff_current: float) -> Verdict:
+        where = "on the support" if on_support else "away from the nominal gap"
+        return Verdict("failed", f"lift-off failed: estimated x = {x_hat * 1e3:.2f} mm ({where}) "
+                                 f"{after:g} s after the ramp (tolerance "
+                                 f"{self.config.liftoff_tolerance * 1e3:.2f} mm), coil current {current:.3f} A "
+                                 f"(model lift-off current {liftoff_current:.3f} A)")
