@@ -127,14 +127,15 @@ def test_supervisor_verdicts():
     assert verdicts[0] is None and verdicts[-1].kind == "confirm"
     # ... and one that does not: failed at liftoff_timeout
     sv.reset()
-    assert sv.update(1.0 + c.liftoff_timeout - 0.01, 1.0e-3, 0.0, levitating=False, ramp_end=1.0,
+    assert sv.update(1.0 + c.liftoff_timeout - 0.01, 1.2e-3, 0.0, levitating=False, ramp_end=1.0,
                      awaiting=True, **common) is None
-    v = sv.update(1.0 + c.liftoff_timeout, 1.0e-3, 0.0, levitating=False, ramp_end=1.0, awaiting=True, **common)
-    assert v.kind == "failed" and "on the support" in v.reason
+    v = sv.update(1.0 + c.liftoff_timeout, 1.2e-3, 0.0, levitating=False, ramp_end=1.0, awaiting=True, **common)
+    assert v.kind == "failed" and "on the support" in v.reason and "2 s after the ramp" in v.reason
     # laws that do not wait (LQG, LQI): judged once, when the ramp ends
     sv.reset()
     assert sv.update(1.0, 0.0, 0.0, levitating=False, ramp_end=1.0, awaiting=False, **common) is None
-    assert sv.update(1.0, 1.3e-3, 0.0, levitating=False, ramp_end=1.0, awaiting=False, **common).kind == "failed"
+    v = sv.update(1.0, 1.3e-3, 0.0, levitating=False, ramp_end=1.0, awaiting=False, **common)
+    assert v.kind == "failed" and "at the end of the ramp" in v.reason
 
 
 def test_supervision_parameters_are_checked():

@@ -138,7 +138,8 @@ class Supervisor:
     def _failed(self, x_hat: float, on_support: bool, after: float, current: float,
                 liftoff_current: float) -> Verdict:
         where = "on the support" if on_support else "away from the nominal gap"
+        when = f"{after:g} s after the ramp" if after > 0 else "at the end of the ramp"
         return Verdict("failed", f"lift-off failed: estimated x = {x_hat * 1e3:.2f} mm ({where}) "
-                                 f"{after:g} s after the ramp (tolerance "
+                                 f"{when} (tolerance "
                                  f"{self.config.liftoff_tolerance * 1e3:.2f} mm), coil current {current:.3f} A "
                                  f"(model lift-off current {liftoff_current:.3f} A)")
