@@ -91,8 +91,9 @@ def test_lqg_on_a_heavier_ball_is_a_failed_liftoff_not_levitate():
 
 @pytest.mark.slow
 def test_default_law_reports_an_impossible_liftoff_and_refuses_moves():
-    """A ball 4x the model's mass needs 2.09 A at the support, beyond the coil's 2 A limit:
-    the lift-off fails after the timeout, lands and ends in FAULT."""
+    """A ball 4x the model's mass (1.85 A at the support, twice the model's lift-off current,
+    close to the coil's 2 A): not off the support 2 s after the ramp, the lift-off is declared
+    failed, the coil lands and the controller ends in FAULT."""
     t, x, mode, ctl, _ = _lift(_truth(m=4.0), 5.5)
     assert np.all(x > SUPPORT - 0.2e-3)
     assert Mode.LEVITATE not in mode
