@@ -12,6 +12,13 @@ Control law (gains designed at start from the model and config, never copied)::
 - ``Kx, Ku``: discrete LQR with the one-sample delay (augmented state
   ``[x_k; c_{k-1}]``, Table 4.1 weights, :func:`maglev_control.design.design_discrete_lqr`);
   applied to the observer's filtered estimate it is the LQG of (4.10);
+- ``gap_integral`` (the default): the same recursion on the *estimated gap*,
+  ``w_{k+1} = w_k + dt (x_r - x_k|k)``, through lift-off, levitation and
+  landing (:func:`maglev_control.lqi.design_discrete_lqi` with
+  ``integrated = State.X``): the Hall sensors fix the estimated gap whatever
+  m, k, R are, so the integral removes the offset a plant error leaves; its
+  lift-off pre-charges to a lower level and blends the feed-forward in, and
+  LIFTOFF ends only when :mod:`maglev_control.supervision` confirms it;
 - ``lqi``: the constant-current variant (6.2)-(6.7),
   ``w_{k+1} = w_k + dt (i_r - i_k)`` on the *measured* current
   (:mod:`maglev_control.lqi`); integration only while levitating at the
@@ -95,7 +102,9 @@ class LevitationConfig:
 
     Flat ROS names in :meth:`from_mapping`: ``lqr.q_diag``, ``lqr.r_diag``,
     ``loop_period``, ``levitation_law``, ``vibration_control``,
-    ``lqi.q_integral``, ``lqi.integral_limit``, ``limits.coil_voltage``,
+    ``lqi.q_integral``, ``lqi.integral_limit``, ``gap_integral.q_integral``,
+    ``gap_integral.precharge_level``, ``gap_integral.blend_time``,
+    ``supervision.*``, ``limits.coil_voltage``,
     ``limits.current``, ``limits.slider_speed``, ``feedforward``,
     ``fault.invalid_count``, ``watchdog.periods``, ``watchdog.cut_periods``,
     the :class:`~maglev_control.modes.ModeConfig` keys and ``conveyor.*``.
