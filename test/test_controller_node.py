@@ -129,7 +129,7 @@ CLIENT = textwrap.dedent("""
 def test_controller_node_answers_every_estimate_and_services(repo_root, config_dir, ros_env, ros_process, tmp_path):
     env = _env(ros_env, 82)
     node = ros_process([repo_root / EXE, "--ros-args", "--params-file", config_dir / "controller.yaml"], env=env)
-    assert node.wait_for_output("controller: law lqg", timeout=60), node.output()
+    assert node.wait_for_output("controller: law gap_integral", timeout=60), node.output()
     script = tmp_path / "client.py"
     script.write_text(CLIENT)
     client = ros_process([sys.executable, script], env=env)
