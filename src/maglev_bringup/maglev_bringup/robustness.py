@@ -59,6 +59,8 @@ SWEEP_TOLERANCE = 0.01
 #: Levitation laws that hold the coil current, not the gap (6.2)-(6.7): the levitation
 #: point moves by design, so they are judged by the pole-face margin instead.
 CONSTANT_CURRENT_LAWS = ("lqi",)
+#: the attribute prefix of a law's gains in :class:`maglev_control.levitation.Gains`
+GAIN_PREFIX = {"gap_integral": "gap"}
 
 #: The success criteria's limits (SI units).
 LIMITS = {
@@ -258,14 +260,17 @@ def loop_check(observer: Any, controller: Any, truth: Any, n_grid: int = 1000) -
     """
     from maglev_control import margins as MG
     from maglev_model.linear import discretize, linear_model
-    from maglev_model.signals import INPUT_NAMES, N_INPUTS
+    from maglev_model.signals import INPUT_NAMES, N_INPUTS, State
 
     f, g, law, dt = observer.design, controller.gains, controller.law, controller.dt
-    Kx, Ku = np.array(getattr(g, f"{law}_Kx")), np.array(getattr(g, f"{law}_Ku"))
-    Kw = getattr(g, f"{law}_Kw", None)
+    prefix = GAIN_PREFIX.get(law, law)
+    Kx, Ku = np.array(getattr(g, f"{prefix}_Kx")), np.array(getattr(g, f"{prefix}_Ku"))
+    Kw = getattr(g, f"{prefix}_Kw", None)
     if not controller.vibration_control:  # the slider commands are held at 0
         Kx[1:], Ku[1:] = 0.0, 0.0
-    ctrl = MG.controller_lqg(f.Ad, f.Bd, f.C, f.M, Kx, Ku, dt, Kw=Kw)
+    # the gap integral integrates the filtered gap estimate, LQI the measured current
+    integrated = State.X if law == "gap_integral" else None
+    ctrl = MG.controller_lqg(f.Ad, f.Bd, f.C, f.M, Kx, Ku, dt, Kw=Kw, integrated_state=integrated)
     plant = discretize(linear_model(truth, observer.config.hall_model), dt)
     w = MG.frequency_grid(dt, n_grid)
     peaks, radius = {}, 0.0
