@@ -2,7 +2,7 @@
 #   ros2 run maglev_sim sim --ros-args --params-file config/sim.yaml
 # The same names are the fields of maglev_sim.options.SimOptions (offline engine)
 # and maglev_sim.node_config.NODE_PARAMS; every value here is the default there
-# (test/test_sim_config.py keeps them equal). SI units. Values marked
+# (test/maglev_sim/test_options.py keeps them equal). SI units. Values marked
 # 'assumption' are not given by the source (SPEC.md); change them here.
 # support_x is also read by the controller (lift-off/landing reference).
 # Floats keep a dot and a signed exponent (YAML 1.1 reads 1e-3 as a string).

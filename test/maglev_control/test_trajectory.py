@@ -20,7 +20,7 @@ from maglev_control.trajectory import (
 from maglev_model.validation import ParameterError
 
 TY = 0.4
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.mark.parametrize("distance, vmax", [(0.25, 0.225), (0.15, 0.225), (0.25, 0.15),

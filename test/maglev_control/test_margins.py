@@ -11,7 +11,7 @@ from maglev_control.design import design_discrete_lqr, load_controller_weights
 from maglev_estimator.observer import ObserverConfig
 from maglev_model.params import load_params, load_ros_parameters
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

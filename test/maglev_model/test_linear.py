@@ -19,7 +19,7 @@ from maglev_model.params import load_params
 from maglev_model.signals import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, Input, Output, State
 from maglev_model.validation import ParameterError
 
-PLANT_YAML = Path(__file__).resolve().parent.parent / "config" / "plant.yaml"
+PLANT_YAML = Path(__file__).resolve().parents[2] / "config" / "plant.yaml"
 HALL_MODELS = ("nonlinear_linearised", "per_sensor")
 
 

@@ -14,7 +14,7 @@ from maglev_control.modes import Mode, Reference
 from maglev_model.params import load_params, load_ros_parameters
 from maglev_model.validation import ParameterError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 DT = 1e-3
 
 

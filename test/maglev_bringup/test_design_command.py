@@ -13,7 +13,7 @@ from maglev_control.design import load_controller_weights
 from maglev_estimator.design import load_estimator_weights
 from maglev_model.params import load_params
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 PLANT = REPO / "config" / "plant.yaml"
 
 

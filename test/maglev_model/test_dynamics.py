@@ -21,7 +21,7 @@ from maglev_model.linear import input_matrix, state_matrix
 from maglev_model.params import MechanicsOptions, load_params
 from maglev_model.signals import N_NL_STATES, NLState, State
 
-PLANT_YAML = Path(__file__).resolve().parent.parent / "config" / "plant.yaml"
+PLANT_YAML = Path(__file__).resolve().parents[2] / "config" / "plant.yaml"
 
 OPTIONS = [
     MechanicsOptions(),

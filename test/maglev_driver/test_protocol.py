@@ -109,6 +109,6 @@ def test_rejections_by_reason():
 
 
 def test_every_reason_is_documented():
-    text = (__import__("pathlib").Path(__file__).resolve().parent.parent / "docs" / "board_protocol.md").read_text()
+    text = (__import__("pathlib").Path(__file__).resolve().parents[2] / "docs" / "board_protocol.md").read_text()
     for r in pr.REJECT_REASONS + ("foreign_source",):
         assert f"`{r}`" in text, r

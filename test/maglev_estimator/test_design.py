@@ -23,7 +23,7 @@ from maglev_model.params import load_params
 from maglev_model.signals import State
 from maglev_model.validation import ParameterError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

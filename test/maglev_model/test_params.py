@@ -21,7 +21,7 @@ from maglev_model.params import (
 )
 from maglev_model.validation import ParameterError, ParameterTypeError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 PLANT_YAML = REPO / "config" / "plant.yaml"
 
 

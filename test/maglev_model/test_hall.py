@@ -23,7 +23,7 @@ from maglev_model.params import load_params
 from maglev_model.signals import State
 from maglev_model.validation import ParameterError
 
-PLANT_YAML = Path(__file__).resolve().parent.parent / "config" / "plant.yaml"
+PLANT_YAML = Path(__file__).resolve().parents[2] / "config" / "plant.yaml"
 
 
 @pytest.fixture(scope="module")
