@@ -14,6 +14,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from maglev_control.levitation import LAWS
+
 from maglev_bringup import robustness as R
 from maglev_bringup.offline import Event
 from maglev_bringup.truth_plant import HALL_PARAMETERS, PARAMETERS, PLANT_PARAMETERS
@@ -238,7 +240,7 @@ def test_draws_on_a_dask_local_cluster_equal_the_local_ones():
     assert len(ticks) == 2
     assert _strip(remote) == _strip(local)
     for r, f in zip(local, factors):
-        assert r["factors"] == f and r["law"] in ("lqg", "lqi")
+        assert r["factors"] == f and r["law"] in LAWS
         loop = r["loop"]
         assert set(loop["sensitivity_peak"]) == {"e", "uy", "uz"}
         assert loop["stable"] == (loop["spectral_radius"] < 1.0)
@@ -256,10 +258,12 @@ def test_loop_check_of_the_design_plant_is_the_design_tables():
     obs = offline.make_observer(p, 1e-3)
     loop = R.loop_check(obs, ctl, p, n_grid=4000)
     assert loop["stable"]
-    design = "lqi" if ctl.law == "lqi" else "lqg_configured"
+    design = {"lqg": "lqg_configured"}.get(ctl.law, ctl.law)
     rows = {r["loop"]: r["sensitivity_peak"] for r in
-            margin_table(p, ctl.config.weights, obs.config, 1e-3, q_integral=ctl.config.q_integral)
+            margin_table(p, ctl.config.weights, obs.config, 1e-3, q_integral=ctl.config.q_integral,
+                         gap_q_integral=ctl.config.gap_q_integral)
             if r["design"] == design}
+    assert rows, design
     for name, peak in loop["sensitivity_peak"].items():
         assert peak == pytest.approx(rows[name], rel=1e-6)
 
