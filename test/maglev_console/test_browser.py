@@ -129,14 +129,21 @@ def test_console_drives_the_simulated_rig_in_a_browser(chromium, ros_process, re
             box.clear()
             box.send_keys(value)
         driver.find_element("id", "btn-move").click()
-        wait.until(lambda d: "RUNNING" in _text(d, "progress-state") or "DONE" in _text(d, "progress-state"))
+        seen = []  # every plotted slider y read while the move runs (the window scrolls on)
+
+        def progress_is(d, state):
+            seen.extend(_plotted(d, "slider", 1))
+            return state in _text(d, "progress-state")
+
+        wait.until(lambda d: progress_is(d, "RUNNING") or progress_is(d, "DONE"))
         driver.save_screenshot(str(tmp_path / "console-move.png"))
-        wait.until(lambda d: "DONE" in _text(d, "progress-state"))
+        wait.until(lambda d: progress_is(d, "DONE"))
         assert "move accepted" in _text(driver, "reply")
         wait.until(lambda d: abs(_plotted(d, "slider", 1)[-1] - ys0 - 100.0) < 0.5,
                    message=f"plotted slider y did not reach {ys0 + 100.0:.1f} mm")
-        # ... through the way between (the 10 s window still holds the whole move)
-        assert any(20.0 < v - ys0 < 80.0 for v in _plotted(driver, "slider", 1))
+        # ... through the way between: the page plotted the slider on its way, not a jump
+        # (read while the move ran: on a loaded host the 10 s window has scrolled past it by now)
+        assert any(20.0 < v - ys0 < 80.0 for v in seen), seen[-20:]
         assert abs(_plotted(driver, "slider", 2)[-1]) < 0.5  # z held
 
         # a 5 m move: refused with the controller's own reason (beyond the slider's travel)
