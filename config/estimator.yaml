@@ -70,6 +70,20 @@
       disconnected_time: 0.005       # s
     sample_timeout: 0.05             # s without raw_sample -> FAULT_TIMEOUT on /diagnostics
     diagnostics_period: 0.5          # s
+    support_calibration:
+      # Each Hall sensor's gain (a_n i + b_n) fitted while the ball rests on the support
+      # (coil off, then the lift-off's pre-charge); the gap is then read through the fitted
+      # model, so that an error of a, b (and a common one of p, s) does not move the held gap
+      # (maglev_estimator/support.py, docs/robustness.md). Before the first fit, and for a
+      # run that starts levitating: h - H1 of hall_steady, as without it.
+      enabled: true
+      support_x: 1.5e-3              # m, = the controller's and the simulator's support_x
+      current_fraction: 0.75         # of the design lift-off current at the support: the session's end
+      off_current: 0.02              # A: the coil counts as off
+      settle_time: 0.05              # s coil off before a session (the ball falls 1.5 mm in 17 ms)
+      min_off_samples: 20
+      min_current_fraction: 0.4      # of the lift-off current, reached before a fit
+      gain_tolerance: 0.25           # beyond it a sensor keeps H1n (a faulty or misplaced sensor)
     calibration:
       max_duration: 600.0            # s
       max_std: 0.02                  # V, refuse to write when the ball is not steady

@@ -9,11 +9,13 @@ from maglev_ros.params import ParamSpec
 
 from . import health
 from .observer import ACCURATE_Q, ACCURATE_R, SOURCE_Q, SOURCE_R, WEIGHT_PROFILES
+from .support import SupportConfig
 
 __all__ = ["SPECS"]
 
 _SC = health.SensorConfig()
 _NC = health.NisConfig()
+_SU = SupportConfig()
 SPECS = (
     ParamSpec("loop_period", 1.0e-3, "design period of the filter; samples with another period rebuild it",
               "s", 1.0e-5, 0.1, read_only=True),
@@ -77,6 +79,22 @@ SPECS = (
     ParamSpec("sample_timeout", 0.05, "no raw_sample for this long = FAULT_TIMEOUT on /diagnostics", "s",
               1.0e-3, 10.0),
     ParamSpec("diagnostics_period", 0.5, "period of /diagnostics (decimated)", "s", 0.01, 60.0, read_only=True),
+    ParamSpec("support_calibration.enabled", _SU.enabled, "fit each Hall sensor's gain at the support before "
+              "each lift-off and read the gap through the fitted model (maglev_estimator.support)", read_only=True),
+    ParamSpec("support_calibration.support_x", _SU.support_x, "the support below the nominal point (the "
+              "controller's and the simulator's support_x)", "m", 0.0, 20.0e-3, read_only=True),
+    ParamSpec("support_calibration.current_fraction", _SU.current_fraction, "a sample is on the support up to "
+              "this fraction of the design lift-off current there", "", 0.05, 0.95, read_only=True),
+    ParamSpec("support_calibration.off_current", _SU.off_current, "below this the coil counts as off", "A",
+              1.0e-6, 1.0, read_only=True),
+    ParamSpec("support_calibration.settle_time", _SU.settle_time, "coil off this long before a session starts",
+              "s", 1.0e-3, 10.0, read_only=True),
+    ParamSpec("support_calibration.min_off_samples", _SU.min_off_samples, "coil-off samples a fit needs", "",
+              2, 100000, read_only=True),
+    ParamSpec("support_calibration.min_current_fraction", _SU.min_current_fraction, "a fit needs the current to "
+              "have reached this fraction of the lift-off current", "", 0.05, 0.95, read_only=True),
+    ParamSpec("support_calibration.gain_tolerance", _SU.gain_tolerance, "a sensor whose fitted gain differs from "
+              "the model's by more keeps the plant file's H1n", "", 0.01, 0.9, read_only=True),
     ParamSpec("calibration.max_duration", 600.0, "longest averaging window accepted", "s", 0.1, 3600.0),
     ParamSpec("calibration.max_std", 0.02, "refuse to write when a Hall channel's std exceeds this", "V",
               1.0e-6, 1.0),

@@ -51,6 +51,7 @@ from .design import process_noise_covariance
 
 from .health import (FAULT_INNOVATION, FAULT_NONE, NisConfig, NisMonitor,
                      SensorConfig, SensorDiagnostics)
+from .support import SupportCalibration, SupportConfig
 
 __all__ = [
     "Estimate",
@@ -148,6 +149,8 @@ class ObserverConfig:
     initial_voltage_std: float = 0.5  #: V, time-varying filter only
     nis: NisConfig = field(default_factory=NisConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
+    #: Hall gains fitted at the support before each lift-off (:mod:`maglev_estimator.support`)
+    support: SupportConfig = field(default_factory=SupportConfig)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "q_diag", _vector("kalman.q_diag", self.q_diag, N_STATES))
@@ -202,6 +205,8 @@ class ObserverConfig:
             if n in sen:
                 sen[n] = tuple(sen[n])
         kw["sensors"] = SensorConfig(**sen)
+        kw["support"] = SupportConfig(**{n: f[f"support_calibration.{n}"] for n in SupportConfig.__dataclass_fields__
+                                         if f"support_calibration.{n}" in f})
         return cls(**kw)
 
 
@@ -371,6 +376,10 @@ class Observer:
             self.H1 = hall_steady_voltages(params, config.hall_steady)
         # non-linear output model: (3.16) deviation from its own operating point
         self._h_model0 = hall_nonlinear(0.0, 0.0, 0.0, self.I_eq, params)
+        if config.support.enabled and config.hall_model != "nonlinear_linearised":
+            raise ValueError(f"support_calibration.enabled = True with hall_model = {config.hall_model!r}: "
+                             "expected hall_model 'nonlinear_linearised' (the fit is of the model (3.16))")
+        self.support = SupportCalibration(params, config.support, self.H1) if config.support.enabled else None
         # Designs per output subset: all, and each raw sensor dropped. Reduced designs
         # are plain (9 states): the augmented filter's drift states are not all
         # observable without the dropped channel, so after a confirmed fault they are
@@ -400,6 +409,7 @@ class Observer:
         self._xp = np.zeros(self.n)
         self._u = np.zeros(N_INPUTS)
         self._y = np.zeros(N_OUTPUTS)
+        self._yh = np.zeros(4)
         self._use_outputs(tuple(range(N_OUTPUTS)))
         self.compiled = config.compiled
         self.reset()
@@ -448,6 +458,8 @@ class Observer:
     def reset(self, state: Sequence[float] | None = None) -> None:
         """Restart: estimate ``state`` (9 deviations, default 0), biases 0, health cleared."""
         self._x[:] = 0.0
+        if self.support is not None:
+            self.support.reset()
         if state is not None:
             self._x[:N_STATES] = np.asarray(state, dtype=float)
         self._u[:] = 0.0
@@ -497,11 +509,17 @@ class Observer:
         x, xp, u, y = self._x[:nx], self._xp[:nx], self._u, self._y
         # measurement deviations
         y[Output.I] = current - self.I_eq
-        H1 = self.H1
-        y[1] = hall[0] - H1[0]
-        y[2] = hall[1] - H1[1]
-        y[3] = hall[2] - H1[2]
-        y[4] = hall[3] - H1[3]
+        support = self.support
+        if support is not None:
+            support.add(t, current, hall)
+            support.deviations(current, hall, self._yh)
+            y[1:5] = self._yh
+        else:
+            H1 = self.H1
+            y[1] = hall[0] - H1[0]
+            y[2] = hall[1] - H1[1]
+            y[3] = hall[2] - H1[2]
+            y[4] = hall[3] - H1[3]
         if nx < self.n:
             y[1:5] -= self._bias_frozen
         sv = sample.slider_velocity
@@ -615,5 +633,6 @@ class Observer:
             "nis_window": f"{self.nis_monitor.count} of {self.nis_monitor.window}",
             "sensor_faults": "; ".join(f.detail for f in self.sensors.faults) or "none",
             "fault": self.fault_detail or "none",
+            "support_calibration": "off" if self.support is None else self.support.summary(),
         }
 
