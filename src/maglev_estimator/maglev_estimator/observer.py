@@ -409,7 +409,7 @@ class Observer:
         self._xp = np.zeros(self.n)
         self._u = np.zeros(N_INPUTS)
         self._y = np.zeros(N_OUTPUTS)
-        self._yh = np.zeros(4)
+        self._yh = self._y[1:5]
         self._use_outputs(tuple(range(N_OUTPUTS)))
         self.compiled = config.compiled
         self.reset()
@@ -512,8 +512,7 @@ class Observer:
         support = self.support
         if support is not None:
             support.add(t, current, hall)
-            support.deviations(current, hall, self._yh)
-            y[1:5] = self._yh
+            support.deviations(current, hall, self._yh)   # a view of y[1:5]
         else:
             H1 = self.H1
             y[1] = hall[0] - H1[0]

@@ -132,6 +132,7 @@ class SupportCalibration:
         self._num_b = np.ones(4)
         self._sh = np.zeros(4)
         self._sih = np.zeros(4)
+        self._set_rows()
         self.reset()
 
     def reset(self) -> None:
@@ -156,6 +157,7 @@ class SupportCalibration:
         self._num_b[:] = 1.0
         self._den_a[:] = 0.0
         self._den_b[:] = 1.0
+        self._set_rows()
 
     @property
     def in_session(self) -> bool:
@@ -220,12 +222,21 @@ class SupportCalibration:
         self._den_a[:] = np.where(ok, a_n, 0.0)
         self._den_b[:] = np.where(ok, b_n, 1.0)
         self._offset[:] = np.where(ok, self.H_model, self.H_plant)
+        self._set_rows()
+
+    def _set_rows(self) -> None:
+        self._rows = tuple(zip(*(v.tolist() for v in (self._num_a, self._num_b, self._den_a, self._den_b,
+                                                       self._offset))))
 
     def deviations(self, current: float, hall: Sequence[float], out: np.ndarray) -> np.ndarray:
         """``out[:] = h~_n - H``: the readings mapped onto the design model, less its steady
-        voltage (the plant file's ``h_n - H1n`` for a sensor without a fit); returns ``out``."""
-        np.multiply(hall, (self._num_a * current + self._num_b) / (self._den_a * current + self._den_b), out=out)
-        out -= self._offset
+        voltage (the plant file's ``h_n - H1n`` for a sensor without a fit); returns ``out``.
+
+        Per sample, in floats (four sensors: cheaper than numpy's per-call overhead).
+        """
+        i = float(current)
+        for n, (na, nb, da, db, off) in enumerate(self._rows):
+            out[n] = hall[n] * (na * i + nb) / (da * i + db) - off
         return out
 
     def summary(self) -> str:
