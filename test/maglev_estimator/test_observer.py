@@ -79,6 +79,27 @@ def test_update_is_filter_form_with_reported_input(params):
         obs.update(2 * DT, smp)
 
 
+def test_safe_output_flag_makes_the_estimate_invalid_while_it_stays(params):
+    """FLAG_LINK_LOSS (the rig's command watchdog tripped): FAULT_SAFE_OUTPUT, over an
+    innovation fault too; gone with the flag."""
+    from maglev_estimator.health import FAULT_INNOVATION, FAULT_NONE, FAULT_SAFE_OUTPUT, FLAG_LINK_LOSS
+
+    obs = Observer(params, ObserverConfig(), DT)
+    I_eq, E1, H1 = params.plant.I_eq, params.plant.E1, np.array(params.hall.H1)
+    est = obs.update(DT, sample(0, I_eq, H1, E1))
+    assert est.valid and est.fault == FAULT_NONE
+    obs.fault, obs.fault_detail = FAULT_INNOVATION, "NIS above ..."   # an innovation fault already
+    tripped = sample(1, 0.0, H1, 0.0, enabled=False)
+    tripped.flags = FLAG_LINK_LOSS
+    est = obs.update(DT, tripped)
+    assert not est.valid and est.fault == FAULT_SAFE_OUTPUT
+    assert "safe output from seq 1" in est.fault_detail and "not driven" in est.fault_detail
+    tripped.seq, tripped.t = 2, 2 * DT
+    assert obs.update(DT, tripped).fault_detail == est.fault_detail      # one episode, one text
+    est = obs.update(DT, sample(3, I_eq, H1, E1))
+    assert est.fault != FAULT_SAFE_OUTPUT and "safe output" not in est.fault_detail
+
+
 def test_accurate_profile_is_better_and_keeps_margins(params, lqr):
     src = design_filter(params, ObserverConfig(), DT)
     acc = design_filter(params, ObserverConfig(q_diag=ACCURATE_Q), DT)

@@ -51,6 +51,7 @@ __all__ = [
     "FAULT_INNOVATION",
     "FAULT_NAMES",
     "FAULT_NONE",
+    "FAULT_SAFE_OUTPUT",
     "FAULT_SATURATED",
     "FAULT_STUCK",
     "FAULT_TIMEOUT",
@@ -71,6 +72,10 @@ FAULT_STUCK = 2
 FAULT_SATURATED = 3
 FAULT_DISCONNECTED = 4
 FAULT_TIMEOUT = 5
+#: the rig is at its safe output (its command watchdog tripped: the sample's
+#: ``FLAG_LINK_LOSS``): the coil is not driven, so the ball lies on the support
+#: whatever the model predicts, and the estimate says nothing about a levitating ball
+FAULT_SAFE_OUTPUT = 6
 FAULT_NAMES = {
     FAULT_NONE: "none",
     FAULT_INNOVATION: "innovation",
@@ -78,7 +83,12 @@ FAULT_NAMES = {
     FAULT_SATURATED: "saturated",
     FAULT_DISCONNECTED: "disconnected",
     FAULT_TIMEOUT: "timeout",
+    FAULT_SAFE_OUTPUT: "safe_output",
 }
+
+#: ``maglev_msgs/RawSample`` FLAG_LINK_LOSS: the rig's command watchdog has tripped (the
+#: board's command time-out, or the simulator's): safe output, latched until re-enable
+FLAG_LINK_LOSS = 8
 
 #: Raw channels watched by :class:`SensorDiagnostics`, in this order.
 CHANNEL_NAMES = ("current", "h1", "h2", "h3", "h4")

@@ -29,6 +29,18 @@ Variants (:class:`ObserverConfig`):
   same precomputed gain (first-order EKF with a frozen gain);
 - ``isolate_faulty_sensor``: after a raw-sensor fault the filter drops that
   channel (gain of the reduced output set, precomputed) and goes on.
+
+Missed samples: when the seq jumps (samples lost, skipped by a late host, or
+superseded by a newer one), the prior spans the whole gap: the missed samples were
+answered by no one, so the rig held the last command over them, which is the
+input sample k reports (``x_k-1 = Ad^(g-1) (Ad x + Bd u_prev) + sum_j Ad^j Bd u_k``
+for g missed periods, at most :data:`GAP_MAX`, from precomputed powers: the same
+work whatever the gap).
+
+A sample that carries ``FLAG_LINK_LOSS`` (the rig's command watchdog has put the
+coil at its safe output) makes the estimate invalid with ``FAULT_SAFE_OUTPUT``
+for as long as the flag stays: the coil is not driven, the ball lies on the
+support, and the controller must not take the estimate for a levitating ball.
 """
 
 from __future__ import annotations
@@ -49,8 +61,8 @@ from maglev_model.validation import check_bool
 
 from .design import process_noise_covariance
 
-from .health import (FAULT_INNOVATION, FAULT_NONE, NisConfig, NisMonitor,
-                     SensorConfig, SensorDiagnostics)
+from .health import (FAULT_INNOVATION, FAULT_NONE, FAULT_SAFE_OUTPUT, FLAG_LINK_LOSS, NisConfig,
+                     NisMonitor, SensorConfig, SensorDiagnostics)
 
 __all__ = [
     "Estimate",
@@ -78,6 +90,10 @@ SOURCE_R = (5.0e-6,) * 7
 #: still mostly measured: peak sensitivity unchanged at 1.19), slider q_s = 1e-4.
 ACCURATE_Q = (1.0e-9, 3.0e-4, 1.0e-9, 1.0e-3, 1.0e-9, 1.0e-3, 10.0, 1.0e-4, 1.0e-4)
 ACCURATE_R = SOURCE_R
+
+#: Longest gap of missed samples (periods) the prior spans exactly (a longer one: this
+#: many; the controller lands the ball long before, docs/control.md)
+GAP_MAX = 64
 
 #: Indices of the outputs watched by SensorDiagnostics (current, h1..h4).
 _RAW_OUTPUTS = (Output.I, Output.H1, Output.H2, Output.H3, Output.H4)
@@ -436,6 +452,12 @@ class Observer:
         self.C = d.C
         self.M = d.kalman.M
         self.S_inv = np.linalg.inv(d.kalman.S)
+        # Ad^m and sum_{j<m} Ad^j Bd, m < GAP_MAX: the prior over a gap of missed samples
+        pw, gs = [np.eye(d.n)], [np.zeros_like(d.Bd)]
+        for _ in range(1, GAP_MAX):
+            gs.append(gs[-1] + pw[-1] @ d.Bd)
+            pw.append(pw[-1] @ d.Ad)
+        self._gap_pow, self._gap_sum = np.array(pw), np.array(gs)
         # the compiled step's operands, contiguous (one numba specialisation, no copies)
         self._kernel_args = tuple(np.ascontiguousarray(a, dtype=float)
                                   for a in (self.Ad, self.Bd, self.C, self.M, self.S_inv))
@@ -452,6 +474,7 @@ class Observer:
             self._x[:N_STATES] = np.asarray(state, dtype=float)
         self._u[:] = 0.0
         self._have_u = False
+        self._last_seq: int | None = None
         self._i_expected = 0.0
         if self.outputs != tuple(range(N_OUTPUTS)):
             self._use_outputs(tuple(range(N_OUTPUTS)))
@@ -495,6 +518,10 @@ class Observer:
             self._use_outputs(tuple(j for j in range(N_OUTPUTS) if j != drop))
         nx = self._nx
         x, xp, u, y = self._x[:nx], self._xp[:nx], self._u, self._y
+        seq, last = int(sample.seq), self._last_seq
+        self._last_seq = seq
+        if last is not None and seq > last + 1 and self._have_u:
+            self._span_gap(min(seq - last - 1, GAP_MAX), sample)
         # measurement deviations
         y[Output.I] = current - self.I_eq
         H1 = self.H1
@@ -537,7 +564,30 @@ class Observer:
                                  f" of {self.nis_monitor.window} samples at t = {t:.3f} s")
         elif not tripped and self.fault == FAULT_INNOVATION:
             self.fault, self.fault_detail = FAULT_NONE, ""
+        # the rig at its safe output: said whatever the innovation says (a coil that is not
+        # driven makes the innovation trip too, later); gone with the flag (re-enabled)
+        if int(sample.flags) & FLAG_LINK_LOSS:
+            if self.fault in (FAULT_NONE, FAULT_INNOVATION):
+                self.fault = FAULT_SAFE_OUTPUT
+                self.fault_detail = (f"rig at its safe output from seq {int(sample.seq)} (FLAG_LINK_LOSS: "
+                                     "its command watchdog tripped): the coil is not driven")
+        elif self.fault == FAULT_SAFE_OUTPUT:
+            self.fault, self.fault_detail = FAULT_NONE, ""
         return self._estimate(sample, nis, tripped)
+
+    def _span_gap(self, gap: int, sample: SampleLike) -> None:
+        """``gap`` samples missed before ``sample``: advance the posterior to ``t_k-1`` (the
+        prior of this update then ends the span), the held input being what ``sample``
+        reports applied (no one answered the missed ones: the rig held its command)."""
+        nx = self._nx
+        x, u = self._x[:nx], self._u
+        first = self.Ad @ x + self.Bd @ u               # over the last period seen, its input
+        u[0] = float(sample.coil_voltage) - self.E1     # the held input, from then on
+        if nx < self.n:
+            u[0] += self._w_frozen
+        u[1], u[2] = sample.slider_command[0], sample.slider_command[1]
+        m = gap - 1
+        x[:] = self._gap_pow[m] @ first + self._gap_sum[m] @ u
 
     def _correct(self, x: np.ndarray, xp: np.ndarray, u: np.ndarray, y: np.ndarray, gate) -> float:
         """Prior, innovation, gain and posterior with numpy (every variant); returns the NIS."""

@@ -20,3 +20,4 @@ uint8 FAULT_STUCK = 2           # a sensor stopped changing
 uint8 FAULT_SATURATED = 3       # a sensor at its range limit
 uint8 FAULT_DISCONNECTED = 4    # a sensor reads its open-circuit value (~0)
 uint8 FAULT_TIMEOUT = 5         # samples stopped arriving
+uint8 FAULT_SAFE_OUTPUT = 6     # the rig's command watchdog tripped (FLAG_LINK_LOSS): coil not driven
