@@ -73,6 +73,9 @@
     watchdog:
       periods: 20            # no state_estimate for 20 periods -> controlled landing
       cut_periods: 200       # ... for 200 periods -> coil off
+    misses:                  # persistent misses (periods whose sample got no estimate: held)
+      window: 0.1            # s
+      fraction: 0.5          # half the periods of the window missed -> controlled landing
     diagnostics_period: 0.5  # s, /diagnostics: mode, law, fault reasons (failed lift-off, resting ball, ...)
     status_decimation: 10    # controller_status every 10th estimate (and on every mode change)
     # Conveyance (maglev_control.conveyor.ConveyorConfig), wired to controller/move.

@@ -199,3 +199,116 @@ def test_config_from_mapping_rejects_bad_values(params, flat):
                               ("servo_law", "fast", "servo_law")):
         with pytest.raises(ParameterError, match=match):
             LevitationConfig.from_mapping({**flat, key: value})
+
+
+def test_safe_output_estimate_cuts_the_coil_and_says_why(params):
+    # the rig's command watchdog tripped (FLAG_LINK_LOSS -> the estimator's FAULT_SAFE_OUTPUT):
+    # the coil is not driven, the ball lies on the support: FAULT at once, moves refused
+    ctl = levitating(params)
+    ctl.update(DT, est(0), params.plant.I_eq)
+    detail = "rig at its safe output from seq 1 (FLAG_LINK_LOSS: its command watchdog tripped)"
+    cmd = ctl.update(DT, est(1, valid=False, fault=6, detail=detail), 0.0)
+    assert ctl.mode == Mode.FAULT and not cmd.enable and cmd.coil_voltage == 0.0
+    st = ctl.status()
+    assert st.mode == Mode.FAULT and any("safe output" in f and "support" in f for f in st.faults)
+    level, message, values = ctl.diagnostics()
+    assert level == "error" and "safe output" in message and values["mode"] == "fault"
+    r = ctl.move(0.1, 0.0, 0.2, 0.0, [0.0, 0.0])
+    assert not r.accepted and "fault" in r.reason
+    # cut before by the watchdog (a host that stalled): the safe output is still reported, once
+    ctl = levitating(params)
+    ctl.update(DT, est(0), params.plant.I_eq)
+    assert ctl.watchdog(0.5) is not None and ctl.mode == Mode.FAULT
+    for k in (500, 501):
+        ctl.update(DT, est(k, valid=False, fault=6, detail=detail), 0.0)
+    faults = ctl.status().faults
+    assert len(faults) == 2 and faults[0].startswith("no state_estimate") and "safe output" in faults[1]
+
+
+def test_isolated_misses_are_held_persistent_ones_land(params):
+    # one period in three without an estimate is held; every other one (50 % of the window) lands
+    ctl = levitating(params)
+    for k in range(600):
+        if k % 3 != 2:
+            ctl.update(DT, est(k), params.plant.I_eq)
+    assert ctl.mode == Mode.LEVITATE and ctl.status().late_estimates == 199
+    ctl = levitating(params)
+    k = 0
+    while ctl.mode == Mode.LEVITATE and k < 1000:
+        ctl.update(DT, est(k), params.plant.I_eq)
+        k += 2
+    # the window (100 periods) holds 50 missed ones after the 51st estimate
+    assert ctl.mode == Mode.LANDING and k == 2 * 51
+    (reason,) = ctl.status().faults
+    assert reason.startswith("persistent misses: 50 of the last 100 periods")
+    for j in range(k, k + 200, 2):   # still missing while it lands: no more reasons
+        ctl.update(DT, est(j), params.plant.I_eq)
+    assert len(ctl.status().faults) == 1
+
+
+def test_a_gap_longer_than_the_watchdog_lands_a_much_longer_one_cuts(params):
+    ctl = levitating(params)
+    ctl.update(DT, est(0), params.plant.I_eq)
+    ctl.update(DT, est(21), params.plant.I_eq)       # 20 periods missed: held
+    assert ctl.mode == Mode.LEVITATE
+    ctl.update(DT, est(43), params.plant.I_eq)       # 21 missed
+    assert ctl.mode == Mode.LANDING and "no state_estimate for 21 periods (seq 22..42" in ctl.status().faults[0]
+    cmd = ctl.update(DT, est(43 + 202), params.plant.I_eq)
+    assert ctl.mode == Mode.FAULT and not cmd.enable
+
+
+def _closed_loop(params, answered, observer_sees_all, steps):
+    """The levitated rig, the observer and the controller (offline's wiring, the rig's
+    one-sample latch); ``answered(seq)``: the controller gets that sample's estimate (else
+    nothing answers it: the rig holds the last command). Rows [t, x, mode, applied e, held]."""
+    from maglev_bringup import offline
+    from maglev_control.levitation import Command
+    from maglev_sim.rig import Rig
+
+    rig = Rig(params, offline.sim_options({}), 0)
+    rig.reset(state=offline.equilibrium_state(params), command=Command(params.plant.E1, (0.0, 0.0), True))
+    obs = offline.make_observer(params, DT)
+    obs.reset()
+    ctl = offline.make_controller(params, DT)
+    ctl.start_levitating()
+    rows, last = [], None
+    for _ in range(steps):
+        s = rig.sample()
+        cmd = None
+        if answered(s.seq) or observer_sees_all:
+            e = obs.update(DT, s)
+            if answered(s.seq):
+                cmd = ctl.update(DT, e, e.current)
+        rows.append((s.t, rig.state[0], ctl.mode, s.coil_voltage,
+                     float("nan") if last is None else last.coil_voltage))
+        last = cmd if cmd is not None else last
+        rig.step(cmd, DT)
+    return np.array(rows), rig
+
+
+@pytest.mark.parametrize("observer_sees_all", [True, False], ids=["estimates_lost", "samples_lost"])
+@pytest.mark.parametrize("pattern", ["gap", "persistent"])
+def test_missed_estimates_hold_then_land_on_the_support_never_the_pole_face(params, pattern,
+                                                                             observer_sees_all):
+    support, gap0 = 1.5e-3, params.plant.X1
+    start = 500                                   # 0.5 s levitating first
+    if pattern == "gap":                          # 25 periods without an estimate, then all again
+        answered = lambda seq: not start <= seq < start + 25   # noqa: E731
+    else:                                         # from then on 2 of 3 periods missed
+        answered = lambda seq: seq < start or seq % 3 == 0     # noqa: E731
+    rows, rig = _closed_loop(params, answered, observer_sees_all, 3000)
+    t, x, mode, applied, held = rows.T
+    seq = np.arange(len(t))
+    # hold: a missed period runs with the last command sent (the rig's latch), and the mode is
+    # still LEVITATE while the misses are not yet persistent
+    miss = np.array([not answered(k) for k in seq])
+    after_miss = np.flatnonzero(miss[:-1])[: 20] + 1
+    assert np.allclose(applied[after_miss], held[after_miss], atol=0.0)
+    first_landing = int(np.argmax(mode == Mode.LANDING))
+    assert mode[first_landing] == Mode.LANDING and np.all(mode[:first_landing] == Mode.LEVITATE)
+    assert np.abs(x[:first_landing]).max() < 0.2e-3          # held near the nominal gap
+    # then the controlled landing, FAULT at its end, the ball on the support, coil off
+    assert mode[-1] == Mode.FAULT and x[-1] == pytest.approx(support, abs=1e-5)
+    assert applied[-1] == 0.0
+    # never the pole face
+    assert rig.events().pole_contacts == 0 and (gap0 + x).min() > gap0 - 1.0e-3

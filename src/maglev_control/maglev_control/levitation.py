@@ -42,17 +42,31 @@ Control law (gains designed at start from the model and config, never copied)::
   delay state keeps the command actually sent (clamped).
 
 Safety: a non-finite estimate cuts the coil (FAULT); ``fault.invalid_count``
-consecutive invalid estimates, or no estimate for ``watchdog.periods``
-periods (:meth:`LevitationController.watchdog`, called by the node's timer),
-start a controlled landing that ends in FAULT (an innovation fault alone, which a
-hard disturbance also causes for a few 100 ms, only after ``fault.innovation_time``);
-no estimate for ``watchdog.cut_periods`` cuts the coil.
+consecutive invalid estimates start a controlled landing that ends in FAULT (an
+innovation fault alone, which a hard disturbance also causes for a few 100 ms,
+only after ``fault.innovation_time``). An estimate that says the rig is at its safe
+output (``FAULT_SAFE_OUTPUT``: its command watchdog tripped, the coil is not
+driven, the ball lies on the support) cuts the coil at once (FAULT, with the
+reason): a ball on its support is never LEVITATE, and moves are refused.
+
+Missed periods (the rule for persistent misses): a period whose sample got no
+estimate here (a gap in the estimates' seqs: the sample was lost or skipped, the
+host was late) is *held*: the rig keeps the last command over it (its command
+latch), and the next estimate is answered as usual (the delay state is the
+command the rig holds). Misses that persist start a controlled landing that ends
+in FAULT: ``misses.fraction`` of the periods of the last ``misses.window`` s
+without an estimate, or one gap longer than ``watchdog.periods``; a gap longer
+than ``watchdog.cut_periods`` cuts the coil. The same limits apply while no
+estimate arrives at all, by the age of the last one
+(:meth:`LevitationController.watchdog`, called by the node's timer). The landing
+is the ordinary one (a minimum-jerk reference to the support under the full law),
+so it never aims at the pole face.
 """
 
 from __future__ import annotations
 
 import math
-from collections import namedtuple
+from collections import deque, namedtuple
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
@@ -90,6 +104,8 @@ __all__ = ["Command", "ControllerStatusData", "Gains", "LAWS", "LevitationConfig
 LAWS = ("lqg", "lqi", "gap_integral")
 #: laws with an integral state ``w`` (LQI: current, A s; gap_integral: gap, m s)
 _INTEGRAL_LAWS = ("lqi", "gap_integral")
+#: maglev_msgs/StateEstimate FAULT_INNOVATION, FAULT_SAFE_OUTPUT
+_FAULT_INNOVATION, _FAULT_SAFE_OUTPUT = 1, 6
 #: scenario/servo vocabulary -> ConveyorConfig.servo_mode
 SERVO_LAWS = {"two_dof": "2dof", "2dof": "2dof", "optimal": "optimal", "integral": "integral",
               "none": "none"}
@@ -107,6 +123,7 @@ class LevitationConfig:
     ``supervision.*``, ``limits.coil_voltage``,
     ``limits.current``, ``limits.slider_speed``, ``feedforward``,
     ``fault.invalid_count``, ``watchdog.periods``, ``watchdog.cut_periods``,
+    ``misses.window``, ``misses.fraction``,
     the :class:`~maglev_control.modes.ModeConfig` keys and ``conveyor.*``.
     """
 
@@ -129,6 +146,8 @@ class LevitationConfig:
     innovation_time: float = 1.0  #: s of a sustained innovation fault (cause not isolated) -> landing
     watchdog_periods: int = 20  #: no estimate for this many periods -> controlled landing
     watchdog_cut_periods: int = 200  #: ... for this many -> coil off
+    miss_window: float = 0.1  #: s, window of the persistent-miss rule (``misses.window``)
+    miss_fraction: float = 0.5  #: periods of the window without an estimate -> landing (``misses.fraction``)
     #: the state feedback as one compiled (numba) call (:func:`maglev_model.compiled.feedback`);
     #: False: numpy, the same equation
     compiled: bool = True
@@ -155,6 +174,8 @@ class LevitationConfig:
         check_positive("fault.innovation_time", self.innovation_time, "s")
         check_int("watchdog.periods", self.watchdog_periods, low=1)
         check_int("watchdog.cut_periods", self.watchdog_cut_periods, low=self.watchdog_periods)
+        check_range("misses.window", self.miss_window, self.loop_period, 60.0, "s")
+        check_range("misses.fraction", self.miss_fraction, 0.0, 1.0, low_inclusive=False)
         object.__setattr__(self, "feedforward", check_bool("feedforward", self.feedforward))
         object.__setattr__(self, "compiled", check_bool("compiled", self.compiled))
         check_nonnegative("liftoff.precharge_gain", self.precharge_gain, "V/A")
@@ -191,6 +212,7 @@ class LevitationConfig:
                   "fault.innovation_time": ("innovation_time", float),
                   "watchdog.periods": ("watchdog_periods", int),
                   "watchdog.cut_periods": ("watchdog_cut_periods", int),
+                  "misses.window": ("miss_window", float), "misses.fraction": ("miss_fraction", float),
                   "compiled": ("compiled", bool)}
         for key, (attr, typ) in simple.items():
             if key in f:
@@ -275,7 +297,7 @@ class ControllerStatusData:
     current_limited: bool = False
     integrator_clamped: bool = False
     faults: list = field(default_factory=list)
-    late_estimates: int = 0
+    late_estimates: int = 0  #: periods whose sample got no estimate here (missed: held)
 
 
 class LevitationController:
@@ -316,6 +338,8 @@ class LevitationController:
         self._bump_decay = math.exp(-3.0 * self.dt / config.gap_blend_time)
         self.supervisor = Supervisor(config.supervision, config.modes.support_x, p.X1)
         self._i_liftoff = equilibrium_feedforward(params, Reference(config.modes.support_x))[0]
+        self._miss_periods = max(1, int(round(config.miss_window / self.dt)))
+        self._miss_limit = max(1, int(math.ceil(config.miss_fraction * self._miss_periods)))
         self.compiled = config.compiled
         self.reset()
 
@@ -354,6 +378,9 @@ class LevitationController:
         self.current_limited = False
         self.integrator_clamped = False
         self.late_estimates = 0
+        self._last_seq: int | None = None   # seq of the last estimate (None: none since the reset)
+        self._misses: deque = deque()       # (seq, missed periods before it) within the window
+        self._miss_total = 0
 
     @property
     def mode(self) -> int:
@@ -424,7 +451,8 @@ class LevitationController:
             raise ParameterError(f"dt = {dt!r}: expected the design period {self.dt!r} s")
         t = float(getattr(estimate, "t", self.t + dt))
         self.t = t
-        self.seq = int(getattr(estimate, "seq", self.seq + 1))
+        self.seq = seq = int(getattr(estimate, "seq", self.seq + 1))
+        missed = self._count_misses(seq)
         self.last_estimate_t = t
         self.last_slider_position = np.array(getattr(estimate, "slider_position", (0.0, 0.0)), dtype=float)
         x = np.asarray(estimate.state, dtype=float)
@@ -437,6 +465,12 @@ class LevitationController:
         modes.confirm_required = law_next == "gap_integral"
         modes.precharge_level = (self.config.gap_precharge_level if law_next == "gap_integral"
                                  else modes.config.precharge_level)
+        safe_output = int(getattr(estimate, "fault", 0)) == _FAULT_SAFE_OUTPUT
+        if safe_output and (modes.coil_on and not precharge or modes.mode == Mode.FAULT):
+            # (in FAULT already, e.g. cut by the watchdog while the host stalled: the reason only)
+            detail = str(getattr(estimate, "fault_detail", "") or "rig at its safe output")
+            modes.cut(f"estimator: {detail}: the ball lies on the support, not levitating: coil cut "
+                      "(re-enable the rig: driver/reenable or sim/reenable; then reset)", t)
         if modes.coil_on and not precharge:
             if not finite:
                 modes.cut("estimate not finite: coil cut", t)
@@ -444,7 +478,7 @@ class LevitationController:
                 self.invalid_run += 1
                 # an innovation excess alone (FAULT_INNOVATION = 1) also follows a hard
                 # disturbance: tolerated for innovation_time; a sensor fault is not
-                innovation = int(getattr(estimate, "fault", 0)) == 1
+                innovation = int(getattr(estimate, "fault", 0)) == _FAULT_INNOVATION
                 needed = (int(math.ceil(self.config.innovation_time / dt)) if innovation
                           else self.config.invalid_count)
                 if self.invalid_run >= needed:
@@ -452,6 +486,8 @@ class LevitationController:
                     modes.fault(f"estimator: {detail}", t)
             else:
                 self.invalid_run = 0
+            if modes.coil_on and (missed or self._miss_total):
+                self._persistent_misses(t, seq, missed)
             if finite and modes.coil_on:
                 self._supervise(t, x, i_meas)
         ref = modes.reference(t)
@@ -604,6 +640,47 @@ class LevitationController:
         s, _, _ = minimum_jerk((t - start) / self.config.gap_blend_time)
         return level + (1.0 - level) * s
 
+    def _count_misses(self, seq: int) -> int:
+        """Periods missed before the estimate of sample ``seq`` (its seq gap to the last one),
+        kept for the window of the persistent-miss rule; returns them."""
+        last, self._last_seq = self._last_seq, seq
+        missed = 0 if last is None or seq <= last else seq - last - 1
+        q = self._misses
+        if missed:
+            self.late_estimates += missed
+            q.append((seq, missed))
+            self._miss_total += missed
+        while q and q[0][0] <= seq - self._miss_periods:
+            self._miss_total -= q.popleft()[1]
+        return missed
+
+    def _persistent_misses(self, t: float, seq: int, missed: int) -> None:
+        """The rule for persistent misses (module docstring): a long gap or too many missed
+        periods in the window land the ball (FAULT at the end); a gap beyond
+        ``watchdog.cut_periods`` cuts the coil. Isolated misses are held (nothing here)."""
+        c, modes = self.config, self.modes
+        gap = f"seq {seq - missed}..{seq - 1}" if missed > 1 else f"seq {seq - 1}"
+        if missed > c.watchdog_cut_periods:
+            modes.cut(f"no state_estimate for {missed} periods ({gap}, > watchdog.cut_periods "
+                      f"{c.watchdog_cut_periods}): coil cut", t)
+        elif missed > c.watchdog_periods:
+            self._fault_once("no state_estimate for", f"no state_estimate for {missed} periods ({gap}, > "
+                             f"watchdog.periods {c.watchdog_periods}): the rig held the last command; "
+                             "controlled landing", t)
+        elif self._miss_total >= self._miss_limit:
+            self._fault_once("persistent misses", f"persistent misses: {self._miss_total} of the last {self._miss_periods} periods "
+                        f"without a state_estimate (>= misses.fraction {c.miss_fraction:g} of "
+                        f"misses.window {c.miss_window:g} s; each held the last command): controlled landing",
+                        t)
+        if self.conveyor.active and modes.mode != Mode.LEVITATE:
+            self.conveyor.abort(f"mode = {modes.name}: levitation ended (missed estimates)")
+
+    def _fault_once(self, kind: str, reason: str, t: float | None) -> None:
+        """:meth:`ModeMachine.fault` unless a fault of this ``kind`` (its reason's start) is
+        already reported: a rule that keeps holding while the ball lands adds no more reasons."""
+        if not any(f.startswith(kind) for f in self.modes.faults):
+            self.modes.fault(reason, t)
+
     def _supervise(self, t: float, x: np.ndarray, i_meas: float) -> None:
         """Failed lift-off, ball on the support, ball at the pole face (:mod:`.supervision`)."""
         modes = self.modes
@@ -637,7 +714,8 @@ class LevitationController:
                 self.conveyor.abort("levitation ended: no state estimate")
             return Command(0.0, (0.0, 0.0), False)
         if age > c.watchdog_periods * self.dt:
-            self.modes.fault(f"no state_estimate for {age:.3f} s (> {c.watchdog_periods} periods)", None)
+            self._fault_once("no state_estimate for",
+                             f"no state_estimate for {age:.3f} s (> {c.watchdog_periods} periods)", None)
         return None
 
     # -- status ------------------------------------------------------------------------------

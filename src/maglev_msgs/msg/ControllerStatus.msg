@@ -14,7 +14,7 @@ bool voltage_saturated
 bool current_limited
 bool integrator_clamped
 string[] faults                 # active faults, human readable
-uint64 late_estimates           # estimates that arrived after their deadline
+uint64 late_estimates           # periods whose sample got no estimate (missed: the rig held the last command)
 uint8 MODE_IDLE = 0             # coil off, ball on the support
 uint8 MODE_LIFTOFF = 1          # smooth reference from the support to the nominal gap
 uint8 MODE_LEVITATE = 2
