@@ -597,25 +597,38 @@ def case_bad_yaml(workdir: Path) -> dict:
     return res
 
 
+#: s (wall) the rig host is frozen in board_link_loss: the board counts it on its own clock
+LINK_FREEZE = 1.0
+#: board periods followed after the freeze before the controller's verdict is read
+LINK_FOLLOW_PERIODS = 1500
+
+
 def case_board_link_loss(workdir: Path) -> dict:
     """Board emulator + the shipped rig host (``sim_rig --board emulator``'s composition, in
-    real time): the process hosting the driver is frozen (SIGSTOP), so no command reaches
-    the board."""
+    real time): the process hosting the driver, the estimator and the controller is frozen
+    (SIGSTOP) for :data:`LINK_FREEZE` s, so no command reaches the board. Judged on the
+    board's own sample count (its clock) and the nodes' reports, not on wall sleeps: the
+    board's command watchdog, the driver's link-loss and stale-sample supervision on resume,
+    the controller's verdict (FAULT with the safe output's reason: a ball on its support is
+    never LEVITATE), then the explicit re-enable and a new lift-off."""
     res = {"name": "board_link_loss",
-           "expected": "the board's command watchdog trips (command_timeout 50 ms) to the safe output "
-                       "(coil 0 V): the ball drops onto the support, never onto the pole face; the "
-                       "driver reports the link loss when it resumes (FLAG_LINK_LOSS / diagnostics)"}
+           "expected": "the rig host frozen 1 s: the board's command watchdog trips (command_timeout "
+                       "50 ms) to the safe output (coil 0 V, FLAG_LINK_LOSS): the ball drops onto the "
+                       "support, never onto the pole face; on resume the driver drops the stale backlog "
+                       "and reports the link loss and the board time-out; the controller goes to FAULT "
+                       "saying the rig is at its safe output (never LEVITATE with the ball on the support); "
+                       "driver/reenable, reset and levitate lift the ball off again"}
     ns = unique_ns("link")
-    port = 20000 + (os.getpid() * 7) % 20000
     from maglev_bringup import graph as G
 
+    port, driver_port = G.free_udp_ports(2)
     cfg_dir = workdir / f"{ns}-config"
     shutil.copytree(G.repo_root() / "config", cfg_dir)
     from .graphrun import shipped
 
     cfg = shipped("realtime", "emulator")
     specs = G.sim_graph("realtime", "emulator", root=G.repo_root(), config_dir=cfg_dir,
-                        board_port=port, driver_port=port + 1, compose=cfg.compose,
+                        board_port=port, driver_port=driver_port, compose=cfg.compose,
                         executor=cfg.executor)
     graph = G.Graph(specs, namespace=ns, env=dds_env(), log_dir=workdir / f"{ns}-logs", root=G.repo_root())
     probe = None
@@ -636,7 +649,7 @@ def case_board_link_loss(workdir: Path) -> dict:
         from maglev_msgs.msg import RawSample
         from maglev_ros.qos import CONTROL
 
-        flags = []
+        flags: list[tuple[int, int, bool]] = []
         probe.node.create_subscription(RawSample, "raw_sample",
                                        lambda m: flags.append((m.seq, m.flags, m.enabled)), CONTROL)
         err = levitate(probe, timeout=60.0, settle_wall=1.0)
@@ -646,23 +659,74 @@ def case_board_link_loss(workdir: Path) -> dict:
         driver = next(c for c in graph.children
                       if c.name in ("rig", "driver") or "driver" in c.spec.args)
         seq_fault = flags[-1][0] if flags else 0
+        modes_before = len(probe.modes)
         driver.signal_group(signal.SIGSTOP)
-        time.sleep(1.0)
+        time.sleep(LINK_FREEZE)
         driver.signal_group(signal.SIGCONT)
-        time.sleep(2.0)
-        link = [f for f in flags if f[1] & 8 and f[0] >= seq_fault]
-        pole = [f for f in flags if f[1] & 2 and f[0] >= seq_fault]
-        pole_before = [f for f in flags if f[1] & 2 and f[0] < seq_fault]
-        support_end = bool(flags and flags[-1][1] & 4)
+        # follow the board's clock: LINK_FOLLOW_PERIODS of its samples after the freeze (the
+        # wall time that takes is the machine's business), or the controller's FAULT and
+        # then as many periods
+        n_freeze = int(round(LINK_FREEZE / 1e-3))
+        probe.wait_for(lambda: bool(flags) and flags[-1][0] >= seq_fault + n_freeze + LINK_FOLLOW_PERIODS,
+                       60.0)
+        at_fault = list(flags)
+        mode_fault = probe.mode()
+        status = probe.last_status
+        reasons = list(status.faults) if status is not None else []
+        link = [f for f in at_fault if f[1] & FLAG_LINK_LOSS and f[0] > seq_fault]
+        pole = [f for f in at_fault if f[1] & FLAG_POLE_CONTACT and f[0] > seq_fault]
+        pole_before = [f for f in at_fault if f[1] & FLAG_POLE_CONTACT and f[0] <= seq_fault]
+        support_end = bool(at_fault and at_fault[-1][1] & FLAG_ON_SUPPORT)
+        powered_end = bool(at_fault and at_fault[-1][2])
+        probe.wait_for(lambda: any("board link" in n and "time-out" in m
+                                   for n, (_l, m) in probe.diag_messages.items()), 5.0)
         diag = _diagnostic_text(probe)
+        drv = probe.diag("board link")
+        stale = int(drv.get("samples_stale", "0") or 0)
+        losses = int(drv.get("link_losses", "0") or 0)
+        trips = int(drv.get("board_trips", "0") or 0)
+        modes = [MODE_NAMES.get(m, str(m)) for _, m in probe.modes[modes_before:]]
+        # the explicit re-enable, then reset and a new lift-off
+        reenable = probe.trigger("driver_reenable")
+        seq_reenable = flags[-1][0] if flags else 0
+        probe.wait_for(lambda: bool(flags) and flags[-1][0] > seq_reenable
+                       and not flags[-1][1] & FLAG_LINK_LOSS, 10.0)
+        cleared = bool(flags) and flags[-1][0] > seq_reenable and not flags[-1][1] & FLAG_LINK_LOSS
+        r = probe.set_mode("reset")
+        reset_ok = bool(r is not None and r.success)
+        err2 = levitate(probe, timeout=60.0, settle_wall=0.5) if cleared and reset_ok else "not tried"
+        relifted = err2 is None
+        pole += [f for f in flags[len(at_fault):] if f[1] & FLAG_POLE_CONTACT]
+        safe_reason = any("safe output" in f for f in reasons)
+        checks = {
+            "levitated_before": levitated,
+            "pole_never_touched": not pole,
+            "board_watchdog_tripped": bool(link) and trips >= 1,
+            "ball_on_support_power_off": support_end and not powered_end,
+            "stale_backlog_dropped_link_loss_reported": stale > 0 and losses >= 1,
+            "controller_fault_with_reason": mode_fault == MODE_FAULT and safe_reason,
+            "reenabled_and_levitating_again": cleared and reset_ok and relifted,
+        }
         res.update(levitated_before=levitated, levitate_error=err, link_loss_flags=len(link),
-                   pole_contact_samples=len(pole), pole_contact_samples_before_fault=len(pole_before), ball_on_support_at_end=support_end,
-                   diagnostic=diag[:600], final_mode=MODE_NAMES.get(probe.mode(), probe.mode()))
-        res["observed"] = (f"{'levitating' if levitated else 'not levitating (' + str(err) + ')'} before; driver "
-                           f"frozen 1 s: {len(link)} samples with FLAG_LINK_LOSS, pole contact in "
-                           f"{len(pole)} samples, ball on support at end {support_end}; diagnostic: {diag or 'none'}")
-        res["passed"] = bool(levitated and not pole and (link or "link" in diag.lower()
-                                                         or "time-out" in diag.lower()) and support_end)
+                   pole_contact_samples=len(pole), pole_contact_samples_before_fault=len(pole_before),
+                   ball_on_support_at_end=support_end, power_stage_on_at_end=powered_end,
+                   final_mode=MODE_NAMES.get(mode_fault, mode_fault), modes_after_fault=modes,
+                   controller_faults=reasons[-3:], driver={"samples_stale": stale, "link_losses": losses,
+                                                           "board_trips": trips},
+                   reenable=reenable, reset_accepted=reset_ok, relift_error=err2,
+                   diagnostic=diag[:600], checks=checks)
+        res["observed"] = (
+            f"{'levitating' if levitated else 'not levitating (' + str(err) + ')'} before; rig host frozen "
+            f"{LINK_FREEZE:g} s: {len(link)} samples with FLAG_LINK_LOSS (board trips {trips}), pole contact "
+            f"in {len(pole)} samples, {LINK_FOLLOW_PERIODS} board periods after the freeze: ball on the "
+            f"support {support_end}, power stage {'on' if powered_end else 'off'}; driver: {stale} stale "
+            f"samples dropped, {losses} link losses; controller {' > '.join(modes) or 'unchanged'}, final "
+            f"{MODE_NAMES.get(mode_fault, mode_fault)}: {'; '.join(reasons[-2:]) or 'no reason'}; "
+            f"re-enable {reenable}: FLAG_LINK_LOSS {'cleared' if cleared else 'NOT cleared'}, reset "
+            f"{'accepted' if reset_ok else 'refused'}, lift-off again "
+            f"{'LEVITATE' if relifted else 'failed (' + str(err2) + ')'}; "
+            + "; ".join(f"{k}: {'yes' if v else 'NO'}" for k, v in checks.items()))
+        res["passed"] = all(checks.values())
         if not levitated:
             res["note"] = ("not judged: the real-time graph did not levitate before the fault on this "
                            "machine (see ./maglev bench realtime); the safe-output path was exercised "

@@ -987,6 +987,7 @@ class RigClient:
             "reset": self.node.create_client(Trigger, "sim/reset"),
             "reset_statistics": self.node.create_client(Trigger, "sim/reset_statistics"),
             "sim_set_parameters": self.node.create_client(SetParameters, "sim/set_parameters"),
+            "driver_reenable": self.node.create_client(Trigger, "driver/reenable"),
         }
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
