@@ -86,6 +86,19 @@ def test_sim_parameters_and_prepare_check_before_starting():
     assert plan.travel == ((-0.3, 0.3), (-0.3, 0.3))
 
 
+def test_prepare_keeps_only_the_events_within_the_duration():
+    # liftoff_landing: levitate at 0.2 s, land at 4.0 s (6 s long)
+    times = lambda plan: [(round(float(e.t), 6), e.action) for e in plan.events]  # noqa: E731
+    assert times(GS.prepare("liftoff_landing")) == [(0.2, "levitate"), (4.0, "land")]
+    assert times(GS.prepare("liftoff_landing", duration=3.0)) == [(0.2, "levitate")]
+    # on the sample grid, as offline applies them: an event at the last tick happens
+    assert times(GS.prepare("liftoff_landing", duration=4.0)) == [(0.2, "levitate"), (4.0, "land")]
+    assert times(GS.prepare("liftoff_landing", duration=3.999)) == [(0.2, "levitate")]
+    # an event the graph cannot apply is refused only when the run would reach it
+    # (sensor_fault_h1_open: the fault at 2.0 s is its only event)
+    assert GS.prepare("sensor_fault_h1_open", duration=1.5).events == []
+
+
 def test_figure_sets_are_scenario_files():
     known = offline.list_scenarios()
     assert set(GS.FIGURE_SCENARIOS) <= set(known)

@@ -37,7 +37,8 @@ How a scenario becomes a graph run
   not supported here (they are ``sim`` parameters, not a service): refused
   before the start.
 - The run ends at ``t0 + duration``; ground truth past that is dropped, so the
-  metric windows are those of the offline run.
+  metric windows are those of the offline run, and an event after the duration
+  is not applied (as offline: :func:`events_within`).
 
 Extra metric (both paths)
 -------------------------
@@ -347,8 +348,16 @@ class GraphScenarioResult:
             "total_wall_time_s": self.total_wall_time})
 
 
-def _check_events(sc) -> None:
-    for e in sc.events:
+def events_within(events: Sequence[Any], duration: float, dt: float) -> list:
+    """The events a run of ``duration`` s applies: those at a scenario time up to the end,
+    on the sample grid (the offline run applies an event at tick ``round(t / dt)`` of its
+    ``round(duration / dt)``; a later one never happens)."""
+    last = int(round(duration / dt))
+    return [e for e in events if int(round(float(e.t) / dt)) <= last]
+
+
+def _check_events(events, sc) -> None:
+    for e in events:
         if e.action not in SUPPORTED_ACTIONS:
             raise ValueError(f"scenario {sc.name}: event action = {e.action!r} at t = {e.t:g} s: "
                              f"expected one of {', '.join(SUPPORTED_ACTIONS)} through the graph")
@@ -360,6 +369,7 @@ class Plan:
 
     scenario: Any  #: OfflineScenario
     duration: float  #: s of scenario time
+    events: list  #: the scenario's events within the duration (:func:`events_within`), in order
     controller: dict  #: controller node parameters
     sim: dict  #: sim node parameters
     estimator: dict  #: estimator node parameters
@@ -380,13 +390,14 @@ def prepare(scenario: Any, *, duration: float | None = None, seed: int | None = 
     from . import offline
 
     sc = offline.load_scenario(scenario) if isinstance(scenario, str) else offline.offline_scenario(scenario)
-    _check_events(sc)
     T = float(sc.duration if duration is None else duration)
     if not (T > 0 and math.isfinite(T)):
         raise ValueError(f"duration = {duration!r}: expected a finite value > 0 (s)")
+    events = events_within(sc.events, T, float(sc.dt))
+    _check_events(events, sc)
     sim_over = {**dict(sc.sim), **dict(sim or {})}
     return Plan(
-        scenario=sc, duration=T,
+        scenario=sc, duration=T, events=events,
         controller=controller_parameters({**dict(sc.controller), **dict(controller or {})}),
         sim=sim_parameters(sim_over, sc.seed if seed is None else seed),
         estimator={k: _ros(v) for k, v in {**dict(sc.estimator), **dict(estimator or {})}.items()},
@@ -498,7 +509,7 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
             else:
                 t0 = ses.sim_time()
             shift = t0
-            for e in sc.events:
+            for e in plan.events:     # (an event past the duration is never applied)
                 shift = _apply(ses, e, shift, events, moves, lambda text: say(f"{sc.name}: {text}"))
             end = shift + T
             ses.wait_sim(end)
