@@ -66,7 +66,10 @@ CURRENT_OFF = 0.05      # A, |i| below this: the coil is off
 FLAG_POLE_CONTACT, FLAG_ON_SUPPORT, FLAG_LINK_LOSS, FLAG_LATE_COMMAND = 2, 4, 8, 16
 #: s (wall), lockstep wait for a command once no node answers any more (the sim's
 #: command_timeout): each such period is a missed period whatever the wait, so a short one
-#: only makes the dead-node phase take less wall time
+#: only makes the dead-node phase take less wall time. Set at the kill only: before it the
+#: sim keeps its own command_timeout (0.5 s), since a short wait on a starved machine
+#: (load 37 on 2 cores: 17 lockstep steps/s) let 20 slow answers in a row trip the sim's
+#: command watchdog during the lift-off, a fault the case did not inject
 DEAD_NODE_COMMAND_TIMEOUT = 0.01
 
 
@@ -402,14 +405,12 @@ def graph_cases() -> list[Case]:
         Case("kill_estimator", "no estimates, so no commands: the controller's watchdog reports it "
              "and lands / cuts the coil, the rig's command watchdog goes to the safe output; the ball "
              "ends on the support; pole never touched; bag intact; diagnostic 'no state_estimate'",
-             _kill("estimator"), outcome="land", after=3.0, diagnostic=("no state_estimate",),
-             sim_parameters={"command_timeout": 0.05}),
+             _kill("estimator"), outcome="land", after=3.0, diagnostic=("no state_estimate",)),
         Case("kill_controller", "no one computes commands: the rig's command watchdog (50 periods, as "
              "the board's 50 ms) puts the coil to its safe output (0 V, power stage off, sliders "
              "stopped, FLAG_LINK_LOSS): the ball drops onto the support without touching the pole; "
              "bag intact; the sim reports the trip", _kill("controller"), outcome="safe_output",
-             after=2.0, diagnostic=("command watchdog tripped",), effect={"watchdog": True},
-             sim_parameters={"command_timeout": 0.05}),
+             after=2.0, diagnostic=("command watchdog tripped",), effect={"watchdog": True}),
         Case("kill_recorder", "levitation goes on; the bag stays readable and loses at most the last "
              "flush_period (1 s) before the kill; the entry script reports the exit",
              _kill("recorder", on_command_path=False), outcome="continue", after=2.0, diagnostic=("recorder exited",)),
@@ -429,18 +430,17 @@ def graph_cases() -> list[Case]:
              "of the seqs missing in the bag; the loss is diagnosed",
              _param("sample_loss_fraction", 0.05), outcome="continue", after=3.0,
              diagnostic=("seq gap", "lost upstream", "late or missing commands"),
-             effect={"sample_loss": 0.05}, sim_parameters={"command_timeout": 0.05}),
+             effect={"sample_loss": 0.05}),
         Case("sample_loss_30pct", "30 % of raw samples lost (sample_loss_fraction 0.30): levitation "
              "goes on or a controlled landing; pole never touched; ~30 % of the seqs missing in the "
              "bag; diagnostic (seq gaps / missing commands)", _param("sample_loss_fraction", 0.30),
              after=3.0, diagnostic=("seq gap", "lost upstream", "late or missing commands"),
-             effect={"sample_loss": 0.30}, sim_parameters={"command_timeout": 0.05}),
+             effect={"sample_loss": 0.30}),
         Case("late_commands", "10 % of commands miss their tick (late_command_fraction 0.10: the "
              "previous command is held over that period): levitation goes on; ~10 % of the samples "
              "flagged FLAG_LATE_COMMAND; the sim reports late commands",
              _param("late_command_fraction", 0.10), outcome="continue", after=3.0,
-             diagnostic=("late or missing commands",), effect={"late": 0.10},
-             sim_parameters={"command_timeout": 0.05}),
+             diagnostic=("late or missing commands",), effect={"late": 0.10}),
     ]
 
 
