@@ -1,6 +1,7 @@
 """The board link as the loop's hardware interface (maglev_driver.hardware.BoardLink): no
-backlog (a receive gives the newest accepted sample; older ones that waited are accounted
-and dropped), read gives it at its stamp's time, write answers the sample read."""
+backlog and no work that grows with lateness (a receive decodes and gives the newest sample;
+older ones that waited are counted superseded and dropped undecoded), read gives it at its
+stamp's time, write answers the sample read."""
 
 import socket
 import time
@@ -44,10 +45,33 @@ def test_a_receive_gives_the_newest_sample_and_drops_the_backlog(link_and_board)
     time.sleep(0.05)
     s = link.read(0.0, 1e-3, timeout=1.0)
     assert s.seq == 4 and link.superseded == 4
-    assert link.core.link.counters.accepted == 5          # every one accounted by the core
+    c = link.core.link.counters                           # every one accounted by the core:
+    assert (c.datagrams, c.accepted, c.superseded) == (5, 1, 4)   # received, one decoded
+    assert (c.gaps, c.lost_samples) == (0, 0)             # superseded is not lost on the wire
+    assert link.core.counters()["samples_superseded"] == 4        # (in /diagnostics)
     # its time is its stamp's: the board's time on the system clock's axis
     assert s.t == pytest.approx(time.time(), abs=1.0)
     link.write(s.t, 1e-3, Command(2.0, (0.0, 0.0), True))  # the answer to the sample read
     cmd = pr.decode_command(board.recvfrom(pr.RECV_BUFFER_SIZE)[0])
     assert cmd.seq == 4 and cmd.flags & pr.C_ENABLE
     assert link.read(0.0, 1e-3, timeout=0.01) is None     # nothing new: no cycle
+
+
+def test_a_burst_after_a_gap_counts_the_superseded_apart_from_the_lost(link_and_board):
+    link, board, to = link_and_board
+    board.sendto(_sample(0), to)
+    assert link.read(0.0, 1e-3, timeout=1.0).seq == 0
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)   # not the board's endpoint
+    try:
+        for seq in (3, 4, 5):                  # 1 and 2 never sent; 3 and 4 wait behind 5
+            board.sendto(_sample(seq), to)
+        stranger.sendto(_sample(9), to)
+        time.sleep(0.05)
+        s = link.read(0.0, 1e-3, timeout=1.0)
+    finally:
+        stranger.close()
+    c = link.core.link.counters
+    assert s.seq == 5 and link.superseded == 2 and c.superseded == 2
+    assert (c.gaps, c.lost_samples) == (1, 2)             # the two never received
+    assert c.rejected == {"foreign_source": 1} and c.datagrams == 5
+    assert c.accepted == 2                                # seq 0 and seq 5

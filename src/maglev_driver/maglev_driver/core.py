@@ -112,10 +112,16 @@ class DriverCore:
         return logs
 
     # -- samples --------------------------------------------------------------------
-    def on_datagram(self, data: bytes, source: Tuple[str, int], now: float) -> Optional[SampleSI]:
-        """Process one received datagram; returns the sample to publish or None."""
+    def on_datagram(self, data: bytes, source: Tuple[str, int], now: float,
+                    superseded: int = 0) -> Optional[SampleSI]:
+        """Process one received datagram; returns the sample to publish or None.
+
+        ``superseded``: board datagrams received before this one in the same drain and
+        dropped undecoded (:meth:`maglev_driver.hardware.BoardLink.receive`): counted as
+        received, as ``samples_superseded``, and not as lost in the seq gap they leave."""
         link = self.link
-        link.count_datagram()
+        for _ in range(superseded + 1):
+            link.count_datagram()
         if tuple(source[:2]) != self.cfg.board_endpoint:
             link.reject("foreign_source")
             self._log(WARNING, "foreign_source",
@@ -130,7 +136,7 @@ class DriverCore:
             return None
         timing = not (pkt.flags & pr.S_LOCKSTEP)
         board_time = pkt.board_time_ns * 1e-9
-        verdict = link.classify(pkt.seq, board_time, now, timing=timing)
+        verdict = link.classify(pkt.seq, board_time, now, timing=timing, superseded=superseded)
         if not verdict.ok:
             self._log(WARNING, verdict.kind,
                       f"dropped {verdict.kind} sample seq {pkt.seq} (last {link.last_seq}"
@@ -280,6 +286,7 @@ class DriverCore:
             "datagrams": lc.datagrams, "samples_accepted": lc.accepted, "samples_late": lc.late,
             "samples_stale": lc.stale, "samples_duplicate": lc.duplicates,
             "samples_out_of_order": lc.out_of_order, "gaps": lc.gaps, "samples_lost": lc.lost_samples,
+            "samples_superseded": lc.superseded,
             "resyncs": lc.resyncs, "link_losses": lc.link_losses,
             "rejected_total": lc.rejected_total,
             "commands_sent": cc.sent, "commands_late": cc.late, "commands_dropped_no_sample": cc.no_sample,

@@ -9,10 +9,14 @@ the command datagram. As a hardware interface of
 :meth:`~BoardLink.read` is a receive that gives the sample at its stamp's time
 and :meth:`~BoardLink.write` sends the command answering it.
 
-No backlog: when several samples wait in the socket (the host was late), each
-is accounted by the core (gaps, late, stale), and only the newest is given;
-the older ones are counted ``superseded`` and dropped, never queued (a command
-for an old sample would act on a state that is gone).
+No backlog, and no work that grows with lateness: when several datagrams wait
+in the socket (the host was late), the receive takes them all from the kernel
+(a copy each, at most :data:`BURST`) but decodes only the newest one from the
+board; the older ones are counted ``superseded`` (received, dropped undecoded,
+never queued: a command for an old sample would act on a state that is gone)
+and fill the seq gap before it, so the core's ``samples_lost`` stays what never
+arrived. Decoding every one of them (the core's checks and conversions) made
+a late cycle later by a decode per waiting datagram (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -53,7 +57,7 @@ class BoardLink:
     def __init__(self, cfg: DriverConfig, start_time: float) -> None:
         self.cfg = cfg
         self.core = DriverCore(cfg, start_time=start_time)
-        self.superseded = 0      # accepted samples dropped for a newer one in the same receive
+        self.superseded = 0      # board datagrams dropped undecoded for a newer one (receive)
         self.send_errors = 0
         self._anchor_ns = 0
         self._last: Optional[SampleSI] = None
@@ -68,32 +72,42 @@ class BoardLink:
 
     # -- receive ----------------------------------------------------------------------
     def receive(self, timeout: float) -> Optional[SampleSI]:
-        """Wait up to ``timeout`` s for datagrams, account each, supervise the link; returns
-        the newest accepted sample or None. The caller serialises it with :meth:`send`."""
+        """Wait up to ``timeout`` s for datagrams, take every one waiting, decode the newest
+        from the board (the older ones counted ``superseded``), supervise the link; returns
+        that sample when the core accepts it, else None. The caller serialises it with
+        :meth:`send`."""
         sock = self.sock
         try:
             ready, _, _ = select.select([sock], [], [], timeout)
         except (OSError, ValueError):
             return None                  # socket closed under us: shutting down
-        newest = None
         core = self.core
+        board = core.cfg.board_endpoint
+        newest = None
+        waiting = 0              # board datagrams before ``newest`` in this drain
         if ready:
+            recv = sock.recvfrom
             for _ in range(BURST):
                 try:
-                    data, src = sock.recvfrom(pr.RECV_BUFFER_SIZE)
+                    data, src = recv(pr.RECV_BUFFER_SIZE)
                 except (BlockingIOError, InterruptedError, OSError):
                     break
-                s = core.on_datagram(data, src, time.monotonic())
-                if s is not None:
-                    if s.resync:         # (anchored also when it is superseded)
-                        self._anchor_ns = time.time_ns() - int(round(s.board_time * 1e9))
-                    if newest is not None:
-                        self.superseded += 1
-                    newest = s
-        core.poll(time.monotonic())
+                if tuple(src[:2]) != board:
+                    core.on_datagram(data, src, time.monotonic())     # (counted, rejected)
+                    continue
+                if newest is not None:
+                    waiting += 1
+                newest = data
+        s = None
         if newest is not None:
-            self._last = newest
-        return newest
+            s = core.on_datagram(newest, board, time.monotonic(), superseded=waiting)
+            self.superseded += waiting
+            if s is not None and s.resync:
+                self._anchor_ns = time.time_ns() - int(round(s.board_time * 1e9))
+        core.poll(time.monotonic())
+        if s is not None:
+            self._last = s
+        return s
 
     def stamp_ns(self, s: SampleSI) -> int:
         """The sample's stamp (ns, system clock): the board's time on the system clock's

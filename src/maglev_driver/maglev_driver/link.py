@@ -41,7 +41,8 @@ class LinkCounters:
     duplicates: int = 0
     out_of_order: int = 0
     gaps: int = 0               # gap events
-    lost_samples: int = 0       # samples missing in those gaps
+    lost_samples: int = 0       # samples missing in those gaps (never received)
+    superseded: int = 0         # samples received but dropped undecoded for a newer one
     resyncs: int = 0            # stream restarts (board reset or after link loss)
     link_losses: int = 0
     rejected: Dict[str, int] = field(default_factory=dict)   # decode/source rejections by reason
@@ -95,8 +96,13 @@ class Link:
         self.counters.rejected[reason] = self.counters.rejected.get(reason, 0) + 1
 
     # -- samples -----------------------------------------------------------------
-    def classify(self, seq: int, board_time: float, now: float, timing: bool = True) -> Verdict:
-        """Classify one decoded sample received at local time ``now`` [s] and update state."""
+    def classify(self, seq: int, board_time: float, now: float, timing: bool = True,
+                 superseded: int = 0) -> Verdict:
+        """Classify one decoded sample received at local time ``now`` [s] and update state.
+
+        ``superseded``: datagrams received before this one in the same drain and dropped
+        undecoded (the host was late); they fill the seq gap before it first, so only what
+        is left of the gap counts as ``lost_samples`` (never received)."""
         c = self.counters
         resync = self.last_seq is None or self.state != UP
         gap = 0
@@ -110,7 +116,8 @@ class Link:
                     return Verdict("out_of_order")
                 resync = True            # far behind: the board restarted
             else:
-                gap = seq - self.last_seq - 1
+                gap = max(0, seq - self.last_seq - 1 - superseded)
+        c.superseded += superseded
         latency = 0.0
         kind = "accept"
         if timing:
