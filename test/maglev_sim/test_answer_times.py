@@ -64,3 +64,24 @@ def test_bad_construction_is_refused():
         AnswerTimes(0)
     with pytest.raises(ValueError, match=f"capacity = 10: expected period_ns > 0 and capacity > {SETTLE_SAMPLES}"):
         AnswerTimes(P, capacity=10)
+
+
+def test_ticks_the_board_skipped_and_samples_it_sent_late_count_against_it():
+    t = AnswerTimes(P)
+    t.restart()
+    n = 1000 + SETTLE_SAMPLES
+    for seq in range(n):
+        if seq % 100 in (3, 4):
+            continue                                    # the board was late: ticks passed unsent
+        if seq % 100 == 5:                              # sent 1.2 ms after its due time
+            due = seq * P
+            t.on_send(seq, due, due + 1_150_000, due + 1_200_000)
+            t.on_answer(seq, due + 1_300_000)           # answered at once, still after the tick
+            continue
+        t.on_answer(seq, _send(t, seq) + 200_000)
+    w = t.window()
+    assert w["skipped_ticks"] == 20 and w["samples"] == 980
+    assert w["sent_late"] == 10 and w["lost_sent_late"] == 0 and w["lost_samples"] == 0
+    assert w["on_time"] == 970
+    # over every tick of the window, the skipped ones included (as the timer floor counts)
+    assert w["on_time_fraction"] == pytest.approx(970 / 1000)

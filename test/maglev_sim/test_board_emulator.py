@@ -294,9 +294,10 @@ def test_lockstep_over_udp_is_deterministic():
     assert runs[0][10] == pytest.approx(2.009, abs=1e-3)             # answer to seq 9
 
 
-def test_realtime_over_udp_samples_every_period_and_trips_on_silence():
+def test_realtime_over_udp_samples_on_its_clock_and_trips_on_silence():
     """Counts on the board's own clock, no wall-clock bound: 300 samples answered in turn
-    come with consecutive seqs; then silent, the board trips no earlier than its command
+    come with increasing seqs, and every seq missing between them is a tick the board
+    skipped (it ran late: stepped, not sent), none lost on the way; then silent, the board trips no earlier than its command
     time-out in sample periods, and reports it (a time-out of 0.5 s: a stall of this
     process while it answers does not trip the board; the driver's timing supervision, which
     would drop samples this process reads late, relaxed as for the lockstep emulator)."""
@@ -312,7 +313,9 @@ def test_realtime_over_udp_samples_every_period_and_trips_on_silence():
                 got.append(s)
                 drv.sendto(core.command_datagram(s.seq, 3.0, [0.0, 0.0], True, time.monotonic()),
                            emu.endpoint)
-        assert [g.seq for g in got] == list(range(got[0].seq, got[0].seq + 300))
+        seqs = [g.seq for g in got]
+        assert all(b > a for a, b in zip(seqs, seqs[1:]))
+        assert seqs[-1] - seqs[0] + 1 - 300 <= emu.skipped_ticks
         assert got[-1].enabled and not got[-1].flags & FLAG_LINK_LOSS
         # now silent: the board trips and reports it
         drv.settimeout(10.0)
@@ -328,3 +331,28 @@ def test_realtime_over_udp_samples_every_period_and_trips_on_silence():
     finally:
         emu.stop()
         drv.close()
+
+
+def test_a_late_board_keeps_its_clock_stepping_the_ticks_it_passed_without_sending_them():
+    late, punctual = Loop(), Loop()
+    for loop in (late, punctual):
+        loop.run(5, coil=4.0)
+    # punctual: three ticks, each sample answered on time but the last two (nothing came)
+    for _ in range(2):
+        punctual.board.tick()
+    # late: the same three periods in one tick that skips the first two
+    dg = late.board.tick(skip=2)
+    assert dg == punctual.board.tick()                  # the same sample k+3, same flags
+    assert late.board.seq == punctual.board.seq == 8 and late.board.counters.ticks == 8
+    assert late.rig.steps == punctual.rig.steps and late.rig.t == pytest.approx(8 * DT)
+    s = late.driver.on_datagram(dg, BOARD, now=late.board.time)
+    assert s.seq == 8 and s.flags & FLAG_LATE_COMMAND   # the held command, reported late
+    with pytest.raises(ValueError, match="skip"):
+        late.board.tick(skip=-1)
+
+
+def test_skipped_ticks_count_for_the_command_watchdog():
+    loop = Loop()
+    loop.run(3, coil=4.0)
+    loop.board.tick(skip=60)                            # 61 periods without a command (> 50 ms)
+    assert loop.board.state == TRIPPED and loop.board.counters.trips == 1

@@ -11,7 +11,11 @@ samples then gives, as the board sees it:
 - on time: the answer was received before the next tick was due (the tick
   that latches it, docs/architecture.md); ``lost``: no answer at all;
 - ``wake``: the tick's start after its due time, and ``work``: the tick's
-  own work (the plant's step, the datagram) up to the send.
+  own work (the plant's step, the datagram) up to the send;
+- ``sent_late``: samples the board itself sent after their answer was due
+  (the board's own lateness: no host can answer them on time), and
+  ``skipped_ticks``: ticks the board passed without a sample (it was late by
+  more than a period: it keeps its clock and sends the newest sample only).
 
 All times are ``CLOCK_REALTIME`` nanoseconds (the kernel's receive stamps are).
 """
@@ -67,7 +71,8 @@ class AnswerTimes:
         -------
         dict
             ``first_seq``, ``samples``, ``answered``, ``on_time``, ``lost_samples``,
-            ``on_time_fraction``, ``latency_p50_ms``, ``latency_p99_ms``, ``latency_max_ms``
+            ``skipped_ticks``, ``sent_late``, ``lost_sent_late`` (lost samples among those),
+            ``on_time_fraction`` (over the samples and the skipped ticks), ``latency_p50_ms``, ``latency_p99_ms``, ``latency_max_ms``
             (answered samples), ``wake_p50_us``/``wake_p99_us``/``wake_max_us``,
             ``work_p50_us``/``work_p99_us`` (every sample of the window).
         """
@@ -85,8 +90,13 @@ class AnswerTimes:
         answered = self.answered[idx] > 0
         latency = (self.answered[idx] - self.sent[idx])[answered]
         on_time = answered & (self.answered[idx] < self.due[idx] + self.period_ns)
+        skipped = int(last - first + 1 - idx.size)      # ticks the board passed unsent
+        sent_late = self.sent[idx] >= self.due[idx] + self.period_ns
         out.update(answered=int(answered.sum()), on_time=int(on_time.sum()),
-                   lost_samples=int((~answered).sum()), on_time_fraction=float(on_time.mean()))
+                   lost_samples=int((~answered).sum()), skipped_ticks=skipped,
+                   sent_late=int(sent_late.sum()), lost_sent_late=int((sent_late & ~answered).sum()),
+                   # a skipped tick is a period without a command in time, as the floor counts it
+                   on_time_fraction=float(on_time.sum() / (idx.size + skipped)))
         if latency.size:
             ms = latency * 1e-6
             out.update(latency_p50_ms=float(np.percentile(ms, 50)), latency_p99_ms=float(np.percentile(ms, 99)),

@@ -12,7 +12,9 @@ code path (sockets, codec, conversions, supervision) runs for real:
   the safe output, sliders stopped, state TRIPPED until a command with the
   re-enable bit.
 - :class:`BoardEmulator`: the UDP endpoint around it, in real time (a pacing
-  thread on its own clock) or lockstep (each tick waits for the command
+  thread on its own clock, which it keeps: a tick that the process ran late
+  for steps the plant over the periods it passed and sends only the newest
+  sample, ``skipped_ticks``, never a burst) or lockstep (each tick waits for the command
   answering the previous sample; deterministic).
 - ``main()``: the ``board_emulator`` console entry point. In real time, SIGUSR1 prints
   the board's view of the window of samples since the previous SIGUSR1 (one
@@ -54,6 +56,10 @@ _TIMESPEC = struct.Struct("qq")
 _TIME_EPS = 1e-9
 
 REALTIME, LOCKSTEP = "realtime", "lockstep"
+
+#: real time: a tick later than this many periods re-anchors the schedule (the process was
+#: suspended); a later one by less steps the ticks it passed and sends the newest sample only
+MAX_SKIP = 50
 
 
 @dataclass(frozen=True)
@@ -269,8 +275,23 @@ class BoardCore:
         return self._pending is not None and self._pending.seq == self.seq
 
     # -- the sample tick -------------------------------------------------------------
-    def tick(self, now: Optional[float] = None) -> bytes:
-        """Latch at t_{k+1}, advance the simulator over [t_k, t_k+1), return sample k+1."""
+    def tick(self, now: Optional[float] = None, skip: int = 0) -> bytes:
+        """Latch at t_{k+1}, advance the simulator over [t_k, t_k+1), return sample k+1.
+
+        ``skip`` > 0 (real time, the board ran late by that many periods): first the
+        ticks it passed, each latching and stepping as a tick does (the plant goes on
+        under the held output, the command watchdog counts), without a sample; the
+        sample returned is then k+1+skip, its flags those of every tick since the last
+        sample sent."""
+        n = int(skip)
+        if n < 0:
+            raise ValueError(f"skip = {skip!r}: expected an integer >= 0 (ticks passed)")
+        for j in range(n):
+            self._advance(None if now is None else now - (n - j) * self.period)
+        self._advance(now)
+        return self._sample_datagram()
+
+    def _advance(self, now: Optional[float]) -> None:
         c = self.counters
         now = self.time + self.period if now is None else now
         pending, self._pending = self._pending, None
@@ -303,7 +324,7 @@ class BoardCore:
         if self._rejected_since_tick:
             flags |= pr.S_CMD_REJECTED
             self._rejected_since_tick = False
-        self._tick_flags = flags
+        self._tick_flags |= flags       # (cleared by the sample that reports them)
         s = self.cfg.scales
         command = _make_command(cv.coil_voltage_from_code(self.dac[0], s),
                                 (cv.speed_from_code(self.dac[1], s), cv.speed_from_code(self.dac[2], s)),
@@ -311,7 +332,6 @@ class BoardCore:
         self.rig.step(command, self.period)
         self.seq += 1
         c.ticks += 1
-        return self._sample_datagram()
 
     def _sample_datagram(self) -> bytes:
         s = self.cfg.scales
@@ -365,6 +385,7 @@ class BoardEmulator:
             pass      # then the receipt is the time the board read the datagram
         self.stop_event = threading.Event()
         self.overruns = 0
+        self.skipped_ticks = 0      # real time: ticks stepped but not sent (the board was late)
         #: real time: each sample's send and its answer's receipt (:meth:`answer_window`)
         self.answers = AnswerTimes(cfg.period_ns)
         self.answers_lock = threading.Lock()
@@ -442,11 +463,19 @@ class BoardEmulator:
             self._drain(deadline - time.monotonic(), lambda: time.monotonic() - t0)
             woke = time.monotonic_ns()
             lag = woke * 1e-9 - deadline
+            skip = 0
             if lag > dt:
                 self.overruns += 1
-                if lag > 50 * dt:     # far behind (suspended): re-anchor instead of bursting
+                if lag > MAX_SKIP * dt:     # far behind (suspended): re-anchor
                     t0 += lag
-            datagram = core.tick(now=(core.seq + 1) * dt)
+                else:
+                    # the board keeps its clock: the ticks it passed are stepped (the plant
+                    # goes on under the held output) but not sent, the newest sample only
+                    # is (no burst of samples that no answer can meet in time)
+                    skip = int(lag // dt)
+                    self.skipped_ticks += skip
+                    deadline += skip * dt
+            datagram = core.tick(now=(core.seq + 1 + skip) * dt, skip=skip)
             sent = time.time_ns()
             with self.answers_lock:
                 self.answers.on_send(core.seq, int(deadline * 1e9) + wall, woke + wall, sent)
@@ -528,7 +557,8 @@ def main(argv=None) -> int:
         emu.stop()
         c = emu.core.counters
         print(f"board_emulator: stopped at seq {emu.core.seq}: {c.commands_accepted} commands, "
-              f"{c.commands_rejected} rejected, {c.trips} trips, {emu.overruns} overruns", flush=True)
+              f"{c.commands_rejected} rejected, {c.trips} trips, {emu.overruns} overruns, "
+              f"{emu.skipped_ticks} skipped ticks", flush=True)
     return 0
 
 
