@@ -23,6 +23,9 @@ for ``duration`` wall seconds of levitation:
 - ``wake_*_us``: the tick's due time to its thread running; ``work_*_us``: the
   tick's own work (the sim's whole tick; the board's step up to the send);
 - ``lost_samples``: samples that got no command at all; ``estimator_seq_gaps``;
+  board: ``skipped_ticks`` (the board ran late: ticks stepped, not sent), ``sent_late``
+  (samples it sent after their answer was due), and the driver's counters over the
+  window, ``driver_*`` (``driver_samples_superseded``: received, dropped for a newer one);
 - ``probe_*``: a probe process (:mod:`.latency_probe`, below the graph's priority)
   reading ``actuator_command`` and ``raw_sample``: the commands' DDS copies
   (``probe_missing_commands``: seqs missing there) and ``touched_pole_face``;
@@ -131,9 +134,26 @@ def _sim_window(run, probe, duration: float, stress: int) -> dict:
     return out
 
 
+#: the driver's counters (its ``/diagnostics``) a board window reports as ``driver_<name>``
+DRIVER_COUNTERS = ("datagrams", "samples_accepted", "samples_superseded", "samples_late",
+                   "samples_stale", "gaps", "samples_lost", "commands_sent")
+
+
+def _driver_counters(probe) -> dict:
+    v = probe.diag("board link")
+    out = {}
+    for k in DRIVER_COUNTERS:
+        try:
+            out[k] = int(v[k])
+        except (KeyError, ValueError):
+            pass
+    return out
+
+
 def _board_window(run, probe, duration: float, stress: int) -> dict:
     """The board's own view of the window (SIGUSR1 to the board emulator at its start and
-    end: :meth:`maglev_sim.board_emulator.BoardEmulator.answer_window`)."""
+    end: :meth:`maglev_sim.board_emulator.BoardEmulator.answer_window`), and the driver's
+    counters over it (``driver_*``: what the host received, superseded, found late)."""
     board = run.graph.child("board_emulator")
 
     def windows() -> list[str]:
@@ -146,19 +166,26 @@ def _board_window(run, probe, duration: float, stress: int) -> dict:
             return None
         return windows()[-1]
 
+    _fresh_diagnostics(probe, "board link", 3.0)
     if ask() is None:        # (the samples before the window)
         return {"error": "the board emulator gave no window of answers"}
+    d0 = _driver_counters(probe)
     with Stress(stress):
         time.sleep(duration)
     line = ask()
     if line is None:
         return {"error": "the board emulator gave no window of answers"}
+    _fresh_diagnostics(probe, "board link", 3.0)
+    d1 = _driver_counters(probe)
     import json
 
     w = json.loads(line[len(BOARD_WINDOW):])
-    return {k: w[k] for k in ("samples", "on_time_fraction", "latency_p50_ms", "latency_p99_ms",
-                              "latency_max_ms", "lost_samples", "wake_p50_us", "wake_p99_us",
-                              "wake_max_us", "work_p50_us", "work_p99_us") if k in w}
+    out = {k: w[k] for k in ("samples", "on_time_fraction", "latency_p50_ms", "latency_p99_ms",
+                             "latency_max_ms", "lost_samples", "wake_p50_us", "wake_p99_us",
+                             "wake_max_us", "work_p50_us", "work_p99_us", "skipped_ticks",
+                             "sent_late", "lost_sent_late") if k in w}
+    out.update({f"driver_{k}": d1[k] - d0[k] for k in DRIVER_COUNTERS if k in d0 and k in d1})
+    return out
 
 
 def measure(cfg: GraphConfig, duration: float = 60.0, stress: int = 0) -> dict:
@@ -196,7 +223,9 @@ def measure(cfg: GraphConfig, duration: float = 60.0, stress: int = 0) -> dict:
 
 KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms",
         "wake_p50_us", "wake_p99_us", "wake_max_us", "work_p50_us", "work_p99_us", "work_max_us",
-        "lost_samples", "late_commands", "missing_commands", "overruns", "samples",
+        "lost_samples", "skipped_ticks", "sent_late", "lost_sent_late",
+        *(f"driver_{k}" for k in DRIVER_COUNTERS),
+        "late_commands", "missing_commands", "overruns", "samples",
         "estimator_seq_gaps", "probe_commands", "probe_samples", "probe_missing_commands",
         "probe_pole_contact_samples", "cpu_total",
         "probe_latency_p50_ms", "probe_latency_p90_ms", "probe_latency_p99_ms", "probe_latency_max_ms",
