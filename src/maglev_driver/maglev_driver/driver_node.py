@@ -11,7 +11,8 @@ thread, closes the socket and exits (maglev_ros.run.spin_node).
 
 The link is :class:`maglev_driver.hardware.BoardLink` (socket + core). Each
 receive gives the newest accepted sample only: older ones that waited in the
-socket are accounted and dropped (``superseded``), never queued. Built with
+socket are counted and dropped undecoded (``samples_superseded`` in
+``/diagnostics``), never queued. Built with
 ``on_sample`` (a control loop in this process: the board link as its
 hardware), each sample goes to ``on_sample(sample, stamp_ns)`` in the receive
 thread before it goes out on ``raw_sample``, and the answer is sent by
