@@ -12,6 +12,7 @@ that connects later.
 from __future__ import annotations
 
 import threading
+import time
 from typing import Sequence
 
 import numpy as np
@@ -68,11 +69,15 @@ class Series:
         self._history = np.empty((0, 1 + len(self.names)))
         #: the time went back (the rig restarted): set by :meth:`flush`, read by the frame loop
         self.restarted = False
+        #: wall clock (``time.time()``, s) when the latest sample was added: the frames carry
+        #: it, so that ``console --measure`` can time the hop from a sample's stamp to here
+        self.last_received = float("nan")
 
     def add(self, t: float, *values: float) -> None:
         """One sample at ``t`` (s) with one value per column (ROS thread; O(1))."""
         with self._lock:
             self._pending.append((t, *values))
+            self.last_received = time.time()
 
     def flush(self) -> np.ndarray:
         """The samples since the last flush, decimated (:func:`decimate`), appended to the

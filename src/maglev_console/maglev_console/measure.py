@@ -1,16 +1,27 @@
-"""``console --measure`` (``./maglev console --measure``): the console's latencies, and the
-rig's deadline figures with the console connected.
+"""``console --measure`` (``./maglev console --measure``): the console's latencies, each hop
+of them, and the rig's deadline figures with the console connected.
 
 Starts a real-time simulated rig (as ``sim_rig --mode realtime``: everything in one
 process, the EventsExecutor, SCHED_FIFO 50 when permitted) and the ``console`` process
 on it, opens the page in headless Chromium and clicks, ``cycles`` times, lift-off,
 emergency stop and reset: mode changes the controller makes at once, whatever a loaded
-machine does to the ball. It prints:
+machine does to the ball. All times are wall clock (``time.time()`` in the processes,
+``performance.timeOrigin + performance.now()`` on the page: one machine, one clock).
+It prints (median, p90, n of each):
 
-- click -> mode shown: from the click on a button to the page showing the mode it
-  caused (LIFTOFF, LANDING), on the page's own clock (``performance.now()``);
-- sample -> plotted: from a sample's stamp (the sim's wall clock in real time) to the
-  redraw that put it on the page (``Date.now()``; server and browser on this machine);
+- click -> mode shown: from the click's handler on the page to the page showing the
+  mode it caused (LIFTOFF, ESTOP, IDLE), and its hops: the request's arrival in the
+  console; the controller's ``controller_status`` of the new mode (its stamp, made
+  when the service changed the mode); that status' arrival in the console's node;
+  the frame that carried it sent; received by the page; shown. Beside them, the
+  service's answer in the console after the request (the page does not wait for it:
+  it shows the mode of the status topic);
+- sample -> plotted: from each plotted point's sample time (its stamp: the sim's wall
+  clock when it made the sample) to the redraw that first drew it, every point of every
+  series (a min/max point of a decimated bucket carries the bucket's first or last
+  sample time); and the hops of the newest sample of each frame: its arrival in the
+  console's node, the frame sent, received by the page, drawn;
+- the CPU of the console process and of Chromium (1.0 = one core) over the window;
 - over the same window, from the sim's ``/diagnostics`` after ``sim/reset_statistics``:
   the fraction of commands on time and the tick -> command latency p50/p99/max, the
   figures of ``./maglev bench realtime`` (``realtime_1khz``), with the console and the
@@ -27,7 +38,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ["measure", "main"]
+__all__ = ["measure", "main", "summary", "click_latencies"]
 
 #: s, waits for the page and the rig (a loaded machine starts a real-time graph slowly)
 WAIT = 300.0
@@ -40,17 +51,74 @@ def _fresh_counters(rig, timeout: float = 5.0):
     return rig.sim_counters()
 
 
-def _click_latencies(stats: dict) -> list[float]:
-    """ms from each click to the first mode shown after it that differs from the mode then shown."""
+#: the hops of a click, in their order: (name, the page's key it starts at, its end)
+CLICK_HOPS = (("click -> console", "click.t", "click.request"),
+              ("console -> controller status", "click.request", "shown.stamp"),
+              ("status -> console node", "shown.stamp", "shown.rx"),
+              ("console node -> frame sent", "shown.rx", "shown.sent"),
+              ("frame sent -> page", "shown.sent", "shown.got"),
+              ("page -> mode shown", "shown.got", "shown.t"))
+#: the hops of the newest sample of each frame
+PLOT_HOPS = (("stamp -> console node", "sample", "rx"), ("console node -> frame sent", "rx", "sent"),
+             ("frame sent -> page", "sent", "got"), ("page -> drawn", "got", "drawn"))
+
+
+def summary(values) -> dict:
+    """``median``, ``p90`` and ``n`` of ``values`` (None: an empty list)."""
+    values = [v for v in values if v is not None]
+    if not values:
+        return {"median": None, "p90": None, "n": 0}
+    p90 = statistics.quantiles(values, n=10)[-1] if len(values) > 1 else values[0]
+    return {"median": statistics.median(values), "p90": p90, "n": len(values)}
+
+
+def click_latencies(stats: dict) -> tuple[list[float], dict[str, list[float]]]:
+    """ms from each mode-changing click to the first mode shown after it that differs from
+    the mode then shown, and each of :data:`CLICK_HOPS` (ms; None where the page lacks a
+    time)."""
     shown = stats["modeShown"]
-    out = []
+    out: list[float] = []
+    hops: dict[str, list] = {name: [] for name, _, _ in CLICK_HOPS}
+    hops["request -> service answered"] = []
     for click in stats["clicks"]:
+        if click["action"] not in ("liftoff", "land", "estop", "reset"):
+            continue
         before = [m for m in shown if m["t"] <= click["t"]]
         mode = before[-1]["mode"] if before else None
         after = [m for m in shown if m["t"] > click["t"] and m["mode"] != mode]
-        if after and click["action"] in ("liftoff", "land", "estop", "reset"):
-            out.append(after[0]["t"] - click["t"])
-    return out
+        if not after:
+            continue
+        out.append(after[0]["t"] - click["t"])
+        at = {"click": click, "shown": after[0]}
+        for name, a, b in CLICK_HOPS:
+            (ka, fa), (kb, fb) = a.split("."), b.split(".")
+            va, vb = at[ka].get(fa), at[kb].get(fb)
+            hops[name].append(None if va is None or vb is None else vb - va)
+        if click.get("answered") is not None:
+            hops["request -> service answered"].append(click["answered"] - click["request"])
+    return out, hops
+
+
+def _cpu_seconds(pids: list[int]) -> float:
+    import psutil
+
+    total = 0.0
+    for pid in pids:
+        try:
+            t = psutil.Process(pid).cpu_times()
+            total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
+def _chromium_pids(driver) -> list[int]:
+    import psutil
+
+    try:
+        return [p.pid for p in psutil.Process(driver.service.process.pid).children(recursive=True)]
+    except psutil.Error:
+        return []
 
 
 def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | None = None) -> dict:
@@ -79,7 +147,7 @@ def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | Non
                 raise RuntimeError(graph.describe_exit(console))
             time.sleep(0.1)
         url = re.search(r"at (http://\S+)", console.output()).group(1)
-        rig = RigClient(ns, use_sim_time=False, estimates=False, name="console_measure")
+        rig = RigClient(ns, use_sim_time=False, estimates=False, truth=False, name="console_measure")
         driver = headless_chromium()
         wait = WebDriverWait(driver, WAIT, poll_frequency=0.02)
         mode = lambda: driver.find_element("id", "mode").text  # noqa: E731
@@ -89,7 +157,10 @@ def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | Non
             raise RuntimeError("sim/reset_statistics not available")
         rig.call("reset_statistics", rig.types["Trigger"].Request())
         c0 = _fresh_counters(rig)
-        driver.execute_script("const s = window.maglevConsole.stats; s.plotLatency.length = 0; s.frames = 0;")
+        driver.execute_script("const s = window.maglevConsole.stats; s.points.length = 0; "
+                              "s.hops.length = 0; s.frames = 0; s.redraws = 0;")
+        pids = {"console": [console.pid], "chromium": _chromium_pids(driver)}
+        cpu0 = {k: _cpu_seconds(v) for k, v in pids.items()}
         t0 = time.monotonic()
         for _ in range(cycles):
             # mode changes the controller makes at once, whatever the load does to the
@@ -103,16 +174,15 @@ def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | Non
                 time.sleep(0.7)  # reset needs 0.5 s of coil off
         c1 = _fresh_counters(rig)
         out["window_s"] = time.monotonic() - t0
+        out["cpu"] = {k: round((_cpu_seconds(v) - cpu0[k]) / out["window_s"], 3) for k, v in pids.items()}
         stats = driver.execute_script("return window.maglevConsole.stats;")
-        clicks = _click_latencies(stats)
-        plot = [1e3 * v for v in stats["plotLatency"]]
-        out["clicks"] = len(clicks)
-        out["click_to_mode_ms"] = {"median": statistics.median(clicks), "max": max(clicks)}
-        out["redraws"] = len(plot)
+        clicks, click_hops = click_latencies(stats)
+        out["click_to_mode_ms"] = summary(clicks)
+        out["click_hops_ms"] = {k: summary(v) for k, v in click_hops.items()}
+        out["sample_to_plot_ms"] = summary([1e3 * v for v in stats["points"]])
+        out["plot_hops_ms"] = {name: summary([h[b] - h[a] for h in stats["hops"]]) for name, a, b in PLOT_HOPS}
         out["frame_rate_hz"] = stats["frames"] / out["window_s"]
-        out["redraw_rate_hz"] = len(plot) / out["window_s"]
-        q = statistics.quantiles(plot, n=10)
-        out["sample_to_plot_ms"] = {"median": statistics.median(plot), "p90": q[-1], "max": max(plot)}
+        out["redraw_rate_hz"] = stats["redraws"] / out["window_s"]
         if c0 and c1:
             out["on_time_fraction"] = on_time_fraction(c0, c1)
             out["ticks"] = c1["seq"] - c0["seq"]
@@ -135,6 +205,12 @@ def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | Non
         graph.stop()
 
 
+def _fmt(s: dict) -> str:
+    if not s["n"]:
+        return "none"
+    return f"median {s['median']:.0f} ms, p90 {s['p90']:.0f} ms, n {s['n']}"
+
+
 def main(cycles: int = 8) -> int:
     """Print the figures (and one JSON line); 1 when the run failed."""
     try:
@@ -142,13 +218,16 @@ def main(cycles: int = 8) -> int:
     except Exception as exc:  # noqa: BLE001 - a failed run is reported, exit 1
         print(f"console --measure: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1
-    c, p = r["click_to_mode_ms"], r["sample_to_plot_ms"]
     print(f"console, real-time sim rig, headless Chromium, {r['window_s']:.1f} s window "
           f"(load average {r['load_average_start']:.1f} -> {r['load_average_end']:.1f}):")
-    print(f"  click -> mode shown   median {c['median']:.0f} ms, max {c['max']:.0f} ms over {r['clicks']} "
-          f"clicks (target < 200 ms); {r['frame_rate_hz']:.1f} frames/s received")
-    print(f"  sample -> plotted     median {p['median']:.0f} ms, p90 {p['p90']:.0f} ms, max {p['max']:.0f} ms "
-          f"(target median < 250 ms); {r['redraw_rate_hz']:.1f} redraws/s")
+    print(f"  click -> mode shown   {_fmt(r['click_to_mode_ms'])} (target < 200 ms)")
+    for name, s in r["click_hops_ms"].items():
+        print(f"      {name:32s} {_fmt(s)}")
+    print(f"  sample -> plotted     {_fmt(r['sample_to_plot_ms'])} points (target median < 250 ms)")
+    for name, s in r["plot_hops_ms"].items():
+        print(f"      {name:32s} {_fmt(s)}")
+    print(f"  page: {r['frame_rate_hz']:.1f} frames/s received, {r['redraw_rate_hz']:.1f} redraws/s; "
+          f"CPU (1.0 = one core): console {r['cpu']['console']:.3f}, chromium {r['cpu']['chromium']:.3f}")
     if "on_time_fraction" in r:
         print(f"  rig, console connected: {100 * r['on_time_fraction']:.2f} % on time over {r['ticks']} ticks "
               f"(target >= 99.9 %), tick -> command p50 {r.get('latency_p50_ms', float('nan')):.3f} ms, "

@@ -73,6 +73,7 @@ class ConsoleClient(RigClient):
         self._state_lock = threading.Lock()
         self._seen = -math.inf                 # monotonic time of the last rig message
         self._controller: dict[str, Any] | None = None
+        self._mode_changed: dict[str, float] | None = None
         self._move: dict[str, Any] | None = None
         self._truth: dict[str, Any] | None = None
         self._levels: dict[str, tuple[int, str, float]] = {}  # level, message, when
@@ -118,7 +119,13 @@ class ConsoleClient(RigClient):
         ref = msg.slider_reference
         self.series["reference"].add(stamp_seconds(msg.header.stamp), ref[0], ref[1])
         mode = int(msg.mode)
-        status = {"mode": mode, "mode_name": MODE_NAMES[mode] if mode < len(MODE_NAMES) else msg.mode_name,
+        if self._controller is None or self._controller["mode"] != mode:
+            # the status that changed the mode: its stamp (the controller's publication on a
+            # mode request) and its arrival here, wall clock (console --measure times the
+            # hops of a click with them)
+            self._mode_changed = {"stamp": stamp_seconds(msg.header.stamp), "received": time.time()}
+        status = {"mode": mode, "mode_changed": self._mode_changed,
+                  "mode_name": MODE_NAMES[mode] if mode < len(MODE_NAMES) else msg.mode_name,
                   "levitation_law": msg.levitation_law, "servo_law": msg.servo_law,
                   "move_active": bool(msg.move_active), "move_id": int(msg.move_id),
                   "faults": list(msg.faults), "late_estimates": int(msg.late_estimates),

@@ -9,14 +9,17 @@ of browsers at once:
 ``GET /ws``
     a WebSocket: first a ``hello`` (the rig's namespace, the plot window, the
     series' names and their decimated history), then a ``frame`` every
-    :data:`FRAME_PERIOD` (the new decimated points of every series and the
-    rig's :meth:`~maglev_console.rig.ConsoleClient.snapshot`);
+    :data:`FRAME_PERIOD` (the new decimated points of every series, each with
+    ``rx``, the wall clock when its latest sample arrived; the rig's
+    :meth:`~maglev_console.rig.ConsoleClient.snapshot`; ``server_time``, when the
+    frame was made);
 ``GET /api/state``
     the snapshot as JSON;
 ``POST /api/action``
     ``{"action": NAME, ...}``, one of :data:`maglev_console.rig.ACTIONS`, done
-    through the rig's own service; the answer is ``{"ok", "reason", ...}`` with
-    the service's own reason when it refused (200), 400 naming the value and
+    through the rig's own service; the answer is ``{"ok", "reason", ...,
+    "times"}`` (``times``: the wall clock of the request's arrival and of the
+    service's answer) with the service's own reason when it refused (200), 400 naming the value and
     the rule for a malformed request (nothing is called), 503 when the service
     is not there or did not answer.
 
@@ -168,6 +171,7 @@ async def _action(request: web.Request) -> web.Response:
 
     from .rig import ActionError
 
+    received = time.time()
     try:
         body = await request.json(loads=lambda text: json.loads(text, parse_constant=_no_constant))
     except ValueError as exc:
@@ -178,11 +182,15 @@ async def _action(request: web.Request) -> web.Response:
         return _error(400, str(exc))
     client = request.app[CLIENT_KEY]
     loop = asyncio.get_running_loop()
+    # wall clock (s) of the request's arrival and of the service's answer: the hops of a
+    # click that console --measure times
+    times = {"request": received}
     try:
         answer = await loop.run_in_executor(None, client.act, action, params)
     except ActionError as exc:
         return web.json_response({"ok": False, "action": action, "reason": str(exc)}, status=503)
-    return web.json_response({"action": action, **answer})
+    times["answered"] = time.time()
+    return web.json_response({"action": action, **answer, "times": times})
 
 
 def _no_constant(name: str):
@@ -242,7 +250,7 @@ async def _frames(app: web.Application) -> None:
             if s.restarted:
                 restarted.append(name)
             if rows.shape[0]:
-                series[name] = _columns(rows)
+                series[name] = {**_columns(rows), "rx": s.last_received}
         frame = {"type": "frame", "server_time": time.time(), "series": series,
                  "restarted": restarted, "state": client.snapshot()}
         text = json.dumps(frame, allow_nan=False, default=_json_default)

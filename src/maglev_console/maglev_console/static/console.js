@@ -7,9 +7,13 @@ const LEVELS = ["OK", "WARN", "ERROR", "STALE"];
 const MM = 1e3;
 
 const state = { window: 10, names: {}, data: {}, snapshot: null, tmax: -Infinity, drawPending: false,
-                modeShown: null };
-// figures the latency measurement reads (maglev_console.measure): ms on performance.now()
-const stats = { plotLatency: [], clicks: [], modeShown: [], frames: 0, redraws: 0 };
+                modeShown: null, fresh: [], framesPending: [] };
+// the wall clock in ms (sub-ms), the time base of the server's time.time() and of the stamps
+const wallMs = () => performance.timeOrigin + performance.now();
+// what the latency measurement reads (maglev_console.measure), wall clock ms: each click and
+// each mode shown with the times of its hops; points: s from each plotted point's sample time
+// to the redraw that first drew it; hops: the newest sample of each frame on its way
+const stats = { clicks: [], modeShown: [], points: [], hops: [], frames: 0, redraws: 0 };
 const charts = {};
 window.maglevConsole = { state, stats, charts };
 
@@ -24,11 +28,12 @@ function resetSeries(name) {
 // display units: m -> mm for the positions, A and V as they are
 const SCALE = { estimate: MM, truth: MM, slider: MM, reference: MM, coil: 1 };
 
-function appendSeries(name, cols) {
+function appendSeries(name, cols, fresh) {
   if (!state.data[name]) resetSeries(name);
   const d = state.data[name], k = SCALE[name] || 1;
   for (let i = 0; i < cols.t.length; i++) {
     d.t.push(cols.t[i]);
+    if (fresh) state.fresh.push(cols.t[i]);
     for (let j = 0; j < d.v.length; j++) d.v[j].push(cols.v[j][i] * k);
   }
   const last = d.t.length ? d.t[d.t.length - 1] : -Infinity;
@@ -94,10 +99,13 @@ function draw() {
   if (!isFinite(newest)) return;
   state.tmax = newest;
   Object.keys(CHARTS).forEach((key) => charts[key].setData(chartData(key)));
-  // plot latency: from the newest sample's stamp to its point drawn (real time: wall clock)
-  stats.plotLatency.push(Date.now() / 1000 - newest);
+  const drawn = wallMs();
+  for (const t of state.fresh) stats.points.push(drawn / 1e3 - t);
+  for (const f of state.framesPending) { f.drawn = drawn; stats.hops.push(f); }
+  state.fresh = []; state.framesPending = [];
   stats.redraws++;
-  if (stats.plotLatency.length > 5000) stats.plotLatency.splice(0, 1000);
+  if (stats.points.length > 200000) stats.points.splice(0, 100000);
+  if (stats.hops.length > 20000) stats.hops.splice(0, 10000);
 }
 
 // ms between redraws: 25 Hz (the plots refresh at 20 Hz or more, the page stays light)
@@ -127,7 +135,7 @@ function allowed(snap) {
 
 function fmt(v, digits) { return v === null || v === undefined ? "—" : Number(v).toFixed(digits); }
 
-function render(snap) {
+function render(snap, frame) {
   state.snapshot = snap;
   $("namespace").textContent = snap.namespace;
   const conn = $("connection");
@@ -139,7 +147,9 @@ function render(snap) {
   if (mode !== state.modeShown) {
     $("mode").textContent = mode;
     state.modeShown = mode;
-    stats.modeShown.push({ mode, t: performance.now() });
+    const ch = snap.connected && st && st.mode_changed;  // the status that changed the mode
+    stats.modeShown.push({ mode, t: wallMs(), got: frame && frame.got, sent: frame && frame.sent,
+      stamp: ch ? ch.stamp * 1e3 : null, rx: ch ? ch.received * 1e3 : null });
   }
   $("law").textContent = st && snap.connected ? "(" + st.levitation_law + ", " + st.servo_law + ")"
     + (st.faults.length ? " faults: " + st.faults.join("; ") : "") : "";
@@ -203,7 +213,8 @@ function number(id, scale) {
 }
 
 async function act(body) {
-  stats.clicks.push({ action: body.action, t: performance.now() });
+  const click = { action: body.action, t: wallMs() };
+  stats.clicks.push(click);
   const reply = $("reply");
   reply.className = "reply"; reply.textContent = body.action + " …";
   let status = 0, answer = {};
@@ -215,6 +226,8 @@ async function act(body) {
   } catch (e) {
     answer = { ok: false, reason: "no answer from the console: " + e };
   }
+  click.replied = wallMs();
+  if (answer.times) { click.request = answer.times.request * 1e3; click.answered = answer.times.answered * 1e3; }
   const ok = status === 200 && answer.ok;
   reply.className = "reply " + (ok ? "ok" : "refused");
   const why = answer.reason || answer.error || "";
@@ -245,10 +258,17 @@ function connect() {
       Object.keys(msg.names).forEach((name) => { resetSeries(name); appendSeries(name, msg.history[name]); });
       $("namespace").textContent = msg.namespace;
     } else if (msg.type === "frame") {
+      const frame = { got: wallMs(), sent: msg.server_time * 1e3 };
       stats.frames++;
       msg.restarted.forEach(resetSeries);
-      Object.entries(msg.series).forEach(([name, cols]) => appendSeries(name, cols));
-      render(msg.state);
+      let newest = -Infinity, rx = null;
+      Object.entries(msg.series).forEach(([name, cols]) => {
+        appendSeries(name, cols, true);
+        const last = cols.t[cols.t.length - 1];
+        if (last > newest) { newest = last; rx = cols.rx; }
+      });
+      if (isFinite(newest)) state.framesPending.push({ sample: newest * 1e3, rx: rx * 1e3, ...frame });
+      render(msg.state, frame);
     }
     scheduleDraw();
   };
