@@ -99,13 +99,17 @@ function draw() {
   if (!isFinite(newest)) return;
   state.tmax = newest;
   Object.keys(CHARTS).forEach((key) => charts[key].setData(chartData(key)));
-  const drawn = wallMs();
-  for (const t of state.fresh) stats.points.push(drawn / 1e3 - t);
-  for (const f of state.framesPending) { f.drawn = drawn; stats.hops.push(f); }
+  const fresh = state.fresh, frames = state.framesPending;
   state.fresh = []; state.framesPending = [];
-  stats.redraws++;
-  if (stats.points.length > 200000) stats.points.splice(0, 100000);
-  if (stats.hops.length > 20000) stats.hops.splice(0, 10000);
+  // uPlot draws its canvas in a microtask of its own (queued by setData): this one runs after
+  queueMicrotask(() => {
+    const drawn = wallMs();
+    for (const t of fresh) stats.points.push(drawn / 1e3 - t);
+    for (const f of frames) { f.drawn = drawn; stats.hops.push(f); }
+    stats.redraws++;
+    if (stats.points.length > 200000) stats.points.splice(0, 100000);
+    if (stats.hops.length > 20000) stats.hops.splice(0, 10000);
+  });
 }
 
 // ms between redraws: 25 Hz (the plots refresh at 20 Hz or more, the page stays light)
