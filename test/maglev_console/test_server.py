@@ -143,3 +143,28 @@ def test_console_bad_arguments_exit_2(ros_process, repo_root, args, word):
     proc = ros_process([repo_root / "maglev", "console", *args])
     assert proc.popen.wait(timeout=120) == 2
     assert word in proc.output()
+
+
+def test_a_change_of_the_rig_sends_a_frame_at_once(client, monkeypatch):
+    """The client's ``on_change`` (from its ROS thread) wakes the frame loop: with a period
+    of an hour, the only frame that comes is the one the change asked for."""
+    import threading
+
+    from maglev_console import server
+
+    monkeypatch.setattr(server, "FRAME_PERIOD", 3600.0)
+
+    async def scenario(http):
+        ws = await http.ws_connect("/ws")
+        assert json.loads((await ws.receive()).data)["type"] == "hello"
+        with pytest.raises(asyncio.TimeoutError):
+            await ws.receive(timeout=1.0)          # no change, no frame
+        on_change = server.wake_on_change(asyncio.get_running_loop(), http.server.app[server.WAKE_KEY])
+        threading.Thread(target=on_change).start()  # as the ROS thread calls it
+        frame = json.loads((await ws.receive(timeout=30.0)).data)
+        await ws.close()
+        return frame
+
+    frame = _run(build_app(client), scenario)
+    assert frame["type"] == "frame" and frame["state"]["namespace"] == "/" + client.namespace
+    assert frame["series"] == {} and not frame["state"]["connected"]  # no rig in this namespace

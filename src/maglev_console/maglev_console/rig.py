@@ -1,7 +1,8 @@
 """The console's rclpy side: an ordinary client of one rig's topics and services.
 
 :class:`ConsoleClient` is a :class:`maglev_bringup.graph.RigClient` (its own
-context, node, executor and spinning thread; its service calls) that keeps
+context, node, executor (rclpy's C++ ``EventsExecutor``) and spinning thread, at
+normal priority, in the console's own process; its service calls) that keeps
 only what the page shows, bounded: the plotted samples in
 :class:`~maglev_console.frames.Series` (handed to the web server's frame loop,
 which decimates them) and the latest controller status, move progress and
@@ -59,9 +60,15 @@ class ConsoleClient(RigClient):
         The rig's namespace (``""``: none), as ``sim_rig --ns`` / ``rig --ns``.
     window : float
         s, plot history kept by each series.
+    on_change : callable or None
+        Called with no argument, from the ROS thread, when what the page shows of the
+        controller changes (its mode, a move starting or ending, its faults, a move's
+        state): the server then sends a frame at once, not at its next period. It must
+        not block (the server hands the call to its event loop:
+        :func:`maglev_console.server.wake_on_change`).
     """
 
-    def __init__(self, namespace: str = "", window: float = 10.0):
+    def __init__(self, namespace: str = "", window: float = 10.0, on_change=None):
         #: plotted series: m, A, V on the samples' stamps
         self.series = {
             "estimate": Series(("x", "y", "z"), window),
@@ -78,18 +85,20 @@ class ConsoleClient(RigClient):
         self._truth: dict[str, Any] | None = None
         self._levels: dict[str, tuple[int, str, float]] = {}  # level, message, when
         self._counters: collections.deque = collections.deque()
-        super().__init__(namespace, use_sim_time=False, name="maglev_console", estimates=False)
+        self._on_change = on_change
+        # its own subscriptions of the 1 kHz topics (below); the EventsExecutor (C++): a
+        # message costs the console a fraction of what the Python executor takes
+        super().__init__(namespace, use_sim_time=False, name="maglev_console", estimates=False,
+                         truth=False, executor="events")
         from maglev_msgs.msg import GroundTruth, RawSample, StateEstimate
         from maglev_msgs.srv import Calibrate
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+        # the 1 kHz topics best-effort: a console that falls behind drops what it cannot take
+        # in time (a reliable deep reader, as RigClient's ground truth for tests, would plot
+        # ever older samples) and the writers keep no history and send no repair for it
         light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
                            reliability=ReliabilityPolicy.BEST_EFFORT)
-        # RigClient reads ground_truth reliably with a deep queue (a test wants every sample):
-        # a console that falls behind would then plot ever older truth, so it reads it
-        # best-effort like the other 1 kHz topics, dropping what it cannot take in time
-        for sub in [s for s in self.node.subscriptions if s.topic_name.endswith("/ground_truth")]:
-            self.node.destroy_subscription(sub)
         self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, light)
         self.node.create_subscription(RawSample, "raw_sample", self._on_sample, light)
         self.node.create_subscription(StateEstimate, "state_estimate", self._on_state_estimate, light)
@@ -108,7 +117,7 @@ class ConsoleClient(RigClient):
         s = msg.state
         self.series["estimate"].add(stamp_seconds(msg.header.stamp), s[0], s[2], s[4])
 
-    def _on_truth(self, msg) -> None:  # RigClient's subscription; nothing kept beyond the window
+    def _on_truth(self, msg) -> None:  # nothing kept beyond the window
         s = msg.state
         self.series["truth"].add(stamp_seconds(msg.header.stamp), s[0], s[2], s[4])
         self._truth = {"pole_contact": bool(msg.pole_contact), "on_support": bool(msg.on_support)}
@@ -119,7 +128,8 @@ class ConsoleClient(RigClient):
         ref = msg.slider_reference
         self.series["reference"].add(stamp_seconds(msg.header.stamp), ref[0], ref[1])
         mode = int(msg.mode)
-        if self._controller is None or self._controller["mode"] != mode:
+        before = self._controller
+        if before is None or before["mode"] != mode:
             # the status that changed the mode: its stamp (the controller's publication on a
             # mode request) and its arrival here, wall clock (console --measure times the
             # hops of a click with them)
@@ -133,6 +143,9 @@ class ConsoleClient(RigClient):
                   "current_limited": bool(msg.current_limited)}
         with self._state_lock:
             self._controller = status
+        if self._on_change is not None and (before is None or any(
+                before[k] != status[k] for k in ("mode", "move_active", "move_id", "faults"))):
+            self._on_change()
 
     def _on_progress(self, msg) -> None:
         self.last_progress = msg
@@ -143,7 +156,10 @@ class ConsoleClient(RigClient):
                 "position_error": [float(v) for v in msg.position_error],
                 "residual_swing": [float(v) for v in msg.residual_swing], "message": msg.message}
         with self._state_lock:
-            self._move = move
+            before, self._move = self._move, move
+        if self._on_change is not None and (before is None or before["move_id"] != move["move_id"]
+                                            or before["state"] != move["state"]):
+            self._on_change()
 
     def _on_diagnostics(self, msg) -> None:
         super()._on_diagnostics(msg)          # keeps this rig's statuses in self.diagnostics

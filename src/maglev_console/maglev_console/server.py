@@ -9,7 +9,8 @@ of browsers at once:
 ``GET /ws``
     a WebSocket: first a ``hello`` (the rig's namespace, the plot window, the
     series' names and their decimated history), then a ``frame`` every
-    :data:`FRAME_PERIOD` (the new decimated points of every series, each with
+    :data:`FRAME_PERIOD`, and at once when the controller's mode or a move's state
+    changes (the new decimated points of every series, each with
     ``rx``, the wall clock when its latest sample arrived; the rig's
     :meth:`~maglev_console.rig.ConsoleClient.snapshot`; ``server_time``, when the
     frame was made);
@@ -24,8 +25,9 @@ of browsers at once:
     is not there or did not answer.
 
 The rclpy node (:class:`~maglev_console.rig.ConsoleClient`) spins in its own
-thread; the frame loop drains its series in the event loop; actions run in
-worker threads, so a slow service never stalls the frames.
+thread; the frame loop drains its series in the event loop, woken early by the
+node (``call_soon_threadsafe``) when the controller's mode or a move's state
+changes; actions run in worker threads, so a slow service never stalls the frames.
 
 Who may use it: on a loopback address (the default, 127.0.0.1) anyone on this
 machine. Bound elsewhere (``--host``) every route needs the token printed at
@@ -51,7 +53,7 @@ from urllib.parse import urlsplit
 
 from aiohttp import WSMsgType, web
 
-__all__ = ["build_app", "parse_action", "is_loopback", "main", "FRAME_PERIOD"]
+__all__ = ["build_app", "wake_on_change", "parse_action", "is_loopback", "main", "FRAME_PERIOD"]
 
 STATIC = Path(__file__).resolve().parent / "static"
 #: s, period of the frames sent to every browser (50 Hz: the plots refresh at 20 Hz or more)
@@ -63,6 +65,7 @@ COOKIE = "maglev_console_token"
 CLIENT_KEY = web.AppKey("client", object)
 TOKEN_KEY = web.AppKey("token", object)
 SOCKETS_KEY = web.AppKey("sockets", set)
+WAKE_KEY = web.AppKey("wake", asyncio.Event)
 
 
 # ----------------------------------------------------------------------------
@@ -233,32 +236,44 @@ async def _socket(request: web.Request) -> web.WebSocketResponse:
 
 
 async def _frames(app: web.Application) -> None:
-    """Every :data:`FRAME_PERIOD`: drain and decimate every series once, send the frame to
-    every browser."""
-    client = app[CLIENT_KEY]
+    """Every :data:`FRAME_PERIOD`, and at once when the app's wake event is set (the
+    controller's mode or a move's state changed): drain and decimate every series once,
+    send the frame to every browser."""
     loop = asyncio.get_running_loop()
-    due = loop.time()
+    wake = app[WAKE_KEY]
+    due = loop.time() + FRAME_PERIOD
     while True:
-        due += FRAME_PERIOD
-        await asyncio.sleep(max(0.0, due - loop.time()))
-        if loop.time() - due > 10 * FRAME_PERIOD:  # the machine stalled: no catching up
-            due = loop.time()
-        series = {}
-        restarted = []
-        for name, s in client.series.items():
-            rows = s.flush()
-            if s.restarted:
-                restarted.append(name)
-            if rows.shape[0]:
-                series[name] = {**_columns(rows), "rx": s.last_received}
-        frame = {"type": "frame", "server_time": time.time(), "series": series,
-                 "restarted": restarted, "state": client.snapshot()}
-        text = json.dumps(frame, allow_nan=False, default=_json_default)
-        for queue in list(app[SOCKETS_KEY]):
-            if queue.full():
-                _close(app, queue, b"too slow: frames were piling up")
-            else:
-                queue.put_nowait(text)
+        try:
+            await asyncio.wait_for(wake.wait(), max(0.0, due - loop.time()))
+        except TimeoutError:
+            pass
+        wake.clear()
+        now = loop.time()
+        if now >= due:
+            # (after a stall of more than 10 periods: no catching up)
+            due = now + FRAME_PERIOD if now - due > 10 * FRAME_PERIOD else due + FRAME_PERIOD
+        _send_frame(app)
+
+
+def _send_frame(app: web.Application) -> None:
+    """Drain and decimate every series, queue the frame for every browser."""
+    client = app[CLIENT_KEY]
+    series = {}
+    restarted = []
+    for name, s in client.series.items():
+        rows = s.flush()
+        if s.restarted:
+            restarted.append(name)
+        if rows.shape[0]:
+            series[name] = {**_columns(rows), "rx": s.last_received}
+    frame = {"type": "frame", "server_time": time.time(), "series": series,
+             "restarted": restarted, "state": client.snapshot()}
+    text = json.dumps(frame, allow_nan=False, default=_json_default)
+    for queue in list(app[SOCKETS_KEY]):
+        if queue.full():
+            _close(app, queue, b"too slow: frames were piling up")
+        else:
+            queue.put_nowait(text)
 
 
 def _close(app: web.Application, queue: asyncio.Queue, message: bytes) -> None:
@@ -273,13 +288,16 @@ def _json_default(value):
     raise TypeError(f"not JSON: {value!r}")
 
 
-def build_app(client, token: str | None = None) -> web.Application:
+def build_app(client, token: str | None = None, wake: asyncio.Event | None = None) -> web.Application:
     """The console's aiohttp application for ``client`` (a
     :class:`~maglev_console.rig.ConsoleClient`, or anything with its ``series``,
-    ``snapshot()``, ``act()`` and ``namespace``); ``token`` None: no token needed."""
+    ``snapshot()``, ``act()`` and ``namespace``); ``token`` None: no token needed;
+    ``wake``: set (in the app's event loop) to send a frame at once (the client's
+    ``on_change``, see :func:`wake_on_change`); None: frames at their period only."""
     app = web.Application(middlewares=[_guard], client_max_size=64 * 1024)
     app[CLIENT_KEY] = client
     app[TOKEN_KEY] = token
+    app[WAKE_KEY] = asyncio.Event() if wake is None else wake
     app[SOCKETS_KEY] = set()
     app.router.add_get("/", _index)
     app.router.add_get("/ws", _socket)
@@ -300,6 +318,19 @@ def build_app(client, token: str | None = None) -> web.Application:
 
     app.on_shutdown.append(close_sockets)
     return app
+
+
+def wake_on_change(loop: asyncio.AbstractEventLoop, wake: asyncio.Event):
+    """The client's ``on_change`` for :func:`build_app`'s ``wake``: called in the ROS
+    thread, it sets ``wake`` in ``loop`` (``call_soon_threadsafe``: the loop wakes at
+    once); nothing once the loop is closed."""
+    def on_change() -> None:
+        try:
+            loop.call_soon_threadsafe(wake.set)
+        except RuntimeError:  # the loop is closed: the console is stopping
+            pass
+
+    return on_change
 
 
 # ----------------------------------------------------------------------------
@@ -323,10 +354,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 async def _serve(args: argparse.Namespace, token: str | None) -> int:
     from .rig import ConsoleClient
 
-    client = ConsoleClient(args.ns)
-    runner = web.AppRunner(build_app(client, token), access_log=None)
-    stop = asyncio.Event()
     loop = asyncio.get_running_loop()
+    wake = asyncio.Event()
+    client = ConsoleClient(args.ns, on_change=wake_on_change(loop, wake))
+    runner = web.AppRunner(build_app(client, token, wake), access_log=None)
+    stop = asyncio.Event()
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         loop.add_signal_handler(sig, stop.set)
     try:
