@@ -112,15 +112,12 @@ function draw() {
   });
 }
 
-// ms between redraws: 25 Hz (the plots refresh at 20 Hz or more, the page stays light)
-const DRAW_PERIOD = 40;
-let lastDraw = 0;
-
+// one redraw at the next animation frame after new data (the frames come at 50 Hz: the plots
+// refresh at the frames' rate, at most the display's; no timer of its own in the way)
 function scheduleDraw() {
   if (state.drawPending) return;
   state.drawPending = true;
-  const wait = Math.max(0, lastDraw + DRAW_PERIOD - performance.now());
-  setTimeout(() => requestAnimationFrame(() => { lastDraw = performance.now(); draw(); }), wait);
+  requestAnimationFrame(draw);
 }
 
 // -- the rig's state ---------------------------------------------------------------------
