@@ -14,6 +14,7 @@
   <exec_depend>maglev_sim</exec_depend>
   <exec_depend>maglev_driver</exec_depend>
   <exec_depend>maglev_analysis</exec_depend>
+  <exec_depend>maglev_console</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>

@@ -17,6 +17,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-aiohttp</exec_depend>
+  <exec_depend>python3-psutil</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-selenium</test_depend>

@@ -30,6 +30,8 @@ class GraphConfig:
     record: bool = False
     bag_dir: str | None = None
     sim_parameters: dict[str, Any] = field(default_factory=dict)
+    #: the operator's console (``maglev_console``) on the rig, a process of its own
+    console: bool = False
 
     def label(self) -> str:
         parts = [self.mode, self.board, self.compose]
@@ -39,16 +41,20 @@ class GraphConfig:
             parts.append(self.executor)
         if self.record:
             parts.append("recorded")
+        if self.console:
+            parts.append("console")
         return "/".join(parts)
 
 
-def shipped(mode: str = "realtime", board: str = "sim", record: bool = False) -> GraphConfig:
+def shipped(mode: str = "realtime", board: str = "sim", record: bool = False,
+            console: bool = False) -> GraphConfig:
     """The configuration ``sim_rig`` (and ``./maglev demo``) start with no performance option:
     :func:`maglev_bringup.sim_rig.compose_for`, its default executor, and in real time its
-    SCHED_FIFO priority where permitted (:func:`maglev_bringup.sim_rig.rt_priority_for`)."""
+    SCHED_FIFO priority where permitted (:func:`maglev_bringup.sim_rig.rt_priority_for`);
+    ``console``: with ``./maglev console`` on it, as it ships (normal priority)."""
     from maglev_bringup import sim_rig
 
-    return GraphConfig(mode=mode, board=board, record=record,
+    return GraphConfig(mode=mode, board=board, record=record, console=console,
                        compose=sim_rig.compose_for(None, mode, record, board),
                        executor=sim_rig.DEFAULT_EXECUTOR,
                        rt_priority=sim_rig.rt_priority_for(mode, None)[0])
@@ -62,9 +68,13 @@ def specs_for(cfg: GraphConfig, namespace: str, root: Path):
     ports = G.free_udp_ports(2) if cfg.board == "emulator" else (None, None)
     # rt_priority: each process takes SCHED_FIFO itself once its node is built (as the entry
     # scripts ship it); GraphRun.promote() after lift-off then only catches late threads
-    return G.sim_graph(cfg.mode, cfg.board, record=cfg.record, bag_dir=cfg.bag_dir, root=root,
+    specs = G.sim_graph(cfg.mode, cfg.board, record=cfg.record, bag_dir=cfg.bag_dir, root=root,
                        sim_parameters=cfg.sim_parameters, board_port=ports[0], driver_port=ports[1],
                        compose=cfg.compose, executor=cfg.executor, rt_priority=cfg.rt_priority)
+    if cfg.console:
+        specs.append(G.NodeSpec("console", "maglev_console", "console",
+                                args=["--ns", namespace, "--port", "0"], ros=False))
+    return specs
 
 
 class GraphRun:
@@ -94,8 +104,10 @@ class GraphRun:
     def promote(self) -> int:
         """SCHED_FIFO ``rt_priority`` for every thread of every process of the graph, once it
         runs (not at start: numba compilation and the designs at start-up would hold both
-        cores at real-time priority). Threads started later inherit it. Returns the threads."""
-        return self.graph.promote(self.cfg.rt_priority)
+        cores at real-time priority). Threads started later inherit it. Returns the threads.
+        Never the console (an ordinary client at normal priority, as it ships)."""
+        return self.graph.promote(self.cfg.rt_priority,
+                                  [c.name for c in self.graph.children if c.name != "console"])
 
     def stop(self) -> dict[str, int]:
         return self.graph.stop()

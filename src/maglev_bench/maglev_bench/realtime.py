@@ -7,7 +7,13 @@ Keys (:data:`RIGS`), each the shipped configuration of ``sim_rig --mode realtime
 ``realtime_1khz_board``    the board emulator as a process of its own at 1 kHz on the wall
                            clock, over UDP, through the shipped rig host (driver, estimator,
                            controller as ``sim_rig --board emulator`` starts them);
-``..._recorded``           the same with the recorder recording every topic.
+``..._recorded``           the same with the recorder recording every topic;
+``realtime_1khz_console``  the simulated rig with the operator's console on it (``./maglev
+                           console``, its own process at normal priority, as it ships) and
+                           a client watching it (:mod:`maglev_console.watch`: every frame
+                           read and decoded, as a page does): issue 22's target, the
+                           console adds nothing to the control path (``console_*``: the
+                           frames the watcher got).
 
 For each, the graph is started, the ball lifted off (``controller/set_mode``), and
 for ``duration`` wall seconds of levitation:
@@ -48,19 +54,22 @@ import time
 
 from maglev_bringup.graph import on_time_fraction
 
-from .common import Proc, Stress, dds_env, finite, last_json_line, load_average, median, python_module
+from .common import CpuMeter, Proc, Stress, dds_env, finite, last_json_line, load_average, median, python_module
 from .graphrun import GraphConfig, measure_graph, probe_priority, shipped
 
 PERIOD = 1.0e-3
 #: the timer floor's work per tick (before and after its command) is at most this fraction of the period
 FLOOR_MAX_WORK = 0.9
-#: result key -> (board, recorded)
+#: result key -> (board, recorded, console)
 RIGS = {
-    "realtime_1khz": ("sim", False),
-    "realtime_1khz_recorded": ("sim", True),
-    "realtime_1khz_board": ("emulator", False),
-    "realtime_1khz_board_recorded": ("emulator", True),
+    "realtime_1khz": ("sim", False, False),
+    "realtime_1khz_recorded": ("sim", True, False),
+    "realtime_1khz_board": ("emulator", False, False),
+    "realtime_1khz_board_recorded": ("emulator", True, False),
+    "realtime_1khz_console": ("sim", False, True),
 }
+#: s, wait for the console's address and for its watcher's hello
+CONSOLE_WAIT = 60.0
 #: the board emulator's line with its view of a window (maglev_sim.board_emulator)
 BOARD_WINDOW = "board_emulator: answers "
 
@@ -161,16 +170,37 @@ def _board_window(run, probe, duration: float, stress: int) -> dict:
                               "wake_max_us", "work_p50_us", "work_p99_us") if k in w}
 
 
+def start_console_watcher(run) -> Proc:
+    """A watcher of the graph's console (:mod:`maglev_console.watch`), connected."""
+    import re
+
+    console = run.graph.child("console")
+    deadline = time.monotonic() + CONSOLE_WAIT
+    while not (found := re.search(r"at (http://\S+)", console.output())):
+        if time.monotonic() > deadline or console.returncode is not None:
+            raise RuntimeError(f"the console gave no address: {console.output()[-300:]}")
+        time.sleep(0.1)
+    watcher = Proc(python_module("maglev_console.watch", found.group(1)), dds_env())
+    if not watcher.wait_for_line("watch: hello", CONSOLE_WAIT):
+        watcher.stop()
+        raise RuntimeError(f"the console watcher did not connect: {watcher.output()[-300:]}")
+    return watcher
+
+
 def measure(cfg: GraphConfig, duration: float = 60.0, stress: int = 0) -> dict:
     """One measurement of the shipped graph ``cfg`` (see the module docstring)."""
     window = _board_window if cfg.board == "emulator" else _sim_window
 
     def body(run, probe, out: dict) -> None:
         lat = start_latency_probe(run.namespace, cfg)
+        watcher = start_console_watcher(run) if cfg.console else None
         try:
             time.sleep(1.0)   # discovery
             e0 = _est_counters(probe)
-            meter = run.cpu_meter().start()
+            pids = run.pids()
+            if watcher is not None:
+                pids["console_watcher"] = watcher.popen.pid
+            meter = CpuMeter(pids).start()
             load0 = load_average()
             out.update(window(run, probe, duration, stress))
             cpu = meter.stop()
@@ -178,6 +208,13 @@ def measure(cfg: GraphConfig, duration: float = 60.0, stress: int = 0) -> dict:
             e1 = _est_counters(probe)
         finally:
             lat.stop()
+            if watcher is not None:
+                watcher.stop()
+                watched = last_json_line(watcher.output()) or {}
+                out.update({"console_" + k: v for k, v in watched.items()
+                            if k in ("frames", "frames_per_s", "points")})
+                if "sample_to_watcher_ms" in watched:
+                    out["console_sample_to_watcher_median_ms"] = watched["sample_to_watcher_ms"]["median"]
         lat_res = last_json_line(lat.output()) or {}
         out.update({"duration_s": duration, "stress_processes": stress,
                     "load_average": [load0, load_average()], "cpu": cpu,
@@ -200,7 +237,7 @@ KEYS = ("on_time_fraction", "latency_p50_ms", "latency_p99_ms", "latency_max_ms"
         "estimator_seq_gaps", "probe_commands", "probe_samples", "probe_missing_commands",
         "probe_pole_contact_samples", "cpu_total",
         "probe_latency_p50_ms", "probe_latency_p90_ms", "probe_latency_p99_ms", "probe_latency_max_ms",
-        "probe_arrived_within_period")
+        "probe_arrived_within_period", "console_frames_per_s", "console_sample_to_watcher_median_ms")
 FLOOR_KEYS = ("on_time_fraction", "wake_p50_us", "wake_p99_us", "wake_p999_us", "wake_max_us",
               "stalls_over_500us", "work_us", "rest_us", "work_p50_us", "work_p99_us", "work_max_us",
               "slowdown_p99")
@@ -258,8 +295,8 @@ def run(options: dict | None = None) -> dict:
     for r in range(rounds):
         control_us = None      # the simulated rig's tick -> command work this round
         for key in rigs:
-            board, record = RIGS[key]
-            cfg = shipped("realtime", board, record)
+            board = RIGS[key][0]
+            cfg = shipped("realtime", *RIGS[key])
             progress(f"realtime: round {r + 1}/{rounds} {key} ({cfg.label()})"
                      + (f", {stress} busy processes beside it" if stress else ""))
             runs[key].append(measure(cfg, duration, stress))

@@ -71,6 +71,10 @@ def markdown(results: dict) -> str:
                 "wake-up p50 / p99 / max (µs), p99 slowdown", "",
                 f"{_f(tf.get('wake_p50_us'))} / {_f(tf.get('wake_p99_us'))} / {_f(tf.get('wake_max_us'))}, "
                 f"{_f(tf.get('slowdown_p99'))}x", str)
+        if rt.get("console_frames_per_s") is not None:
+            row(f"{key}: console frames per second to its watcher; newest sample's age on arrival "
+                "(median, ms)", "", f"{_f(rt.get('console_frames_per_s'))}; "
+                f"{_f(rt.get('console_sample_to_watcher_median_ms'))}", str)
         cpu = rt.get("cpu") or {}
         row(f"{key}: CPU per process (1.0 = one core)", "",
             ", ".join(f"{k} {_f(v)}" for k, v in cpu.items()) or "n/a", str)

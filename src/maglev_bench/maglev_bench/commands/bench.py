@@ -9,7 +9,8 @@ sub-benchmarks by name (default: all, in this order):
 ``realtime``  the shipped real-time graph at 1 kHz, for each rig (keys
               ``realtime_1khz``: the simulated rig; ``realtime_1khz_board``: the board
               emulator over UDP through the shipped rig host; ``..._recorded``: the
-              same with the recorder on): on-time fraction, latency p50/p99/max, lost
+              same with the recorder on; ``realtime_1khz_console``: the simulated rig with
+              the operator's console and a client watching it): on-time fraction, latency p50/p99/max, lost
               samples, CPU, and ``floor``: the machine's timer floor in the same rounds
               (``--stress``: busy processes on every core beside both)
 ``lockstep``  control steps per wall second through the full lockstep graph
@@ -18,7 +19,7 @@ sub-benchmarks by name (default: all, in this order):
 ``multirig``  N rigs in separate namespaces at 1 kHz, N raised until deadlines break
 
 ``--json`` prints one JSON object: ``machine`` plus the keys of each benchmark
-(``floor``, the four ``realtime_1khz*``, ``lockstep``, ``sim``, ``recorder``,
+(``floor``, the five ``realtime_1khz*``, ``lockstep``, ``sim``, ``recorder``,
 ``multirig``). ``./maglev bench sim --json`` prints the simulator's figures
 at the top level too (``real_time_factor``, ``python_control_real_time_factor``,
 ``speedup_vs_python_control``). ``--markdown FILE`` writes a table that names
@@ -69,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--variants", default=None, metavar="A,B",
                         help="floor: variant names (default: all)")
     parser.add_argument("--rigs", default=None, metavar="A,B",
-                        help="realtime: keys to measure (default: all four realtime_1khz*)")
+                        help="realtime: keys to measure (default: all five realtime_1khz*)")
     parser.add_argument("--max-rigs", type=int, default=None, help="multirig: largest N")
     parser.add_argument("--stress", type=int, nargs="?", const=-1, default=0, metavar="N",
                         help="realtime: N busy processes at normal priority beside the graph and "
