@@ -175,7 +175,13 @@ def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | Non
         c1 = _fresh_counters(rig)
         out["window_s"] = time.monotonic() - t0
         out["cpu"] = {k: round((_cpu_seconds(v) - cpu0[k]) / out["window_s"], 3) for k, v in pids.items()}
-        stats = driver.execute_script("return window.maglevConsole.stats;")
+        # the points as one string: hundreds of thousands of numbers through WebDriver's JSON
+        # took longer than its script time-out on a loaded machine
+        driver.set_script_timeout(WAIT)
+        stats = driver.execute_script("const s = window.maglevConsole.stats; return {clicks: s.clicks, "
+                                      "modeShown: s.modeShown, hops: s.hops, frames: s.frames, "
+                                      "redraws: s.redraws, points: s.points.join(',')};")
+        stats["points"] = [float(v) for v in stats["points"].split(",") if v]
         clicks, click_hops = click_latencies(stats)
         out["click_to_mode_ms"] = summary(clicks)
         out["click_hops_ms"] = {k: summary(v) for k, v in click_hops.items()}
