@@ -901,10 +901,7 @@ class RigClient:
     context manager's exit). ``truth=False``, ``estimates=False``: no per-sample
     subscription (a measuring client that must not load the graph); ``rt_priority``:
     its spinning thread at that SCHED_FIFO priority (below the graph's, so that its own
-    wake-ups do not delay what it waits for). ``executor``: ``"single"`` (default), rclpy's
-    ``SingleThreadedExecutor``; ``"events"``, rclpy's experimental C++ ``EventsExecutor``,
-    for a client that takes the 1 kHz topics (the console: a message costs a fraction of
-    the Python executor's time, so the client stays idle most of the time).
+    wake-ups do not delay what it waits for).
 
     Ground truth rows: ``[t, seq, state(11), force(3), pole_contact, on_support, stamp]``,
     ``t`` the sim time of the sample: its header stamp in lockstep (the sim's
@@ -919,9 +916,7 @@ class RigClient:
 
     def __init__(self, namespace: str = "", use_sim_time: bool = True, name: str = "maglev_client",
                  period: float | None = None, estimates: bool = True, truth: bool = True,
-                 rt_priority: int = 0, executor: str = "single"):
-        if executor not in ("single", "events"):
-            raise ValueError(f"executor = {executor!r}: expected 'single' or 'events'")
+                 rt_priority: int = 0):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -993,12 +988,7 @@ class RigClient:
             "reset_statistics": self.node.create_client(Trigger, "sim/reset_statistics"),
             "sim_set_parameters": self.node.create_client(SetParameters, "sim/set_parameters"),
         }
-        if executor == "events":
-            from rclpy.experimental import EventsExecutor
-
-            self.executor = EventsExecutor(context=self.context)
-        else:
-            self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._spin, name="rig-client", daemon=True)
