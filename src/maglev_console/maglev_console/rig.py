@@ -1,8 +1,8 @@
 """The console's rclpy side: an ordinary client of one rig's topics and services.
 
 :class:`ConsoleClient` is a :class:`maglev_bringup.graph.RigClient` (its own
-context, node, executor (rclpy's C++ ``EventsExecutor``) and spinning thread, at
-normal priority, in the console's own process; its service calls) that keeps
+context, node, executor and spinning thread, at normal priority, in the
+console's own process; its service calls) that keeps
 only what the page shows, bounded: the plotted samples in
 :class:`~maglev_console.frames.Series` (handed to the web server's frame loop,
 which decimates them) and the latest controller status, move progress and
@@ -86,10 +86,10 @@ class ConsoleClient(RigClient):
         self._levels: dict[str, tuple[int, str, float]] = {}  # level, message, when
         self._counters: collections.deque = collections.deque()
         self._on_change = on_change
-        # its own subscriptions of the 1 kHz topics (below); the EventsExecutor (C++): a
-        # message costs the console a fraction of what the Python executor takes
+        # its own subscriptions of the 1 kHz topics (below). (rclpy's EventsExecutor was tried
+        # for them: its service answers did not reach the console, docs/performance.md)
         super().__init__(namespace, use_sim_time=False, name="maglev_console", estimates=False,
-                         truth=False, executor="events")
+                         truth=False)
         from maglev_msgs.msg import GroundTruth, RawSample, StateEstimate
         from maglev_msgs.srv import Calibrate
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
