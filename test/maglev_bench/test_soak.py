@@ -21,6 +21,33 @@ def test_soak_reports_memory_drift_and_deadlines(ros_env, capsys):
     assert "levitating_at_end" in res and "touched_pole_face" in res
 
 
-def test_soak_rejects_bad_arguments(capsys):
+def test_soak_records_the_run_into_a_bag(ros_env, capsys, tmp_path):
+    """``--bag``: the recorder records every configured topic for the whole soak; the
+    bag is closed complete and its raw samples span the soaked sim time."""
+    bag = tmp_path / "soak_bag"
+    rc = cli.main(["soak", "--minutes", "0.1", "--window", "2", "--json", "-q", "--bag", str(bag)])
+    res = json.loads(capsys.readouterr().out)
+    assert res.get("ok"), res
+    info = res["bag"]
+    assert info["complete"] and info["problems"] == [], info
+    assert info["files"] == 1  # 16 s of sim time < split_duration 60 s
+    raw = next(v["count"] for k, v in info["topics"].items() if k.endswith("/raw_sample"))
+    # lift-off + 10 s warm-up + 6 s soaked, at 1 kHz (the recorder may lose a few upstream
+    # on a loaded machine: counted, not asserted)
+    assert raw >= 16_000 * 0.9
+    assert info["duration_s"] >= 16.0
+    for name in ("raw_sample", "ground_truth", "state_estimate", "actuator_command", "controller_status"):
+        assert any(k.endswith("/" + name) and v["count"] > 0 for k, v in info["topics"].items()), name
+    rec = info["recorder"]
+    assert rec["source"].startswith("metadata.yaml") and {"dropped", "middleware_gaps"} <= set(rec)
+    assert info["size_bytes"] == sum(p.stat().st_size for p in bag.iterdir())
+    assert rc in (0, 1) and res["passed"] == (rc == 0)
+
+
+def test_soak_rejects_bad_arguments(capsys, tmp_path):
     assert cli.main(["soak", "--minutes", "0"]) == 2
     assert cli.main(["soak", "--window", "0"]) == 2
+    assert cli.main(["soak", "--pace", "-1"]) == 2
+    assert "pace = -1.0: expected a finite value >= 0" in capsys.readouterr().err
+    assert cli.main(["soak", "--bag", str(tmp_path)]) == 2  # exists
+    assert "expected a directory that does not exist yet" in capsys.readouterr().err

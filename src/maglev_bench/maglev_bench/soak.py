@@ -11,7 +11,17 @@ the ball for the whole run. Reported:
   within ``command_timeout`` (the sim's ``missing_commands``), plus late
   commands, the estimator's seq gaps, the controller's late estimates, and
   steps per wall second per window (min, median);
-- ``levitating_at_end``, ``touched_pole_face``.
+- ``levitating_at_end``, ``touched_pole_face``;
+- with ``bag``: the recorder records every topic of its configuration
+  (``config/recorder.yaml``) for the whole run into that bag directory, and
+  ``bag`` reports its files, size, message counts and the recorder's losses
+  (:func:`maglev_analysis.bagtools.bag_info`), read once the graph stopped
+  and the recorder closed the bag. This is how an hour of the simulated rig
+  is recorded in lockstep (issue 23: ``./maglev soak --minutes 60 --bag DIR``).
+
+``pace`` sets the sim's ``lockstep_max_rate`` (periods per wall second at most;
+0 = as fast as the graph goes); None keeps the shipped graph's pacing
+(:data:`maglev_bringup.graph.RECORDING_MAX_RATE` when recording, else none).
 
 The errors are computed on the fly in a small node (truth kept by seq for
 the last 4096 samples), so memory of the soak itself stays flat.
@@ -106,12 +116,43 @@ def _int(values: dict, key: str) -> int:
 
 
 def run(minutes: float = 60.0, window: float = 60.0, warmup: float = 10.0,
-        progress=lambda _m: None, log_dir: Path | None = None) -> dict:
-    """See the module docstring; returns the JSON-able result."""
-    return finite(_run(minutes, window, warmup, progress, log_dir))
+        progress=lambda _m: None, log_dir: Path | None = None,
+        bag: Path | str | None = None, pace: float | None = None) -> dict:
+    """See the module docstring; returns the JSON-able result.
+
+    Parameters
+    ----------
+    minutes, window, warmup : float
+        Simulated minutes measured after lift-off plus ``warmup`` s; statistics window (s).
+    progress : callable
+        Called with a progress line once per window.
+    log_dir : Path, optional
+        The nodes' logs.
+    bag : path, optional
+        Record the run into this bag directory (must not exist).
+    pace : float, optional
+        The sim's ``lockstep_max_rate`` (1/s, 0 = unpaced); None: as the graph ships.
+    """
+    from maglev_model.validation import ParameterError, check_nonnegative
+
+    if bag is not None and Path(bag).exists():
+        raise ParameterError(f"bag = {str(bag)!r}: expected a directory that does not exist yet")
+    if pace is not None:
+        pace = check_nonnegative("pace", pace, "periods per wall second")
+    return finite(_run(minutes, window, warmup, progress, log_dir, bag, pace))
 
 
-def _run(minutes, window, warmup, progress, log_dir) -> dict:
+def bag_report(bag: Path | str) -> dict:
+    """The recorded bag as :func:`maglev_analysis.bagtools.bag_info` gives it (topics,
+    counts, duration, the recorder's ``dropped`` and ``middleware_gaps``), plus its size."""
+    from maglev_analysis import bagtools
+
+    info = bagtools.bag_info(bag)
+    info["size_bytes"] = sum(p.stat().st_size for p in Path(bag).iterdir() if p.is_file())
+    return info
+
+
+def _run(minutes, window, warmup, progress, log_dir, bag=None, pace=None) -> dict:
     t_wall0 = time.monotonic()
     taps: list[ErrorTap] = []
 
@@ -190,8 +231,18 @@ def _run(minutes, window, warmup, progress, log_dir) -> dict:
         out["load_average"] = load_average()
         out["ok"] = out["sim_minutes_done"] >= minutes * 0.999
 
-    out = measure_graph(shipped("lockstep"), body, "soak", use_sim_time=True, levitate_timeout=120.0,
+    cfg = shipped("lockstep", record=bag is not None)
+    if bag is not None:
+        cfg.bag_dir = str(Path(bag).resolve())
+    if pace is not None:
+        cfg.sim_parameters = {**cfg.sim_parameters, "lockstep_max_rate": pace}
+    out = measure_graph(cfg, body, "soak", use_sim_time=True, levitate_timeout=120.0,
                         settle_wall=0.0, require_levitation=True, log_dir=log_dir,
                         on_client=lambda probe: taps.append(ErrorTap(probe, window)))
     out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
+    if bag is not None:  # the graph has stopped: the recorder closed the bag
+        try:
+            out["bag"] = bag_report(bag)
+        except (OSError, ValueError) as exc:
+            out["bag"] = {"bag": str(bag), "error": f"{type(exc).__name__}: {exc}"}
     return out
