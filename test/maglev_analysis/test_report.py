@@ -373,19 +373,12 @@ def test_analysis_cli_json_and_plots(synthetic_bag, tmp_path, ros_env):
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.timeout(1500)  # the demo's own limit is 900 s; on a loaded machine it needs more than 300
-def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
+def test_analysis_demo_bag_matches_demo_summary(demo_bag, ros_env):
     """./maglev analyze on the demo's bag: the demo's residual swing and final error."""
-    env = dict(ros_env)
-    env["ROS_DOMAIN_ID"] = str(101 + (os.getpid() * 13 + 7) % 130)  # see test_recorder._graph_env
-    bag = tmp_path / "demo_bag"
-    demo = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "demo", "--json", "--bag", str(bag),
-                           "--log-dir", str(tmp_path / "logs")], env=env, capture_output=True, text=True,
-                          timeout=900)
-    if demo.returncode not in (0, 1) or not demo.stdout.strip():
-        pytest.fail(f"demo did not run (rc {demo.returncode}): {demo.stderr[-2000:]}")
-    summary = json.loads(demo.stdout.strip().splitlines()[-1])["metrics"]
+    bag, demo_summary = demo_bag
+    summary = demo_summary["metrics"]
     out = subprocess.run([sys.executable, "-m", "maglev_bringup.cli", "analyze", str(bag), "--json"],
-                         env=env, capture_output=True, text=True, timeout=600)
+                         env=ros_env, capture_output=True, text=True, timeout=600)
     assert out.returncode == 0, out.stderr
     rep = json.loads(out.stdout)["summary"]
     # Same functions, same data; the one difference is the move's timing: the demo takes its
@@ -393,7 +386,7 @@ def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
     # controller's move_progress (stamp + time_left), which can be one sample later. A
     # 1 ms shift of the 0.5-2.5 s window changes the swing by ~0.3 %.
     exact = json.loads(out.stdout)["details"]["moves"][0]["t"] == pytest.approx(
-        json.loads(demo.stdout.strip().splitlines()[-1])["moves"][0]["t"], abs=1e-9)
+        demo_summary["moves"][0]["t"], abs=1e-9)
     tol = 1e-9 if exact else 0.02
     # the client may miss a few ground_truth samples under load (it is not in the lockstep
     # loop) while the bag has them all: agree within 1 % of the 0.1 mm targets
@@ -405,6 +398,62 @@ def test_analysis_demo_bag_matches_demo_summary(tmp_path, ros_env):
     details = json.loads(out.stdout)["details"]
     assert details["deadlines"]["raw_sample"]["missing"] == 0
     assert int(details["recorder"]["dropped"]) == 0
+
+
+def _old_events(run):
+    """Mode requests and force events as ``load_run`` found them before the bulk decoding:
+    a Python loop over every sample (the reference of the vectorised search)."""
+    from maglev_analysis.report import MODE_ESTOP, MODE_IDLE, MODE_LANDING, MODE_LIFTOFF
+
+    out = []
+    prev = int(run.mode[0])
+    for k in range(1, run.mode.size):
+        m = int(run.mode[k])
+        if m == prev:
+            continue
+        name = {MODE_LIFTOFF: "levitate", MODE_LANDING: "land", MODE_ESTOP: "estop"}.get(m)
+        if name == "levitate" and prev != MODE_IDLE:
+            name = None
+        if name is not None:
+            out.append((float(run.t[k]), name))
+        prev = m
+    active = np.any(run.force != 0.0, axis=1)
+    k, n = 0, active.size
+    while k < n:
+        if not active[k]:
+            k += 1
+            continue
+        start = k
+        while k < n and active[k] and np.array_equal(run.force[k], run.force[start]):
+            k += 1
+        out.append((float(run.t[start]), "force", (float(run.t[k]) - float(run.t[start])) if k < n else 0.0))
+    return sorted(out)
+
+
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.timeout(1500)
+def test_analysis_fast_path_equals_old_results_on_demo_bag(demo_bag):
+    """The bulk-decoded ``analyze`` of the demo's bag is the per-message (rosbags) one to the
+    last bit, and its vectorised event and deadline searches equal the old loops."""
+    from maglev_analysis.report import analyze, load_run, to_jsonable
+
+    bag, _ = demo_bag
+    fast, old = analyze(bag), analyze(bag, reader="rosbags")
+    assert json.dumps(fast, sort_keys=True) == json.dumps(old, sort_keys=True)
+    run = load_run(bag)
+    got = sorted([(e.t, e.action) if e.action != "force" else (e.t, e.action, e.args["duration"])
+                  for e in run.events if e.action != "move"])
+    assert got == _old_events(run) and any(g[1] == "force" for g in got) and any(g[1] == "land" for g in got)
+    # the sample -> command latency and the unanswered samples by dictionaries, as before
+    raw, cmd = run.raw, run.command
+    recv_of = dict(zip(raw["seq"].tolist(), raw["recv"].tolist()))
+    lat = [r - recv_of[q] for q, r in zip(cmd["seq"].tolist(), cmd["recv"].tolist()) if q in recv_of]
+    assert fast["details"]["deadlines"]["latency_receive_s"] == to_jsonable(
+        M.latency_stats(lat, deadline=run.period))
+    answered = set(cmd["seq"].tolist())
+    assert fast["details"]["deadlines"]["unanswered_samples"] == sum(1 for q in raw["seq"].tolist()
+                                                                     if q not in answered)
 
 
 def test_moving_average_closed_forms():

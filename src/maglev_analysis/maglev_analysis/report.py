@@ -35,9 +35,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from maglev_ros.stamps import stamp_seconds
 
-from . import bagio, bagtools
+from . import bagcolumns, bagio, bagtools
 from . import metrics as M
 
 __all__ = ["Run", "analyze", "extra_metrics", "load_run", "plot_run", "summary_metrics", "to_jsonable"]
@@ -98,23 +97,55 @@ def _find(topics, base: str, namespace: str | None) -> str | None:
     return matches[0] if matches else None
 
 
-def _stamp(msg) -> float:
-    return stamp_seconds(msg.header.stamp)
+#: The fields each topic's metrics need (decoded in bulk: :mod:`maglev_analysis.bagcolumns`)
+_STAMP = ("header.stamp.sec", "header.stamp.nanosec")
+FIELDS = {
+    "raw_sample": ("seq", *_STAMP, "period", "current", "hall", "slider_position", "slider_velocity",
+                   "coil_voltage", "slider_command", "enabled", "flags"),
+    "ground_truth": ("seq", *_STAMP, "state", "disturbance_force", "pole_contact", "on_support"),
+    "state_estimate": ("seq", *_STAMP, "state", "nis", "valid"),
+    "actuator_command": ("seq", *_STAMP, "coil_voltage", "slider_velocity", "enable"),
+    "controller_status": ("seq", *_STAMP, "mode", "move_active", "move_id", "tracking_error",
+                          "slider_reference", "gap_reference", "late_estimates"),
+    "move_progress": (*_STAMP, "move_id", "state", "fraction", "position_error", "residual_swing",
+                      "time_left"),
+    "/diagnostics": None,  # the serialized messages: only the recorder's last status is read
+}
 
 
-def _collect(bag, fields: dict, store) -> dict:
-    """One pass over the bag: ``{topic: (rows, receive times (s))}``, a row
-    ``fields[topic](msg)`` per message (the chunks are read once, not once per topic)."""
-    rows: dict = {t: [] for t in fields}
-    recv: dict = {t: [] for t in fields}
-    for topic, stamp, msg in bagio.read_messages(bag, list(fields), store=store):
-        rows[topic].append(fields[topic](msg))
-        recv[topic].append(stamp * 1e-9)
-    return {t: (rows[t], np.asarray(recv[t])) for t in fields}
+def _stamps(c) -> np.ndarray:
+    """``header.stamp`` in s, as :func:`maglev_ros.stamps.stamp_seconds` computes it."""
+    sec = c.fields["header.stamp.sec"].astype(np.float64)
+    return sec + 1e-9 * c.fields["header.stamp.nanosec"].astype(np.float64)
+
+
+def _matrix(c, names) -> np.ndarray:
+    """Columns side by side as one float array (``seq``, ``stamp`` and the named fields)."""
+    parts = []
+    for name in names:
+        v = _stamps(c) if name == "stamp" else c.fields[name]
+        v = np.asarray(v, dtype=np.float64)
+        parts.append(v.reshape(len(c), int(np.prod(v.shape[1:]))))
+    return np.hstack(parts) if parts else np.zeros((0, 0))
+
+
+def _recorder_status(datas: list, store) -> dict | None:
+    """The recorder's counters from the last ``/diagnostics`` message that has its status
+    (the messages are deserialized newest first, until one has it)."""
+    for data in reversed(datas):
+        msg = store.deserialize_cdr(data, "diagnostic_msgs/msg/DiagnosticArray")
+        found = [st for st in msg.status if st.name.endswith("recorder")]
+        if found:
+            st = found[-1]
+            recorder = {kv.key: kv.value for kv in st.values if not kv.key.startswith("topic ")}
+            recorder["level"] = int(st.level)
+            recorder["message"] = st.message
+            return recorder
+    return None
 
 
 def load_run(path: os.PathLike | str, namespace: str | None = None,
-             move_distance: float | None = None) -> Run:
+             move_distance: float | None = None, reader: str = "mcap") -> Run:
     """Read a bag into a :class:`Run` (see the module docstring).
 
     ``namespace`` picks a rig when the bag holds several; ``move_distance``
@@ -122,6 +153,12 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
     ``controller_status`` cannot tell it. A bag directory with files cut
     short raises :class:`maglev_analysis.bagtools.BagNeedsRecovery` (a
     ``ValueError`` naming ``./maglev bag recover``).
+
+    Only the topics and fields of :data:`FIELDS` are read, decoded a chunk at
+    a time into numpy columns (:func:`maglev_analysis.bagcolumns.read_columns`);
+    of ``/diagnostics`` only the last message with the recorder's status is
+    deserialized. ``reader="rosbags"`` deserializes every message with rosbags
+    instead (the reference the bulk decoding is tested against; ~33 us a message).
     """
     bag = str(path)
     if Path(bag).is_dir():
@@ -129,68 +166,53 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
     store = bagio.typestore()
     counts = bagio.topic_counts(bag)
     names = {b: _find(counts, b, namespace) for b in TOPICS}
+    got = bagcolumns.read_columns(bag, {names[k]: f for k, f in FIELDS.items() if names[k]}, store,
+                                  reader=reader)
     data: dict[str, Any] = {}
-    fields = {
-        "raw_sample": lambda m: (
-            m.seq, _stamp(m), m.period, m.current, *m.hall, *m.slider_position, *m.slider_velocity,
-            m.coil_voltage, *m.slider_command, m.enabled, m.flags),
-        "ground_truth": lambda m: (
-            m.seq, _stamp(m), *m.state, *m.disturbance_force, m.pole_contact, m.on_support),
-        "state_estimate": lambda m: (
-            m.seq, _stamp(m), *m.state, m.nis, m.valid),
-        "actuator_command": lambda m: (
-            m.seq, _stamp(m), m.coil_voltage, *m.slider_velocity, m.enable),
-        "controller_status": lambda m: (
-            m.seq, _stamp(m), m.mode, m.move_active, m.move_id, *m.tracking_error, *m.slider_reference,
-            m.gap_reference, m.late_estimates),
-        "move_progress": lambda m: (
-            _stamp(m), m.move_id, m.state, m.fraction, *m.position_error, *m.residual_swing,
-            m.time_left),
-        "/diagnostics": lambda m: m,
-    }
-    got = _collect(bag, {names[k]: f for k, f in fields.items() if names[k]}, store)
 
     if names["raw_sample"]:
-        rows, recv = got[names["raw_sample"]]
-        a = np.asarray(rows, dtype=float).reshape(-1, 17)
-        data["raw"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv, "period": a[:, 2],
-                       "current": a[:, 3], "hall": a[:, 4:8], "slider_position": a[:, 8:10],
-                       "slider_velocity": a[:, 10:12], "coil_voltage": a[:, 12],
-                       "slider_command": a[:, 13:15], "enabled": a[:, 15] > 0.5,
-                       "flags": a[:, 16].astype(np.int64)}
+        c = got[names["raw_sample"]]
+        f = c.fields
+        data["raw"] = {"seq": f["seq"].astype(np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                       "period": f["period"].astype(np.float64), "current": f["current"].astype(np.float64),
+                       "hall": _matrix(c, ["hall"]), "slider_position": _matrix(c, ["slider_position"]),
+                       "slider_velocity": _matrix(c, ["slider_velocity"]),
+                       "coil_voltage": f["coil_voltage"].astype(np.float64),
+                       "slider_command": _matrix(c, ["slider_command"]), "enabled": f["enabled"].astype(bool),
+                       "flags": f["flags"].astype(np.int64)}
     if names["ground_truth"]:
-        rows, recv = got[names["ground_truth"]]
-        data["truth"] = np.asarray(rows, dtype=float).reshape(-1, 18)
+        data["truth"] = _matrix(got[names["ground_truth"]], ["seq", "stamp", "state", "disturbance_force",
+                                                             "pole_contact", "on_support"]).reshape(-1, 18)
     if names["state_estimate"]:
-        rows, recv = got[names["state_estimate"]]
-        data["est"] = np.asarray(rows, dtype=float).reshape(-1, 13)
+        data["est"] = _matrix(got[names["state_estimate"]], ["seq", "stamp", "state", "nis", "valid"]).reshape(-1, 13)
     if names["actuator_command"]:
-        rows, recv = got[names["actuator_command"]]
-        a = np.asarray(rows, dtype=float).reshape(-1, 6)
-        data["cmd"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv,
-                       "coil_voltage": a[:, 2], "slider_velocity": a[:, 3:5], "enable": a[:, 5] > 0.5}
+        c = got[names["actuator_command"]]
+        f = c.fields
+        data["cmd"] = {"seq": f["seq"].astype(np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                       "coil_voltage": f["coil_voltage"].astype(np.float64),
+                       "slider_velocity": _matrix(c, ["slider_velocity"]), "enable": f["enable"].astype(bool)}
     if names["controller_status"]:
-        rows, recv = got[names["controller_status"]]
-        a = np.asarray(rows, dtype=float).reshape(-1, 11)
-        data["status"] = {"seq": a[:, 0].astype(np.int64), "stamp": a[:, 1], "recv": recv,
-                          "mode": a[:, 2].astype(np.int64), "move_active": a[:, 3] > 0.5,
-                          "move_id": a[:, 4].astype(np.int64), "tracking_error": a[:, 5:7],
-                          "slider_reference": a[:, 7:9], "gap_reference": a[:, 9],
-                          "late_estimates": a[:, 10]}
+        c = got[names["controller_status"]]
+        f = c.fields
+        data["status"] = {"seq": f["seq"].astype(np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                          "mode": f["mode"].astype(np.int64), "move_active": f["move_active"].astype(bool),
+                          "move_id": f["move_id"].astype(np.int64),
+                          "tracking_error": _matrix(c, ["tracking_error"]),
+                          "slider_reference": _matrix(c, ["slider_reference"]),
+                          "gap_reference": f["gap_reference"].astype(np.float64),
+                          "late_estimates": f["late_estimates"].astype(np.float64)}
     if names["move_progress"]:
-        rows, recv = got[names["move_progress"]]
-        a = np.asarray(rows, dtype=float).reshape(-1, 9)
-        data["progress"] = {"stamp": a[:, 0], "recv": recv, "move_id": a[:, 1].astype(np.int64),
-                            "state": a[:, 2].astype(np.int64), "fraction": a[:, 3],
-                            "position_error": a[:, 4:6], "residual_swing": a[:, 6:8], "time_left": a[:, 8]}
+        c = got[names["move_progress"]]
+        f = c.fields
+        data["progress"] = {"stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                            "move_id": f["move_id"].astype(np.int64), "state": f["state"].astype(np.int64),
+                            "fraction": f["fraction"].astype(np.float64),
+                            "position_error": _matrix(c, ["position_error"]),
+                            "residual_swing": _matrix(c, ["residual_swing"]),
+                            "time_left": f["time_left"].astype(np.float64)}
     recorder = None
     if names["/diagnostics"]:
-        for msg in got[names["/diagnostics"]][0]:
-            for st in msg.status:
-                if st.name.endswith("recorder"):
-                    recorder = {kv.key: kv.value for kv in st.values if not kv.key.startswith("topic ")}
-                    recorder["level"] = int(st.level)
-                    recorder["message"] = st.message
+        recorder = _recorder_status(got[names["/diagnostics"]].data or [], store)
     return _assemble(bag, counts, data, recorder, move_distance)
 
 
@@ -270,10 +292,23 @@ def _assemble(bag, counts, data, recorder, move_distance) -> Run:
     return run
 
 
-def _time_of_seq(run: Run, q: int) -> float:
-    k = int(np.searchsorted(run.seq, q))
-    k = min(max(k, 0), run.seq.size - 1)
-    return float(run.t[k])
+def _times_of_seqs(run: Run, q: np.ndarray) -> np.ndarray:
+    """The time axis at sample seqs ``q`` (the next row at or after each; the last row past the end)."""
+    k = np.clip(np.searchsorted(run.seq, q), 0, run.seq.size - 1)
+    return run.t[k]
+
+
+def _latency_receive(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """Per command whose sample is in the bag: receive time of command k minus that of
+    sample k (s), and the sample's header stamp (s). For a seq received twice the later
+    sample counts. In the order of the commands."""
+    raw, cmd = run.raw, run.command
+    order = np.argsort(raw["seq"], kind="stable")
+    rseq = raw["seq"][order]
+    j = np.searchsorted(rseq, cmd["seq"], side="right") - 1
+    have = (j >= 0) & (rseq[np.maximum(j, 0)] == cmd["seq"])
+    k = order[j[have]]
+    return cmd["recv"][have] - raw["recv"][k], cmd["recv"][have] - raw["stamp"][k]
 
 
 def _reconstruct_events(run: Run, move_distance: float | None) -> None:
@@ -281,30 +316,27 @@ def _reconstruct_events(run: Run, move_distance: float | None) -> None:
     requests: list = []
     # mode requests from the transitions of the controller's mode
     if run.mode is not None and run.mode.size:
-        prev = int(run.mode[0])
-        for k in range(1, run.mode.size):
-            m = int(run.mode[k])
-            if m == prev:
-                continue
+        for k in (np.nonzero(run.mode[1:] != run.mode[:-1])[0] + 1).tolist():
+            m, prev = int(run.mode[k]), int(run.mode[k - 1])
             name = {MODE_LIFTOFF: "levitate", MODE_LANDING: "land", MODE_ESTOP: "estop"}.get(m)
             if name == "levitate" and prev not in (MODE_IDLE,):
                 name = None
             if name is not None:
                 requests.append((float(run.t[k]), name, True, ""))
                 events.append(Event(float(run.t[k]), name, {}))
-            prev = m
     # disturbances from the ground truth's external force
     if run.force is not None and run.force.size:
+        # runs of samples with one and the same nonzero force: a start where the force
+        # becomes nonzero or changes, an end at the next start or zero force
         active = np.any(run.force != 0.0, axis=1)
-        k = 0
         n = active.size
-        while k < n:
-            if not active[k]:
-                k += 1
-                continue
-            start = k
-            while k < n and active[k] and np.array_equal(run.force[k], run.force[start]):
-                k += 1
+        changed = np.ones(n, dtype=bool)
+        changed[1:] = np.any(run.force[1:] != run.force[:-1], axis=1) | ~active[:-1]
+        starts = np.nonzero(active & changed)[0]
+        breaks = np.nonzero(~active | changed)[0]
+        for start in starts.tolist():
+            j = int(np.searchsorted(breaks, start, side="right"))
+            k = int(breaks[j]) if j < breaks.size else n
             t0 = float(run.t[start])
             ended = k < n
             duration = (float(run.t[k]) - t0) if ended else 0.0
@@ -491,17 +523,13 @@ def deadline_report(run: Run) -> dict:
     if cmd is not None:
         out["actuator_command"] = M.sequence_gaps(cmd["seq"])
     if raw is not None and cmd is not None and raw["seq"].size and cmd["seq"].size:
-        recv_of = dict(zip(raw["seq"].tolist(), raw["recv"].tolist()))
-        stamp_of = dict(zip(raw["seq"].tolist(), raw["stamp"].tolist()))
-        lat_r = [r - recv_of[q] for q, r in zip(cmd["seq"].tolist(), cmd["recv"].tolist()) if q in recv_of]
+        lat_r, lat_s = _latency_receive(run)
         out["latency_receive_s"] = M.latency_stats(lat_r, deadline=run.period)
         if not _sim_time(raw["stamp"]):
-            lat_s = [r - stamp_of[q] for q, r in zip(cmd["seq"].tolist(), cmd["recv"].tolist()) if q in stamp_of]
             out["latency_stamp_s"] = M.latency_stats(lat_s, deadline=run.period)
         else:
             out["latency_stamp_s"] = None  # sim-time stamps vs receive clock: not comparable
-        answered = set(cmd["seq"].tolist())
-        out["unanswered_samples"] = int(sum(1 for q in raw["seq"].tolist() if q not in answered))
+        out["unanswered_samples"] = int(np.count_nonzero(~np.isin(raw["seq"], cmd["seq"])))
     return out
 
 
@@ -571,7 +599,7 @@ def plot_run(run: Run, directory: os.PathLike | str, fmt: str = "png") -> list[s
     axes[0].plot(t, pos[:, _YS] * 1e3, lw=0.8, label="ys")
     axes[0].plot(t, pos[:, _ZS] * 1e3, lw=0.8, label="zs")
     if run.status is not None and run.status["seq"].size:
-        ts = np.array([_time_of_seq(run, int(q)) for q in run.status["seq"]]) - (run.t[0] if run.t.size else 0)
+        ts = _times_of_seqs(run, run.status["seq"]) - (run.t[0] if run.t.size else 0)
         axes[0].plot(ts, run.status["slider_reference"][:, 0] * 1e3, lw=0.6, ls="--", label="ys ref")
     axes[0].set_ylabel("slider position [mm]")
     axes[0].legend(loc="best", fontsize=8)
@@ -619,7 +647,7 @@ def plot_run(run: Run, directory: os.PathLike | str, fmt: str = "png") -> list[s
         save(fig, "hall")
     if run.status is not None and run.status["seq"].size:
         fig, ax = plt.subplots(figsize=(8, 3.5))
-        ts = np.array([_time_of_seq(run, int(q)) for q in run.status["seq"]]) - (run.t[0] if run.t.size else 0)
+        ts = _times_of_seqs(run, run.status["seq"]) - (run.t[0] if run.t.size else 0)
         ax.plot(ts, run.status["tracking_error"][:, 0] * 1e3, lw=0.8, label="y")
         ax.plot(ts, run.status["tracking_error"][:, 1] * 1e3, lw=0.8, label="z")
         ax.set_ylabel("tracking error [mm]")
@@ -628,10 +656,8 @@ def plot_run(run: Run, directory: os.PathLike | str, fmt: str = "png") -> list[s
         ax.grid(True, lw=0.3)
         save(fig, "tracking_error")
     if run.raw is not None and run.command is not None:
-        recv_of = dict(zip(run.raw["seq"].tolist(), run.raw["recv"].tolist()))
-        lat = [r - recv_of[q] for q, r in zip(run.command["seq"].tolist(), run.command["recv"].tolist())
-               if q in recv_of]
-        if lat:
+        lat = _latency_receive(run)[0]
+        if lat.size:
             fig, ax = plt.subplots(figsize=(6, 3.5))
             ax.hist(np.asarray(lat) * 1e3, bins=60)
             ax.axvline(run.period * 1e3, color="r", lw=0.8, label="deadline (one period)")
@@ -654,9 +680,11 @@ def _raw_time(run: Run) -> np.ndarray:
 
 
 def analyze(path: os.PathLike | str, plots: os.PathLike | str | None = None,
-            namespace: str | None = None, move_distance: float | None = None) -> dict:
-    """Load a bag, compute the summary and the bag-only metrics, optionally draw the figures."""
-    run = load_run(path, namespace=namespace, move_distance=move_distance)
+            namespace: str | None = None, move_distance: float | None = None,
+            reader: str = "mcap") -> dict:
+    """Load a bag, compute the summary and the bag-only metrics, optionally draw the figures
+    (``reader``: see :func:`load_run`)."""
+    run = load_run(path, namespace=namespace, move_distance=move_distance, reader=reader)
     report = {"bag": str(path), "summary": summary_metrics(run), "details": extra_metrics(run)}
     if plots is not None:
         report["plots"] = plot_run(run, plots)
