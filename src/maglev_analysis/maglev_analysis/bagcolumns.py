@@ -399,6 +399,32 @@ def _chunk_messages(store, collectors: dict[int, _Collector], buf: np.ndarray,
         col.add(log_time, cols, None)
 
 
+#: decompressed chunk bytes decoded together: the numpy work per call grows with the
+#: messages, its Python overhead does not (a chunk holds ~0.1-0.5 s of messages)
+BATCH_BYTES = 64 * 2**20
+
+
+class _Batch:
+    """Consecutive decompressed chunks of one file, decoded as one buffer (offsets shifted)."""
+
+    def __init__(self) -> None:
+        self.bufs: list[bytes] = []
+        self.index: dict[int, list[np.ndarray]] = {}
+        self.size = 0
+
+    def add(self, data: bytes, index: dict[int, np.ndarray]) -> None:
+        for cid, offsets in index.items():
+            self.index.setdefault(cid, []).append(offsets.astype(np.intp) + self.size)
+        self.bufs.append(data)
+        self.size += len(data)
+
+    def decode(self, store, by_channel: dict[int, _Collector]) -> None:
+        if self.bufs:
+            buf = np.frombuffer(b"".join(self.bufs), dtype=np.uint8)
+            _chunk_messages(store, by_channel, buf, {c: np.concatenate(v) for c, v in self.index.items()})
+        self.__init__()
+
+
 def _message_index(region: bytes, start: int, offsets: Mapping[int, int],
                    wanted: Iterable[int]) -> dict[int, np.ndarray]:
     """The message offsets of the wanted channels from a chunk's MessageIndex records.
@@ -424,6 +450,7 @@ def _read_mcap(path: Path, store, collectors: dict[str, _Collector]) -> None:
         if summary is None:
             raise LayoutError(f"{path}: no summary (cut short? `./maglev bag recover`)")
         by_channel: dict[int, _Collector] = {}
+        batch = _Batch()
         for cid, ch in summary.channels.items():
             col = collectors.get(ch.topic)
             if col is None:
@@ -445,12 +472,13 @@ def _read_mcap(path: Path, store, collectors: dict[str, _Collector]) -> None:
             fh.seek(ci.chunk_start_offset + 9)  # the Chunk record's opcode and length
             chunk = Chunk.read(ReadDataStream(fh))
             stream, length = get_chunk_data_stream(chunk, validate_crc=False)
-            buf = np.frombuffer(stream.read(length), dtype=np.uint8)
             start = min(ci.message_index_offsets.values())  # the indexes follow the chunk
             fh.seek(start)
             region = fh.read(ci.message_index_length)
-            _chunk_messages(store, by_channel, buf,
-                            _message_index(region, start, ci.message_index_offsets, wanted))
+            batch.add(stream.read(length), _message_index(region, start, ci.message_index_offsets, wanted))
+            if batch.size >= BATCH_BYTES:
+                batch.decode(store, by_channel)
+        batch.decode(store, by_channel)
         for col in collectors.values():
             col.end_file()
 
