@@ -21,7 +21,8 @@ check of the case is computed from the data, none set by hand:
 ``data``        nothing recorded before the fault is lost: the bag's
                 ``raw_sample`` seqs are contiguous from its first one to the
                 seq at the fault (for the killed recorder: it loses at most
-                ``flush_period`` before the kill);
+                the last ``chunk_period`` (0.5 s) and one writer poll before
+                the kill, docs/recording.md; the check allows 1.5 s);
 ``effect``      the fault shows in the recorded samples: the lost fraction of
                 seqs, the fraction of ``FLAG_LATE_COMMAND`` samples, the command
                 watchdog's safe output (0 V, power stage off, ``FLAG_LINK_LOSS``
@@ -318,14 +319,15 @@ def run_graph_case(case: Case, workdir: Path, progress=lambda _m: None) -> dict:
                     else "contiguous up to the fault")
         res["missing_before_fault"] = missing_pre
         if case.name == "kill_recorder":
-            # what the recorder may lose: the last flush_period (1 s on its clock, sim time in
-            # lockstep) before the kill (+ 0.5 s for the close), judged on the bag's receive
-            # stamps (sim time in lockstep)
+            # what the recorder may lose: the chunk in progress, at most the last chunk_period
+            # (0.5 s, of wall time or of receive time, whichever ends it first) and one writer
+            # poll before the kill (docs/recording.md); allowed: 1.5 s, judged on the bag's
+            # receive stamps (sim time in lockstep)
             lost = max(0.0, t_fault - bag["stamp"][-1] / 1e9)
             data_ok = (missing_pre == 0 or accounted) and lost <= 1.5
             res["data"] = (f"bag {'intact' if data_ok else 'NOT intact'}: readable, raw_sample seq "
                            f"{seqs[0]}..{seqs[-1]}, {upstream}; the last {lost:.2f} s (sim) before the "
-                           f"kill lost (allowed: flush_period 1 s)")
+                           f"kill lost (allowed: 1.5 s; the recorder's chunk_period is 0.5 s)")
         else:
             data_ok = (missing_pre == 0 or accounted) and bool(pre.size) and int(seqs[-1]) >= seq_fault
             res["data"] = (f"bag {'intact' if data_ok else 'NOT intact'}: readable, raw_sample seq "
@@ -411,7 +413,7 @@ def graph_cases() -> list[Case]:
              after=2.0, diagnostic=("command watchdog tripped",), effect={"watchdog": True},
              sim_parameters={"command_timeout": 0.05}),
         Case("kill_recorder", "levitation goes on; the bag stays readable and loses at most the last "
-             "flush_period (1 s) before the kill; the entry script reports the exit",
+             "chunk_period (0.5 s) before the kill; the entry script reports the exit",
              _kill("recorder", on_command_path=False), outcome="continue", after=2.0, diagnostic=("recorder exited",)),
         Case("hall_stuck", "estimator flags h1 stuck; levitation goes on without it or lands in a "
              "controlled way; pole never touched", _param("fault_h1", "stuck"), after=4.0,
