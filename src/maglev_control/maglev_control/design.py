@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -37,16 +37,10 @@ from maglev_model.linear import (
     pbh_controllable,
     pbh_observable,
 )
-from maglev_model.params import ModelParams, config_path, cross_check, load_ros_parameters
+from maglev_model.params import ModelParams, cross_check
 from maglev_model.signals import N_INPUTS, N_STATES, STATE_NAMES
-from maglev_model.validation import (
-    check_choice,
-    check_diagonal_weights,
-    check_int,
-    check_positive,
-    check_string,
-    require_key,
-)
+from maglev_model.validation import check_choice, check_int, check_positive
+from maglev_model.weights import DiagonalWeights
 
 __all__ = [
     "TABLE_4_1_LQR_POLES",
@@ -69,52 +63,26 @@ TABLE_4_1_LQR_POLES = (
 
 
 @dataclass(frozen=True)
-class ControllerWeights:
-    """LQR weights and loop period (``config/controller.yaml``)."""
+class ControllerWeights(DiagonalWeights):
+    """LQR weights and loop period (``config/controller.yaml``).
 
-    q_diag: tuple[float, ...]  #: diagonal of Q_f on xp (9), SI units of xp^-2
-    r_diag: tuple[float, ...]  #: diagonal of R_f on up (3), (V^-2, (m/s)^-2)
-    loop_period: float = 1.0e-3  #: control period dt (s)
-    plant_file: str = ""  #: plant.yaml path ("" = installed/repo default)
+    ``q_diag``: diagonal of Q_f on xp (9), SI units of xp^-2; ``r_diag``:
+    diagonal of R_f on up (3), (V^-2, (m/s)^-2); ``loop_period``: control
+    period dt (s); ``plant_file``: plant.yaml path ("" = installed/repo
+    default). Checked and read by :class:`maglev_model.weights.DiagonalWeights`.
+    """
 
-    def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "q_diag", tuple(check_diagonal_weights("lqr.q_diag", self.q_diag, N_STATES))
-        )
-        object.__setattr__(
-            self,
-            "r_diag",
-            tuple(check_diagonal_weights("lqr.r_diag", self.r_diag, N_INPUTS, strictly_positive=True)),
-        )
-        object.__setattr__(self, "loop_period", check_positive("loop_period", self.loop_period, "s"))
-        object.__setattr__(self, "plant_file", check_string("plant_file", self.plant_file))
-
-    @property
-    def Q(self) -> np.ndarray:
-        """Q_f (9 x 9)."""
-        return np.diag(self.q_diag)
-
-    @property
-    def R(self) -> np.ndarray:
-        """R_f (3 x 3)."""
-        return np.diag(self.r_diag)
+    PREFIX: ClassVar[str] = "lqr"
+    R_SIZE: ClassVar[int] = N_INPUTS
+    CONFIG_FILE: ClassVar[str] = "controller.yaml"
+    FILE_PARAMETER: ClassVar[str] = "controller_file"
 
 
-def controller_weights_from_dict(flat: Mapping[str, Any]) -> ControllerWeights:
-    """Weights from flat ROS parameter names (``lqr.q_diag`` ...); other keys ignored."""
-    return ControllerWeights(
-        q_diag=require_key(flat, "lqr.q_diag"),
-        r_diag=require_key(flat, "lqr.r_diag"),
-        loop_period=flat.get("loop_period", 1.0e-3),
-        plant_file=flat.get("plant_file", "") or "",
-    )
+#: Weights from flat ROS parameter names (``lqr.q_diag`` ...); other keys ignored.
+controller_weights_from_dict = ControllerWeights.from_dict
 
-
-def load_controller_weights(path: Any = None) -> ControllerWeights:
-    """Read ``controller.yaml`` (``None`` = installed/repo ``config/controller.yaml``)."""
-    if path is None or str(path) == "":
-        path = config_path("controller.yaml")
-    return controller_weights_from_dict(load_ros_parameters(path, "controller_file"))
+#: Read ``controller.yaml`` (``None`` = installed/repo ``config/controller.yaml``).
+load_controller_weights = ControllerWeights.load
 
 
 @dataclass(frozen=True)

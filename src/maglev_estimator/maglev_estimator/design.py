@@ -37,24 +37,18 @@ with ``P`` the a-priori steady-state covariance. The a-posteriori covariance
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
 from maglev_model import synthesis
 from maglev_model.hall import HALL_MODELS
 from maglev_model.linear import DiscreteModel, discretize, linear_model
-from maglev_model.params import ModelParams, config_path, load_ros_parameters
-from maglev_model.signals import N_OUTPUTS, N_STATES
-from maglev_model.validation import (
-    check_choice,
-    check_diagonal_weights,
-    check_positive,
-    check_string,
-    require_key,
-)
+from maglev_model.params import ModelParams
+from maglev_model.signals import N_OUTPUTS
+from maglev_model.validation import check_choice, check_positive
+from maglev_model.weights import DiagonalWeights
 
 __all__ = [
     "Q_DISCRETISATIONS",
@@ -77,58 +71,36 @@ Q_DISCRETISATIONS = ("van_loan", "euler")
 
 
 @dataclass(frozen=True)
-class EstimatorWeights:
-    """Kalman weights and period (``config/estimator.yaml``)."""
+class EstimatorWeights(DiagonalWeights):
+    """Kalman weights and period (``config/estimator.yaml``).
 
-    q_diag: tuple[float, ...]  #: diagonal of Q_k (9), intensity (state unit^2/s)
-    r_diag: tuple[float, ...]  #: diagonal of R_k (7), (A^2, V^2, (m/s)^2)
-    loop_period: float = 1.0e-3  #: estimator period dt (s)
+    ``q_diag``: diagonal of Q_k (9), intensity (state unit^2/s); ``r_diag``:
+    diagonal of R_k (7), (A^2, V^2, (m/s)^2); ``loop_period``: estimator
+    period dt (s); ``plant_file``: plant.yaml path ("" = default). Checked and
+    read by :class:`maglev_model.weights.DiagonalWeights`, with the two fields
+    of the filter's own below.
+    """
+
+    PREFIX: ClassVar[str] = "kalman"
+    R_SIZE: ClassVar[int] = N_OUTPUTS
+    CONFIG_FILE: ClassVar[str] = "estimator.yaml"
+    FILE_PARAMETER: ClassVar[str] = "estimator_file"
+
     hall_model: str = "nonlinear_linearised"  #: Hall rows of C_p
-    q_discretisation: str = "van_loan"  #: see module docstring
-    plant_file: str = ""  #: plant.yaml path ("" = default)
+    #: Q_d from Q_k (see the module docstring), read from ``kalman.q_discretisation``
+    q_discretisation: str = field(default="van_loan", metadata={"key": "{prefix}.q_discretisation"})
 
     def __post_init__(self) -> None:
-        object.__setattr__(
-            self, "q_diag", tuple(check_diagonal_weights("kalman.q_diag", self.q_diag, N_STATES))
-        )
-        object.__setattr__(
-            self,
-            "r_diag",
-            tuple(check_diagonal_weights("kalman.r_diag", self.r_diag, N_OUTPUTS, strictly_positive=True)),
-        )
-        object.__setattr__(self, "loop_period", check_positive("loop_period", self.loop_period, "s"))
+        super().__post_init__()
         check_choice("hall_model", self.hall_model, HALL_MODELS)
         check_choice("kalman.q_discretisation", self.q_discretisation, Q_DISCRETISATIONS)
-        object.__setattr__(self, "plant_file", check_string("plant_file", self.plant_file))
-
-    @property
-    def Q(self) -> np.ndarray:
-        """Q_k (9 x 9)."""
-        return np.diag(self.q_diag)
-
-    @property
-    def R(self) -> np.ndarray:
-        """R_k (7 x 7)."""
-        return np.diag(self.r_diag)
 
 
-def estimator_weights_from_dict(flat: Mapping[str, Any]) -> EstimatorWeights:
-    """Weights from flat ROS parameter names (``kalman.q_diag`` ...); other keys ignored."""
-    return EstimatorWeights(
-        q_diag=require_key(flat, "kalman.q_diag"),
-        r_diag=require_key(flat, "kalman.r_diag"),
-        loop_period=flat.get("loop_period", 1.0e-3),
-        hall_model=flat.get("hall_model", "nonlinear_linearised"),
-        q_discretisation=flat.get("kalman.q_discretisation", "van_loan"),
-        plant_file=flat.get("plant_file", "") or "",
-    )
+#: Weights from flat ROS parameter names (``kalman.q_diag`` ...); other keys ignored.
+estimator_weights_from_dict = EstimatorWeights.from_dict
 
-
-def load_estimator_weights(path: Any = None) -> EstimatorWeights:
-    """Read ``estimator.yaml`` (``None`` = installed/repo ``config/estimator.yaml``)."""
-    if path is None or str(path) == "":
-        path = config_path("estimator.yaml")
-    return estimator_weights_from_dict(load_ros_parameters(path, "estimator_file"))
+#: Read ``estimator.yaml`` (``None`` = installed/repo ``config/estimator.yaml``).
+load_estimator_weights = EstimatorWeights.load
 
 
 @dataclass(frozen=True)
