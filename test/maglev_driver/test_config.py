@@ -35,9 +35,9 @@ def test_every_parameter_has_a_unit_or_is_dimensionless():
     ("late_tolerance", 0.5, "<= stale_age"),
     ("board_address", "0.0.0.0", "specific address"),
     ("board_address", "rig.local", "IPv4"),
-    ("calibration.hall_gain", [1.0, 1.0, 1.0], "4 numbers"),
-    ("calibration.hall_gain", [1.0, 1.0, 1.0, 5.0], "calibration.hall_gain"),
-    ("reenable_on_enable_edge", 1, "a bool"),
+    ("calibration.hall_gain", [1.0, 1.0, 1.0], "a list of 4 values"),
+    ("calibration.hall_gain", [1.0, 1.0, 1.0, 5.0], "calibration.hall_gain[3] = 5.0"),
+    ("reenable_on_enable_edge", 1, "true or false"),
     ("no_such_parameter", 1, "known driver parameter"),
 ])
 def test_bad_values_are_rejected_with_a_reason(name, value, words):

@@ -38,6 +38,7 @@ def test_declared_defaults_build_the_observer(config_dir):
 
 def test_ranges_reject_bad_values():
     spec = {s.name: s for s in SPECS}
-    assert "expected >=" in spec["kalman.q_diag"].reason_to_reject([-1.0] + [1.0] * 8)
+    reason = spec["kalman.q_diag"].reason_to_reject([-1.0] + [1.0] * 8)
+    assert reason.startswith("kalman.q_diag[0] = -1.0: expected a finite value >= 0.0")
     assert "expected one of" in spec["weights_profile"].reason_to_reject("fast")
     assert spec["nis.alpha"].reason_to_reject(0.9) is not None

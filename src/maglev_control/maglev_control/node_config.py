@@ -6,7 +6,7 @@ start); ``levitation_law``, ``vibration_control`` and ``compiled`` change at run
 """
 from __future__ import annotations
 
-from maglev_ros.params import ParamSpec
+from maglev_model.param_spec import ParamSpec
 
 from .conveyor import ConveyorConfig
 from .levitation import LAWS, LevitationConfig
@@ -25,14 +25,6 @@ def _two(value) -> str | None:
     if len(value) != 2 or not value[0] < 0.0 < value[1]:
         return f"limits.coil_voltage = {list(value)!r}: expected [min < 0 < max] (V)"
     return None
-
-
-def _n(n: int, name: str):
-    def check(value) -> str | None:
-        if len(value) != n:
-            return f"{name} = {list(value)!r}: expected {n} values"
-        return None
-    return check
 
 
 CONVEYOR_SPECS = (
@@ -55,7 +47,7 @@ CONVEYOR_SPECS = (
     ParamSpec("conveyor.servo_mode", _C.servo_mode, "horizontal servo during a move (Sec. 5.3)",
               choices=("2dof", "optimal", "integral", "none"), read_only=True),
     ParamSpec("conveyor.servo_q", list(_C.servo_q), "servo Q_f diagonal on [y, y_dot, ys_dot] (5.27)", "",
-              0.0, 1.0e9, read_only=True, check=_n(3, "conveyor.servo_q")),
+              0.0, 1.0e9, read_only=True, size=3),
     ParamSpec("conveyor.servo_r", _C.servo_r, "servo R_f (5.27)", "", 1.0e-9, 1.0e9, read_only=True),
     ParamSpec("conveyor.servo_w", _C.servo_w, "2-DOF servo integral gain W (Sec. 5.3)", "", 0.0, 1.0e6,
               read_only=True),
@@ -77,9 +69,9 @@ SPECS = (
     ParamSpec("plant_file", "", "plant parameter file (\"\" = installed share/maglev_model/config/plant.yaml)",
               read_only=True),
     ParamSpec("lqr.q_diag", list(_L.weights.q_diag), "LQR state weight Q_f diagonal (4.22), Table 4.1", "",
-              0.0, 1.0e12, read_only=True, check=_n(9, "lqr.q_diag")),
+              0.0, 1.0e12, read_only=True, size=9),
     ParamSpec("lqr.r_diag", list(_L.weights.r_diag), "LQR input weight R_f diagonal (4.22), Table 4.1", "",
-              1.0e-12, 1.0e12, read_only=True, check=_n(3, "lqr.r_diag")),
+              1.0e-12, 1.0e12, read_only=True, size=3),
     ParamSpec("levitation_law", _L.levitation_law, "levitation law (changes bumplessly at run time)",
               choices=LAWS),
     ParamSpec("vibration_control", _L.vibration_control,

@@ -1,8 +1,9 @@
 """Parameters of the driver (pure): one table, one validated config object.
 
-:data:`PARAMETERS` lists every node parameter once (name, default,
-description, unit, range, read-only); the node declares them from it and
-``config/driver.yaml`` mirrors it.  :func:`build_config` turns a name->value
+:data:`PARAMETERS` lists every node parameter once as a
+:class:`maglev_model.param_spec.ParamSpec` (name, default, description, unit,
+range, read-only); the node declares them from it, each value is checked by
+its row, and ``config/driver.yaml`` mirrors it.  :func:`build_config` turns a name->value
 mapping into a :class:`DriverConfig` and checks the rules that involve more
 than one parameter, raising ``ParameterError`` ("<name> = <value>: expected
 <rule>") so the node can reject a bad update with that reason.
@@ -10,68 +11,54 @@ than one parameter, raising ``ParameterError`` ("<name> = <value>: expected
 from __future__ import annotations
 
 import ipaddress
-import math
 from dataclasses import dataclass
-from typing import Any, Dict, Mapping, NamedTuple, Optional, Tuple
+from typing import Any, Dict, Mapping, Tuple
+
+from maglev_model.param_spec import ParamSpec
+from maglev_model.validation import ParameterError
 
 from .conversions import Calibration, Scales
 
-try:  # the project's one home of boundary errors (docs/architecture.md, "Errors")
-    from maglev_model.validation import ParameterError
-except ImportError:  # pragma: no cover - only while maglev_model is not installed
-    class ParameterError(ValueError):
-        """Fallback until maglev_model is importable."""
-
-
-class Param(NamedTuple):
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: Optional[float] = None
-    high: Optional[float] = None
-    read_only: bool = False
-
-
-PARAMETERS: Tuple[Param, ...] = (
+#: Every parameter of the driver node, once.
+PARAMETERS: Tuple[ParamSpec, ...] = (
     # network: the only socket the driver opens, and the only peer it listens to
-    Param("bind_address", "127.0.0.1", "local IPv4 address the driver binds its UDP socket to", read_only=True),
-    Param("bind_port", 47001, "local UDP port the board sends samples to", "", 1, 65535, True),
-    Param("board_address", "127.0.0.1", "IPv4 address of the board; datagrams from any other source are dropped", read_only=True),
-    Param("board_port", 47002, "UDP port of the board (commands are sent there; samples must come from it)", "", 1, 65535, True),
+    ParamSpec("bind_address", "127.0.0.1", "local IPv4 address the driver binds its UDP socket to", read_only=True),
+    ParamSpec("bind_port", 47001, "local UDP port the board sends samples to", "", 1, 65535, read_only=True),
+    ParamSpec("board_address", "127.0.0.1", "IPv4 address of the board; datagrams from any other source are dropped", read_only=True),
+    ParamSpec("board_port", 47002, "UDP port of the board (commands are sent there; samples must come from it)", "", 1, 65535, read_only=True),
     # link supervision
-    Param("period", 1e-3, "expected board sampling period (the board reports its own; a mismatch is a warning)", "s", 1e-5, 0.1),
-    Param("link_timeout", 0.02, "no valid sample for this long: link lost (diagnostics ERROR)", "s", 1e-3, 10.0),
-    Param("late_tolerance", 5e-4, "a sample arriving this much later than the fastest one is counted late", "s", 1e-5, 1.0),
-    Param("stale_age", 0.01, "a sample arriving this much later than the fastest one is dropped as stale", "s", 1e-4, 10.0),
-    Param("reorder_window", 64, "an older seq within this many samples is out-of-order (dropped); further back is a board restart", "", 1, 1000000),
+    ParamSpec("period", 1e-3, "expected board sampling period (the board reports its own; a mismatch is a warning)", "s", 1e-5, 0.1),
+    ParamSpec("link_timeout", 0.02, "no valid sample for this long: link lost (diagnostics ERROR)", "s", 1e-3, 10.0),
+    ParamSpec("late_tolerance", 5e-4, "a sample arriving this much later than the fastest one is counted late", "s", 1e-5, 1.0),
+    ParamSpec("stale_age", 0.01, "a sample arriving this much later than the fastest one is dropped as stale", "s", 1e-4, 10.0),
+    ParamSpec("reorder_window", 64, "an older seq within this many samples is out-of-order (dropped); further back is a board restart", "", 1, 1000000),
     # nominal scales: must match config/board.yaml (the board's converters and the rig's amplifiers)
-    Param("scales.shunt_adc_full_scale", 10.0, "shunt ADC input for |code| = 32768", "V", 0.1, 100.0, True),
-    Param("scales.hall_adc_full_scale", 10.0, "Hall ADC input for |code| = 32768", "V", 0.1, 100.0, True),
-    Param("scales.dac_full_scale", 10.0, "DAC output for |code| = 32768", "V", 0.1, 100.0, True),
-    Param("scales.shunt_resistance", 0.1, "coil current shunt (SPEC 1)", "ohm", 1e-4, 100.0, True),
-    Param("scales.shunt_amp_gain", 10.0, "shunt differential amplifier gain (SPEC 10)", "V/V", 0.01, 1000.0, True),
-    Param("scales.hall_adc_gain", 1.0, "ADC volts per volt of h: h of (3.16) is the board value after the x10 amplifier", "V/V", 0.01, 1000.0, True),
-    Param("scales.coil_amp_gain", 1.0, "coil drive circuit gain, coil volts per DAC volt", "V/V", 0.01, 100.0, True),
-    Param("scales.encoder_cpr", 2048, "encoder counts per screw revolution (2.1)", "1/rev", 1, 1000000, True),
-    Param("scales.screw_lead", 6e-3, "ball screw lead (2.1)", "m", 1e-4, 1.0, True),
-    Param("scales.speed_rpm_per_volt", 500.0, "servo drive speed input gain (2.2)", "rpm/V", 1.0, 100000.0, True),
+    ParamSpec("scales.shunt_adc_full_scale", 10.0, "shunt ADC input for |code| = 32768", "V", 0.1, 100.0, read_only=True),
+    ParamSpec("scales.hall_adc_full_scale", 10.0, "Hall ADC input for |code| = 32768", "V", 0.1, 100.0, read_only=True),
+    ParamSpec("scales.dac_full_scale", 10.0, "DAC output for |code| = 32768", "V", 0.1, 100.0, read_only=True),
+    ParamSpec("scales.shunt_resistance", 0.1, "coil current shunt (SPEC 1)", "ohm", 1e-4, 100.0, read_only=True),
+    ParamSpec("scales.shunt_amp_gain", 10.0, "shunt differential amplifier gain (SPEC 10)", "V/V", 0.01, 1000.0, read_only=True),
+    ParamSpec("scales.hall_adc_gain", 1.0, "ADC volts per volt of h: h of (3.16) is the board value after the x10 amplifier", "V/V", 0.01, 1000.0, read_only=True),
+    ParamSpec("scales.coil_amp_gain", 1.0, "coil drive circuit gain, coil volts per DAC volt", "V/V", 0.01, 100.0, read_only=True),
+    ParamSpec("scales.encoder_cpr", 2048, "encoder counts per screw revolution (2.1)", "1/rev", 1, 1000000, read_only=True),
+    ParamSpec("scales.screw_lead", 6e-3, "ball screw lead (2.1)", "m", 1e-4, 1.0, read_only=True),
+    ParamSpec("scales.speed_rpm_per_volt", 500.0, "servo drive speed input gain (2.2)", "rpm/V", 1.0, 100000.0, read_only=True),
     # calibration: value = gain * nominal + offset (may be changed while running)
-    Param("calibration.current_gain", 1.0, "coil current gain correction", "", 0.5, 2.0),
-    Param("calibration.current_offset", 0.0, "coil current offset correction", "A", -1.0, 1.0),
-    Param("calibration.hall_gain", [1.0, 1.0, 1.0, 1.0], "Hall h1..h4 gain corrections", "", 0.5, 2.0),
-    Param("calibration.hall_offset", [0.0, 0.0, 0.0, 0.0], "Hall h1..h4 offset corrections", "V", -1.0, 1.0),
-    Param("calibration.slider_position_offset", [0.0, 0.0], "slider [ys, zs] position at zero encoder counts", "m", -10.0, 10.0),
+    ParamSpec("calibration.current_gain", 1.0, "coil current gain correction", "", 0.5, 2.0),
+    ParamSpec("calibration.current_offset", 0.0, "coil current offset correction", "A", -1.0, 1.0),
+    ParamSpec("calibration.hall_gain", [1.0, 1.0, 1.0, 1.0], "Hall h1..h4 gain corrections", "", 0.5, 2.0, size=4),
+    ParamSpec("calibration.hall_offset", [0.0, 0.0, 0.0, 0.0], "Hall h1..h4 offset corrections", "V", -1.0, 1.0, size=4),
+    ParamSpec("calibration.slider_position_offset", [0.0, 0.0], "slider [ys, zs] position at zero encoder counts", "m", -10.0, 10.0, size=2),
     # command limits (clamped before conversion to DAC codes; clamps are counted)
-    Param("limits.coil_voltage_min", -10.0, "lowest coil voltage sent", "V", -1000.0, 1000.0),
-    Param("limits.coil_voltage_max", 10.0, "highest coil voltage sent", "V", -1000.0, 1000.0),
-    Param("limits.slider_speed_max", 0.45, "largest slider speed command magnitude", "m/s", 0.0, 10.0),
+    ParamSpec("limits.coil_voltage_min", -10.0, "lowest coil voltage sent", "V", -1000.0, 1000.0),
+    ParamSpec("limits.coil_voltage_max", 10.0, "highest coil voltage sent", "V", -1000.0, 1000.0),
+    ParamSpec("limits.slider_speed_max", 0.45, "largest slider speed command magnitude", "m/s", 0.0, 10.0),
     # behaviour
-    Param("reenable_on_enable_edge", False, "treat an actuator_command enable false->true edge as the explicit re-enable after a board time-out"),
-    Param("reenable_attempts", 20, "commands that carry the re-enable bit after one request (until the board confirms)", "", 1, 10000),
-    Param("diagnostics_period", 1.0, "period of /diagnostics", "s", 0.05, 60.0, True),
-    Param("log_interval", 1.0, "at most one log line per rejection reason per interval", "s", 0.01, 3600.0),
-    Param("frame_id", "magnet", "frame_id of raw_sample headers"),
+    ParamSpec("reenable_on_enable_edge", False, "treat an actuator_command enable false->true edge as the explicit re-enable after a board time-out"),
+    ParamSpec("reenable_attempts", 20, "commands that carry the re-enable bit after one request (until the board confirms)", "", 1, 10000),
+    ParamSpec("diagnostics_period", 1.0, "period of /diagnostics", "s", 0.05, 60.0, read_only=True),
+    ParamSpec("log_interval", 1.0, "at most one log line per rejection reason per interval", "s", 0.01, 3600.0),
+    ParamSpec("frame_id", "magnet", "frame_id of raw_sample headers"),
 )
 
 PARAMETER_NAMES = tuple(p.name for p in PARAMETERS)
@@ -109,33 +96,6 @@ def _fail(name: str, value: Any, rule: str) -> ParameterError:
     return ParameterError(f"{name} = {value!r}: expected {rule}")
 
 
-def check_value(p: Param, value: Any) -> Any:
-    """Check one value against its table entry (type and range); returns it canonical."""
-    d = p.default
-    if isinstance(d, bool):
-        if not isinstance(value, bool):
-            raise _fail(p.name, value, "a bool")
-        return value
-    if isinstance(d, str):
-        if not isinstance(value, str):
-            raise _fail(p.name, value, "a string")
-        return value
-    if isinstance(d, (list, tuple)):
-        if not isinstance(value, (list, tuple)) or len(value) != len(d):
-            raise _fail(p.name, value, f"a list of {len(d)} numbers")
-        return [check_value(Param(p.name, d[0], p.description, p.unit, p.low, p.high), v) for v in value]
-    if isinstance(d, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _fail(p.name, value, "an integer")
-    else:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise _fail(p.name, value, f"a finite number ({p.unit or 'dimensionless'})")
-        value = float(value)
-    if p.low is not None and value < p.low or p.high is not None and value > p.high:
-        raise _fail(p.name, value, f"within [{p.low}, {p.high}] {p.unit}".rstrip())
-    return value
-
-
 def _ipv4(name: str, value: str) -> str:
     try:
         return str(ipaddress.IPv4Address(value))
@@ -151,7 +111,7 @@ def build_config(values: Mapping[str, Any] | None = None) -> DriverConfig:
         if name not in table:
             raise _fail(name, value, "a known driver parameter")
         v[name] = value
-    v = {name: check_value(table[name], value) for name, value in v.items()}
+    v = {name: table[name].checked(value) for name, value in v.items()}
     bind = _ipv4("bind_address", v["bind_address"])
     board = _ipv4("board_address", v["board_address"])
     if ipaddress.IPv4Address(board).is_unspecified:

@@ -32,7 +32,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from maglev_msgs.msg import ActuatorCommand, RawSample
-from maglev_ros.params import ParamSpec, declare_parameters
+from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
 
@@ -48,9 +48,6 @@ safe output until `ros2 service call driver/reenable std_srvs/srv/Trigger`."""
 
 TOPICS = ("pub raw_sample (maglev_msgs/RawSample)", "sub actuator_command (maglev_msgs/ActuatorCommand)",
           "pub /diagnostics (diagnostic_msgs/DiagnosticArray)", "srv ~/reenable (std_srvs/Trigger)")
-
-SPECS = tuple(ParamSpec(p.name, p.default, p.description, p.unit, p.low, p.high,
-                        read_only=p.read_only) for p in PARAMETERS)
 
 _POLL = 0.002   # s, receive-thread wake-up for link supervision
 
@@ -73,7 +70,7 @@ class DriverNode(Node):
     def __init__(self, on_sample=None, **kwargs):
         super().__init__("driver", **kwargs)
         self._on_sample = on_sample
-        self._values: Dict[str, Any] = declare_parameters(self, SPECS)
+        self._values: Dict[str, Any] = declare_parameters(self, PARAMETERS)
         self.cfg = build_config(self._values)          # ParameterError (a ValueError) -> no start
         self.add_on_set_parameters_callback(self._check_update)
         self.add_post_set_parameters_callback(self._apply_update)
@@ -230,7 +227,7 @@ class DriverNode(Node):
 def main(argv=None) -> int:
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help("driver", SUMMARY, SPECS, TOPICS)
+        print_help("driver", SUMMARY, PARAMETERS, TOPICS)
         return 0
     return spin_node(DriverNode, argv)
 

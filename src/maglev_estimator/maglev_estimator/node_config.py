@@ -5,7 +5,7 @@ message packages.
 """
 from __future__ import annotations
 
-from maglev_ros.params import ParamSpec
+from maglev_model.param_spec import ParamSpec
 
 from . import health
 from .observer import ACCURATE_Q, ACCURATE_R, SOURCE_Q, SOURCE_R, WEIGHT_PROFILES

@@ -1,89 +1,41 @@
 """Declared, documented and range-checked ROS parameters.
 
-Every node parameter is described once as a :class:`ParamSpec` (name, default,
-description, unit, range).  :func:`declare_parameters` declares them with a
-``ParameterDescriptor`` (so ``ros2 param describe`` shows unit and range) and
-installs one ``on_set_parameters`` callback that rejects a bad update with a
-reason naming the parameter, the value and the rule (ros2_controllers style).
+Every node parameter is described once as a :class:`maglev_model.param_spec.ParamSpec`
+(name, default, description, unit, range; pure, so that configuration code and
+tests read it without rclpy).  :func:`declare_parameters` declares them with a
+``ParameterDescriptor`` (:func:`descriptor`: ``ros2 param describe`` shows unit
+and range) and installs one ``on_set_parameters`` callback that rejects a bad
+update with a reason naming the parameter, the value and the rule
+(ros2_controllers style).
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable, Sequence
+from typing import Any, Callable, Iterable
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange,
                                 ParameterDescriptor, SetParametersResult)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
+from maglev_model.param_spec import ParamSpec
 
-@dataclass(frozen=True)
-class ParamSpec:
-    """One node parameter.
+__all__ = ["ParamSpec", "declare_parameters", "describe", "descriptor"]
 
-    Parameters
-    ----------
-    name : str
-        Parameter name (dots allowed for namespacing, e.g. ``conveyor.settle_time``).
-    default : bool, int, float, str or list
-        Default value; its type fixes the parameter type.
-    description : str
-        One line: what the parameter does.
-    unit : str
-        SI unit ("" for dimensionless).
-    low, high : float, optional
-        Inclusive range for numbers (applied element-wise to numeric lists).
-    choices : sequence of str, optional
-        Allowed values of a string parameter.
-    read_only : bool
-        True when a change needs a restart (e.g. loop period, topic layout).
-    check : callable, optional
-        Extra rule ``check(value) -> str | None`` returning a reason to reject.
-    """
 
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    choices: Sequence[str] | None = None
-    read_only: bool = False
-    check: Callable[[Any], str | None] | None = field(default=None, compare=False)
-
-    def descriptor(self) -> ParameterDescriptor:
-        text = self.description + (f" [{self.unit}]" if self.unit else "")
-        if self.choices:
-            text += " (one of: " + ", ".join(self.choices) + ")"
-        desc = ParameterDescriptor(name=self.name, description=text,
-                                   read_only=self.read_only)
-        if self.low is not None and self.high is not None and not isinstance(self.default, (list, tuple)):
-            if isinstance(self.default, bool):
-                pass
-            elif isinstance(self.default, int):
-                desc.integer_range = [IntegerRange(from_value=int(self.low), to_value=int(self.high), step=1)]
-            elif isinstance(self.default, float):
-                desc.floating_point_range = [FloatingPointRange(from_value=float(self.low), to_value=float(self.high), step=0.0)]
-        return desc
-
-    def reason_to_reject(self, value: Any) -> str | None:
-        """Return why ``value`` breaks this parameter's rule, or None when it is fine."""
-        values = list(value) if isinstance(value, (list, tuple)) else [value]
-        for v in values:
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                continue
-            if not math.isfinite(float(v)):
-                return f"{self.name} = {value!r}: expected a finite number ({self.unit or 'dimensionless'})"
-            if self.low is not None and v < self.low:
-                return f"{self.name} = {value!r}: expected >= {self.low} {self.unit}".rstrip()
-            if self.high is not None and v > self.high:
-                return f"{self.name} = {value!r}: expected <= {self.high} {self.unit}".rstrip()
-        if self.choices is not None and value not in self.choices:
-            return f"{self.name} = {value!r}: expected one of {list(self.choices)}"
-        if self.check is not None:
-            return self.check(value)
-        return None
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """The ``ParameterDescriptor`` of ``spec``: description with unit and choices, range, read-only."""
+    text = spec.description + (f" [{spec.unit}]" if spec.unit else "")
+    if spec.choices:
+        text += " (one of: " + ", ".join(spec.choices) + ")"
+    desc = ParameterDescriptor(name=spec.name, description=text, read_only=spec.read_only)
+    default = spec.default
+    if spec.low is not None and spec.high is not None and not isinstance(default, (list, tuple, bool)):
+        if isinstance(default, int):
+            desc.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=1)]
+        elif isinstance(default, float):
+            desc.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                            to_value=float(spec.high), step=0.0)]
+    return desc
 
 
 def _python_value(param: Parameter) -> Any:
@@ -106,7 +58,7 @@ def declare_parameters(node: Node, specs: Iterable[ParamSpec],
     specs = {s.name: s for s in specs}
     values: dict[str, Any] = {}
     for spec in specs.values():
-        param = node.declare_parameter(spec.name, spec.default, spec.descriptor())
+        param = node.declare_parameter(spec.name, spec.default, descriptor(spec))
         value = _python_value(param)
         reason = spec.reason_to_reject(value)
         if reason:

@@ -1,7 +1,7 @@
 """Parameters of the ``sim`` node, as plain data (pure: no rclpy).
 
 The node declares two groups of ROS parameters, both with description, unit
-and range (``maglev_ros.params.ParamSpec``):
+and range (:class:`maglev_model.param_spec.ParamSpec` rows):
 
 - :data:`NODE_PARAMS`: the node's own (clock mode, period, seed, time-outs, ...),
   among them :data:`LINK_PARAMS`, the fields of
@@ -15,73 +15,61 @@ that the file and these definitions agree, names and defaults.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from typing import Any
 
-from .command_link import FRACTION_RANGE, WATCHDOG_PERIODS_RANGE, LinkConfig
-from .options import SimOptions
+from maglev_model.param_spec import ParamSpec
 
-__all__ = ["CLOCK_MODES", "LINK_PARAMS", "NodeParam", "NODE_PARAMS", "all_param_rows", "node_defaults"]
+from .command_link import FRACTION_RANGE, WATCHDOG_PERIODS_RANGE, LinkConfig
+from .options import SimOptions, option_spec
+
+__all__ = ["CLOCK_MODES", "LINK_PARAMS", "NODE_PARAMS", "all_param_rows", "node_defaults"]
 
 CLOCK_MODES = ("lockstep", "realtime")
 
 
-@dataclass(frozen=True)
-class NodeParam:
-    """One ROS parameter: name, default, description, unit, range/choices, read-only."""
-
-    name: str
-    default: Any
-    description: str
-    unit: str = ""
-    low: float | None = None
-    high: float | None = None
-    choices: tuple[str, ...] | None = None
-    read_only: bool = False
-
-
-NODE_PARAMS: tuple[NodeParam, ...] = (
-    NodeParam("plant_file", "", "plant parameter file; '' = the installed share/maglev_model/config/"
+NODE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("plant_file", "", "plant parameter file; '' = the installed share/maglev_model/config/"
               "plant.yaml", read_only=True),
-    NodeParam("mode", "lockstep", "lockstep: advance one period when the command answering the "
+    ParamSpec("mode", "lockstep", "lockstep: advance one period when the command answering the "
               "last sample has arrived (or after command_timeout), publish /clock; realtime: a timing "
               "thread paces the periods on the wall clock", choices=CLOCK_MODES, read_only=True),
-    NodeParam("period", 1.0e-3, "sampling and control period dt (docs/architecture.md)", "s",
+    ParamSpec("period", 1.0e-3, "sampling and control period dt (docs/architecture.md)", "s",
               1.0e-4, 0.1, read_only=True),
-    NodeParam("seed", 0, "seed of the measurement noise; used at start and at every sim/reset",
+    ParamSpec("seed", 0, "seed of the measurement noise; used at start and at every sim/reset",
               "", 0, 2**31 - 1),
-    NodeParam("initial", "support", "initial condition at start and at sim/reset: 'support' (ball "
+    ParamSpec("initial", "support", "initial condition at start and at sim/reset: 'support' (ball "
               "resting on the support, coil off) or 'levitating' (equilibrium, e = E1 latched)",
               choices=("support", "levitating")),
-    NodeParam("command_timeout", 0.5, "lockstep: wall-clock wait for the command answering a sample; "
+    ParamSpec("command_timeout", 0.5, "lockstep: wall-clock wait for the command answering a sample; "
               "after it the last command is held and a missing command counted", "s", 1.0e-3, 60.0),
-    NodeParam("startup_timeout", 10.0, "lockstep: wait at most this long for a raw_sample subscriber "
+    ParamSpec("startup_timeout", 10.0, "lockstep: wait at most this long for a raw_sample subscriber "
               "and an actuator_command publisher before sample 0 (0 = do not wait)", "s", 0.0, 600.0),
-    NodeParam("spin_margin", 2.0e-4, "realtime: sleep until this long before each deadline, then "
+    ParamSpec("spin_margin", 2.0e-4, "realtime: sleep until this long before each deadline, then "
               "spin to it", "s", 0.0, 0.01),
-    NodeParam("gc_in_slack", True, "realtime: Python's cyclic garbage collector runs only in the rest "
+    ParamSpec("gc_in_slack", True, "realtime: Python's cyclic garbage collector runs only in the rest "
               "of a period whose work is done (false: automatic, at any allocation, also inside the "
               "sample -> command chain)", read_only=True),
-    NodeParam("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
-    NodeParam("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
+    ParamSpec("truth_decimation", 1, "publish ground_truth every n-th sample", "", 1, 100000),
+    ParamSpec("lockstep_max_rate", 0.0, "lockstep: at most this many periods per wall second "
               "(0 = as fast as the graph goes); a recorder of every sample keeps up only so fast",
               "1/s", 0.0, 1.0e6),
-    NodeParam("diagnostics_period", 1.0, "period of /diagnostics in sim time", "s", 0.01, 60.0),
-    NodeParam("frame_id", "magnet", "frame_id of the sample headers", read_only=True),
+    ParamSpec("diagnostics_period", 1.0, "period of /diagnostics in sim time", "s", 0.01, 60.0),
+    ParamSpec("frame_id", "magnet", "frame_id of the sample headers", read_only=True),
     # --- the command link (maglev_sim.command_link): the board's watchdog, link faults ---
-    NodeParam("command_watchdog_periods", LinkConfig.command_watchdog_periods,
+    ParamSpec("command_watchdog_periods", LinkConfig.command_watchdog_periods,
               "command watchdog, like the board's command time-out (docs/board_protocol.md 5): a "
               "held command covers at most this many consecutive periods without a command "
               "(controller dead or late, sample lost; in lockstep each command_timeout step); at "
               "the next such tick the coil goes to the safe output (0 V: the ball drops onto the "
               "support) and the sliders stop, latched until sim/reenable or sim/reset "
               "(FLAG_LINK_LOSS, enabled false)", "periods", *WATCHDOG_PERIODS_RANGE),
-    NodeParam("sample_loss_fraction", LinkConfig.sample_loss_fraction,
+    ParamSpec("sample_loss_fraction", LinkConfig.sample_loss_fraction,
               "fault injection: probability that a raw sample is not published (seeded by seed, "
               "its own stream); no one answers it, so the command is held over that period "
               "(FLAG_LATE_COMMAND on the next sample), as a board does with a lost packet",
               "", *FRACTION_RANGE),
-    NodeParam("late_command_fraction", LinkConfig.late_command_fraction,
+    ParamSpec("late_command_fraction", LinkConfig.late_command_fraction,
               "fault injection: probability that an arriving command misses its tick: the "
               "previous command is held over that period (FLAG_LATE_COMMAND) and the late one is "
               "latched one period late, unless a newer one arrived (seeded by seed)",
@@ -97,15 +85,6 @@ def node_defaults() -> dict[str, Any]:
     return {p.name: p.default for p in NODE_PARAMS}
 
 
-def all_param_rows() -> list[NodeParam]:
-    """Node parameters followed by the simulator options, as :class:`NodeParam` rows."""
-    rows = list(NODE_PARAMS)
-    defaults = SimOptions()
-    for f in fields(SimOptions):
-        meta = f.metadata
-        value = getattr(defaults, f.name)
-        if isinstance(value, tuple):
-            value = list(value)
-        rows.append(NodeParam(f.name, value, meta["description"], meta["unit"], meta["low"],
-                              meta["high"], meta["choices"]))
-    return rows
+def all_param_rows() -> list[ParamSpec]:
+    """Node parameters followed by the simulator options, as :class:`ParamSpec` rows."""
+    return list(NODE_PARAMS) + [option_spec(f) for f in fields(SimOptions)]

@@ -13,21 +13,14 @@ not (marked "assumption" in the descriptions and in ``config/sim.yaml``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from maglev_model.param_spec import ParamSpec
 from maglev_model.params import MechanicsOptions
-from maglev_model.validation import (
-    ParameterError,
-    check_bool,
-    check_choice,
-    check_int,
-    check_mapping,
-    check_range,
-    check_shape,
-    check_unknown_keys,
-)
+from maglev_model.validation import ParameterError, check_mapping, check_unknown_keys
 
 __all__ = [
     "CHANNELS",
@@ -37,6 +30,7 @@ __all__ = [
     "AMPLIFIER_MODES",
     "SimOptions",
     "option_fields",
+    "option_spec",
     "options_from_dict",
     "options_to_dict",
 ]
@@ -241,22 +235,23 @@ class SimOptions:
         return self.screw_lead / self.encoder_counts
 
 
-def _check_field(f: dataclasses.Field, value: Any) -> Any:
+def option_spec(f: dataclasses.Field) -> ParamSpec:
+    """The parameter row of the option field ``f``, from its metadata (the sim node declares it)."""
     meta = f.metadata
-    name = f.name
-    if isinstance(f.default, bool):
-        return check_bool(name, value)
-    if isinstance(f.default, int):
-        return check_int(name, value, meta["low"], meta["high"])
-    if isinstance(f.default, float):
-        return check_range(name, value, meta["low"], meta["high"], meta["unit"])
-    if isinstance(f.default, str):
-        return check_choice(name, value, meta["choices"])
-    # list field
-    array = check_shape(name, value, (meta["size"],), meta["unit"])
-    for v in array:
-        check_range(name, float(v), meta["low"], meta["high"], meta["unit"])
-    return tuple(float(v) for v in array)
+    default = list(f.default_factory()) if f.default is dataclasses.MISSING else f.default
+    return ParamSpec(f.name, default, meta["description"], meta["unit"], meta["low"], meta["high"],
+                     meta["choices"], size=meta["size"])
+
+
+@functools.cache
+def _option_specs() -> dict[str, ParamSpec]:
+    return {f.name: option_spec(f) for f in fields(SimOptions)}
+
+
+def _check_field(f: dataclasses.Field, value: Any) -> Any:
+    """``value`` of option ``f`` checked by its row (a list becomes a tuple of floats)."""
+    result = _option_specs()[f.name].checked(value)
+    return tuple(float(v) for v in result) if isinstance(result, list) else result
 
 
 def option_fields() -> tuple[str, ...]:

@@ -254,8 +254,7 @@ class SimNode(Node):
         for row in all_param_rows():
             check = (self._option_check(row.name) if row.name in _OPTION_NAMES else
                      self._link_check(row.name) if row.name in _LINK_NAMES else None)
-            specs.append(ParamSpec(row.name, row.default, row.description, row.unit, row.low,
-                                   row.high, row.choices, row.read_only, check))
+            specs.append(dataclasses.replace(row, check=check))
         return specs
 
     def _option_check(self, name: str):
@@ -748,9 +747,7 @@ def main(argv=None) -> int:
     """``sim`` console entry point."""
     argv = list(sys.argv if argv is None else argv)
     if wants_help(argv):
-        print_help("sim", SUMMARY, [ParamSpec(r.name, r.default, r.description, r.unit, r.low, r.high,
-                                              r.choices, r.read_only) for r in all_param_rows()],
-                   TOPICS)
+        print_help("sim", SUMMARY, all_param_rows(), TOPICS)
         return 0
     return spin_node(SimNode, argv)
 
