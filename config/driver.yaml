@@ -14,18 +14,9 @@
     late_tolerance: 5.0e-4          # s above the fastest arrival: late (published, counted)
     stale_age: 0.01                 # s above the fastest arrival: stale (dropped)
     reorder_window: 64              # older seq within this many: out-of-order; further back: board restart
-    # nominal scales (read-only; must match config/board.yaml)
-    scales:
-      shunt_adc_full_scale: 10.0    # V
-      hall_adc_full_scale: 10.0     # V
-      dac_full_scale: 10.0          # V
-      shunt_resistance: 0.1         # ohm
-      shunt_amp_gain: 10.0          # V/V
-      hall_adc_gain: 1.0            # V/V, h is referred to the A/D input (x10 amplifier included)
-      coil_amp_gain: 1.0            # V/V
-      encoder_cpr: 2048             # 1/rev
-      screw_lead: 6.0e-3            # m
-      speed_rpm_per_volt: 500.0     # rpm/V
+    # the rig's converter, amplifier and encoder scales: the `scales` section of this
+    # plant file (the one place of them; the simulator and the board emulator read it too)
+    plant_file: ""                  # read-only; "" = installed share/maglev_model/config/plant.yaml
     # calibration: value = gain * nominal + offset (can be changed while running)
     calibration:
       current_gain: 1.0

@@ -58,6 +58,24 @@ hall:
     # +1 uses it as printed. (Project decision, not in the source.)
     yz_sign: -1.0
 
+scales:
+  # The rig's I/O scales (SPEC 1, 10; thesis (2.1), (2.2)): what a code or a count of
+  # the board means in SI. The one place of these numbers: the simulator's A/D and
+  # encoder models, the board emulator and the driver all read them from here (their
+  # plant_file). ADC/DAC codes are signed 16 bit: code c means c * full_scale / 32768 V.
+  shunt_adc_full_scale: 10.0  # V, current channel input range +-10 V (DS1104): +-10 A
+  hall_adc_full_scale: 10.0   # V, Hall channels +-10 V
+  dac_full_scale: 10.0        # V, coil and slider speed outputs +-10 V
+  shunt_resistance: 0.1       # ohm, coil current shunt (SPEC 1)
+  shunt_amp_gain: 10.0        # V/V, AD524 differential amplifier (SPEC 10): 1 V per A at the A/D
+  hall_adc_gain: 1.0          # V/V, A/D volts per volt of h: h of (3.16), Table 3.3 (~1.25 V) is the
+                              #   value after the x10 AD524 amplifier (x10 of it would exceed +-10 V)
+  coil_amp_gain: 1.0          # V/V, drive circuit: coil voltage per DAC volt (assumed unity: the
+                              #   thesis applies e directly)
+  encoder_cpr: 2048           # counts per screw revolution (2.1)
+  screw_lead: 6.0e-3          # m/rev, ball screw (2.1)
+  speed_rpm_per_volt: 500.0   # rpm/V, servo driver speed input (2.2): 20 V per m/s, 0.225 m/s -> 4.5 V
+
 mechanics:
   # Extras that the source describes only qualitatively (assumptions of this
   # project, see maglev_model.dynamics). All vanish to first order at the

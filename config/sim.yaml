@@ -169,21 +169,11 @@
     # current and Hall channels (on by default: the rig as rebuilt in Sec. 6.3)
     anti_alias_filter: true
 
-    # --- sensors: A/D converter (DS1104) and encoders (2.1) ---
+    # --- sensors: A/D converter (DS1104); its range, the amplifier gains and the encoders
+    # (2.1) are the rig's scales: the `scales` section of plant_file (driver, board emulator
+    # and simulator read the same numbers) ---
     # A/D converter resolution (DS1104) [bit] (range 8 .. 24)
     adc_bits: 16
-    # A/D input range +-adc_range (DS1104) [V] (range 0.1 .. 100.0)
-    adc_range: 10.0
-    # A/D volts per ampere of coil current (0.1 ohm shunt, x10 amplifier, Sec. 2.1) [V/A]
-    # (range 0.001 .. 1000.0)
-    current_adc_gain: 1.0
-    # A/D volts per volt of h_n (h of (3.16) is the board value after the x10 amplifier;
-    # assumption) [V/V] (range 0.001 .. 1000.0)
-    hall_adc_gain: 1.0
-    # encoder counts per revolution (2.1) [1/rev] (range 1 .. 16777216)
-    encoder_counts: 2048
-    # ball-screw lead (2.1) [m/rev] (range 0.0001 .. 0.1)
-    screw_lead: 0.006
 
     # --- sensor fault injection (service-settable: ros2 param set /sim fault_h1 open) ---
     # fault of the current sensor: none, stuck (holds its last value), saturated (reads the

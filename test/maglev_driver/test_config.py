@@ -47,12 +47,12 @@ def test_bad_values_are_rejected_with_a_reason(name, value, words):
     assert ": expected " in str(err.value)
 
 
-def test_board_and_driver_agree_on_scales(config_dir):
+def test_board_and_driver_agree(config_dir):
     board = yaml.safe_load((config_dir / "board.yaml").read_text())
     drv = driver_yaml(config_dir)
-    for section in ("converters", "rig"):
-        for key, value in board[section].items():
-            assert drv[f"scales.{key}"] == value, key
+    # the scales are neither's: both read the plant file's scales section (the same file)
+    assert not any(k.startswith("scales.") for k in drv) and "rig" not in board
+    assert drv["plant_file"] == board["simulation"]["plant_file"] == ""
     assert drv["board_port"] == board["network"]["port"]
     assert drv["bind_port"] == board["network"]["driver_port"]
     assert drv["board_address"] == board["network"]["address"]

@@ -1,5 +1,6 @@
 """Counts/codes <-> SI of the driver against SPEC §10 (thesis (2.1), (2.2))."""
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -9,7 +10,7 @@ from maglev_driver.config import build_config
 from maglev_driver.core import (FLAG_LATE_COMMAND, FLAG_LINK_LOSS, FLAG_ON_SUPPORT, FLAG_POLE_CONTACT,
                                 FLAG_SATURATED_ADC, DriverCore)
 
-S = cv.Scales()
+S = build_config({}).scales                                 # plant.yaml's scales section
 BOARD = ("127.0.0.1", 47002)
 
 
@@ -84,7 +85,7 @@ def test_hall_voltages_are_the_amplified_board_values():
         assert not clamped
         assert cv.code_to_volts(code, S.hall_adc_full_scale) == pytest.approx(h, abs=10.0 / 32768)
         assert cv.hall_from_code(code, 0, S) == pytest.approx(h, abs=10.0 / 32768 / 2)
-    element = cv.Scales(hall_adc_gain=10.0)                   # the other reading: element voltage
+    element = replace(S, hall_adc_gain=10.0)                     # the other reading: element voltage
     code, _ = cv.hall_to_code(0.1257, element)
     assert cv.code_to_volts(code, element.hall_adc_full_scale) == pytest.approx(1.257, abs=1e-3)
 
@@ -105,7 +106,7 @@ def test_dac_coil_code_roundtrip_and_clamping():
     assert cv.coil_voltage_to_code(25.0, S) == (32767, True)
     assert cv.coil_voltage_to_code(-25.0, S) == (-32768, True)
     assert cv.volts_to_code(math.nan, 10.0) == (0, True)
-    amp = cv.Scales(coil_amp_gain=2.0)
+    amp = replace(S, coil_amp_gain=2.0)
     code, _ = cv.coil_voltage_to_code(8.0, amp)               # 4 V at the DAC
     assert cv.code_to_volts(code, amp.dac_full_scale) == pytest.approx(4.0, abs=1e-3)
 

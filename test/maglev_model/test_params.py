@@ -103,6 +103,16 @@ def test_hall_tables(params):
     assert h.per_sensor_yz_sign == -1.0
 
 
+def test_the_rig_scales_of_spec_1_and_10(params):
+    s = params.scales
+    assert (s.shunt_adc_full_scale, s.hall_adc_full_scale, s.dac_full_scale) == (10.0, 10.0, 10.0)
+    assert (s.shunt_resistance, s.shunt_amp_gain, s.hall_adc_gain, s.coil_amp_gain) == (0.1, 10.0, 1.0, 1.0)
+    assert (s.encoder_cpr, s.screw_lead, s.speed_rpm_per_volt) == (2048, 6.0e-3, 500.0)
+    assert s.current_adc_gain == pytest.approx(1.0, rel=1e-15)            # 1 V per A at the A/D
+    assert s.metres_per_count == pytest.approx(2.9297e-6, rel=1e-4)       # (2.1): 6 mm / 2048
+    assert s.volts_per_speed == pytest.approx(20.0, rel=1e-15)            # (2.2): 0.225 m/s -> 4.5 V
+
+
 def test_round_trip(params):
     assert params_from_dict(params_to_dict(params)) == params
 
@@ -125,6 +135,8 @@ def test_frozen(params):
         ("hall", "a", KeyError, r"^hall\.a = <missing>"),
         ("hall", "H1", [1.0, 2.0], r"^hall\.H1 = .*: expected an array of shape \(4\)"),
         ("mechanics", "horizontal_model", "cubic", r"^mechanics\.horizontal_model = 'cubic': expected one of"),
+        ("scales", "encoder_cpr", 0, r"^scales\.encoder_cpr = 0: expected a finite value > 0 \(1/rev\)$"),
+        ("scales", "screw_lead", KeyError, r"^scales\.screw_lead = <missing>"),
     ],
 )
 def test_invalid_values_name_key_value_and_rule(raw, section, key, value, match):

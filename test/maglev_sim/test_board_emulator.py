@@ -18,13 +18,16 @@ from maglev_driver import fuzz
 from maglev_driver import protocol as pr
 from maglev_driver.config import build_config
 from maglev_driver.core import FLAG_LATE_COMMAND, FLAG_LINK_LOSS, DriverCore
+from maglev_model.params import load_params
+from maglev_sim import kernel as K
+from maglev_sim.rig import Rig
 from maglev_sim.board_emulator import (LOCKSTEP, RUN, TRIPPED, WAITING, BoardConfig, BoardCore,
                                        BoardEmulator, config_from_dict)
 
 DT = 1e-3
 DRIVER = ("127.0.0.1", 47001)
 BOARD = ("127.0.0.1", 47002)
-S = cv.Scales()
+S = BoardConfig().scales                                    # plant.yaml's scales section
 
 
 class FakeRig:
@@ -90,21 +93,27 @@ def test_board_yaml_is_the_default_config(config_dir):
     assert config_from_dict(doc) == BoardConfig()
 
 
-def test_board_yaml_agrees_with_the_simulator_options(config_dir):
-    options = pytest.importorskip("maglev_sim.options")
-    o = options.SimOptions()
-    cfg = BoardConfig()
-    assert cfg.scales.shunt_adc_full_scale == o.adc_range == cfg.scales.hall_adc_full_scale
-    assert cfg.scales.shunt_resistance * cfg.scales.shunt_amp_gain == pytest.approx(o.current_adc_gain)
-    assert cfg.scales.hall_adc_gain == o.hall_adc_gain
-    assert (cfg.scales.encoder_cpr, cfg.scales.screw_lead) == (o.encoder_counts, o.screw_lead)
+def test_board_driver_and_simulator_read_one_set_of_scales(config_dir, tmp_path):
+    plant = yaml.safe_load((config_dir / "plant.yaml").read_text())
+    assert BoardConfig().scales == build_config({}).scales == load_params(config_dir / "plant.yaml").scales
+    assert (S.encoder_cpr, S.screw_lead, S.current_adc_gain) == (2048, 6.0e-3, 1.0)     # (2.1), SPEC 1, 10
+    # another rig: a 4096-count encoder and a 0.2 ohm shunt, in the plant file alone
+    plant["scales"].update(encoder_cpr=4096, shunt_resistance=0.2)
+    other = tmp_path / "plant.yaml"
+    other.write_text(yaml.safe_dump(plant))
+    board = BoardConfig(plant_file=str(other)).scales
+    assert board == build_config({"plant_file": str(other)}).scales
+    assert (board.encoder_cpr, board.current_adc_gain) == (4096, 2.0)
+    rig = Rig(load_params(other))
+    assert rig.sensors.b.scalars[K.S_ENC_Q] == pytest.approx(6.0e-3 / 4096, rel=1e-15)
+    assert rig.sensors.b.adc_gain[0] == pytest.approx(2.0, rel=1e-15)
 
 
 @pytest.mark.parametrize("section,key,value,words", [
     ("timing", "command_timeout", -1.0, "timing.command_timeout"),
     ("timing", "mode", "fast", "timing.mode"),
     ("timing", "perod", 1e-3, "perod"),
-    ("rig", "shunt_resistance", 0.0, "rig.shunt_resistance"),
+    ("converters", "dac_full_scale", 10.0, "converters"),   # the scales are the plant file's
     ("network", "port", 70000, "network.port"),
 ])
 def test_bad_board_config_is_rejected_with_a_reason(section, key, value, words):

@@ -142,7 +142,7 @@ def test_explicit_reenable_resumes_levitation(scenario):
 
 def test_driver_samples_match_the_simulator_samples():
     h = Harness()
-    q = cv.Scales()
+    q = h.board.cfg.scales
     for k in range(200):
         s = h.period(fixed_slider=(0.225, -0.1) if k >= 50 else (0.0, 0.0))
         rs = h.rig.sample()

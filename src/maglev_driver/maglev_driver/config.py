@@ -3,7 +3,10 @@
 :data:`PARAMETERS` lists every node parameter once as a
 :class:`maglev_model.param_spec.ParamSpec` (name, default, description, unit,
 range, read-only); the node declares them from it, each value is checked by
-its row, and ``config/driver.yaml`` mirrors it.  :func:`build_config` turns a name->value
+its row, and ``config/driver.yaml`` mirrors it. The rig's scales (what a code
+or a count means) are not driver parameters: they are the ``scales`` section of
+the plant file (``plant_file``), which the simulator and the board emulator
+read too.  :func:`build_config` turns a name->value
 mapping into a :class:`DriverConfig` and checks the rules that involve more
 than one parameter, raising ``ParameterError`` ("<name> = <value>: expected
 <rule>") so the node can reject a bad update with that reason.
@@ -11,10 +14,11 @@ than one parameter, raising ``ParameterError`` ("<name> = <value>: expected
 from __future__ import annotations
 
 import ipaddress
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Dict, Mapping, Tuple
 
 from maglev_model.param_spec import ParamSpec
+from maglev_model.params import default_params, load_params
 from maglev_model.validation import ParameterError
 
 from .conversions import Calibration, Scales
@@ -32,17 +36,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     ParamSpec("late_tolerance", 5e-4, "a sample arriving this much later than the fastest one is counted late", "s", 1e-5, 1.0),
     ParamSpec("stale_age", 0.01, "a sample arriving this much later than the fastest one is dropped as stale", "s", 1e-4, 10.0),
     ParamSpec("reorder_window", 64, "an older seq within this many samples is out-of-order (dropped); further back is a board restart", "", 1, 1000000),
-    # nominal scales: must match config/board.yaml (the board's converters and the rig's amplifiers)
-    ParamSpec("scales.shunt_adc_full_scale", 10.0, "shunt ADC input for |code| = 32768", "V", 0.1, 100.0, read_only=True),
-    ParamSpec("scales.hall_adc_full_scale", 10.0, "Hall ADC input for |code| = 32768", "V", 0.1, 100.0, read_only=True),
-    ParamSpec("scales.dac_full_scale", 10.0, "DAC output for |code| = 32768", "V", 0.1, 100.0, read_only=True),
-    ParamSpec("scales.shunt_resistance", 0.1, "coil current shunt (SPEC 1)", "ohm", 1e-4, 100.0, read_only=True),
-    ParamSpec("scales.shunt_amp_gain", 10.0, "shunt differential amplifier gain (SPEC 10)", "V/V", 0.01, 1000.0, read_only=True),
-    ParamSpec("scales.hall_adc_gain", 1.0, "ADC volts per volt of h: h of (3.16) is the board value after the x10 amplifier", "V/V", 0.01, 1000.0, read_only=True),
-    ParamSpec("scales.coil_amp_gain", 1.0, "coil drive circuit gain, coil volts per DAC volt", "V/V", 0.01, 100.0, read_only=True),
-    ParamSpec("scales.encoder_cpr", 2048, "encoder counts per screw revolution (2.1)", "1/rev", 1, 1000000, read_only=True),
-    ParamSpec("scales.screw_lead", 6e-3, "ball screw lead (2.1)", "m", 1e-4, 1.0, read_only=True),
-    ParamSpec("scales.speed_rpm_per_volt", 500.0, "servo drive speed input gain (2.2)", "rpm/V", 1.0, 100000.0, read_only=True),
+    # the rig's scales (converters, amplifiers, encoders): plant.yaml's ``scales`` section
+    ParamSpec("plant_file", "", "plant parameter file whose scales section gives the board's converter, "
+              "amplifier and encoder scales (\"\" = installed share/maglev_model/config/plant.yaml)",
+              read_only=True),
     # calibration: value = gain * nominal + offset (may be changed while running)
     ParamSpec("calibration.current_gain", 1.0, "coil current gain correction", "", 0.5, 2.0),
     ParamSpec("calibration.current_offset", 0.0, "coil current offset correction", "A", -1.0, 1.0),
@@ -76,7 +73,8 @@ class DriverConfig:
     late_tolerance: float = 5e-4
     stale_age: float = 0.01
     reorder_window: int = 64
-    scales: Scales = Scales()
+    scales: Scales = field(default_factory=lambda: default_params().scales)
+    plant_file: str = ""
     calibration: Calibration = Calibration()
     coil_voltage_min: float = -10.0
     coil_voltage_max: float = 10.0
@@ -103,8 +101,12 @@ def _ipv4(name: str, value: str) -> str:
         raise _fail(name, value, "a literal IPv4 address (e.g. 127.0.0.1)") from None
 
 
-def build_config(values: Mapping[str, Any] | None = None) -> DriverConfig:
-    """Validated DriverConfig from ``values`` (missing names take their default)."""
+def build_config(values: Mapping[str, Any] | None = None, scales: Scales | None = None) -> DriverConfig:
+    """Validated DriverConfig from ``values`` (missing names take their default).
+
+    ``scales``: the rig's scales; None reads them from ``plant_file`` (they do not
+    change while the node runs: ``plant_file`` is read-only).
+    """
     table = {p.name: p for p in PARAMETERS}
     v = dict(DEFAULTS)
     for name, value in (values or {}).items():
@@ -123,18 +125,6 @@ def build_config(values: Mapping[str, Any] | None = None) -> DriverConfig:
     if v["limits.coil_voltage_min"] >= v["limits.coil_voltage_max"]:
         raise _fail("limits.coil_voltage_min", v["limits.coil_voltage_min"],
                     f"< limits.coil_voltage_max = {v['limits.coil_voltage_max']}")
-    scales = Scales(
-        shunt_adc_full_scale=v["scales.shunt_adc_full_scale"],
-        hall_adc_full_scale=v["scales.hall_adc_full_scale"],
-        dac_full_scale=v["scales.dac_full_scale"],
-        shunt_resistance=v["scales.shunt_resistance"],
-        shunt_amp_gain=v["scales.shunt_amp_gain"],
-        hall_adc_gain=v["scales.hall_adc_gain"],
-        coil_amp_gain=v["scales.coil_amp_gain"],
-        encoder_cpr=float(v["scales.encoder_cpr"]),
-        screw_lead=v["scales.screw_lead"],
-        speed_rpm_per_volt=v["scales.speed_rpm_per_volt"],
-    )
     cal = Calibration(
         current_gain=v["calibration.current_gain"],
         current_offset=v["calibration.current_offset"],
@@ -147,7 +137,9 @@ def build_config(values: Mapping[str, Any] | None = None) -> DriverConfig:
         board_address=board, board_port=v["board_port"],
         period=v["period"], link_timeout=v["link_timeout"],
         late_tolerance=v["late_tolerance"], stale_age=v["stale_age"],
-        reorder_window=v["reorder_window"], scales=scales, calibration=cal,
+        reorder_window=v["reorder_window"], calibration=cal,
+        scales=load_params(v["plant_file"] or None).scales if scales is None else scales,
+        plant_file=v["plant_file"],
         coil_voltage_min=v["limits.coil_voltage_min"],
         coil_voltage_max=v["limits.coil_voltage_max"],
         slider_speed_max=v["limits.slider_speed_max"],

@@ -7,13 +7,16 @@ Signal chain (docs/board_protocol.md §4):
 - Hall voltages: element -> x10 amplifier -> ADC.  The Hall voltages h of the
   model (3.16) and Table 3.3 (~1.25 V) are the amplified board values (x10 of
   1.25 V would exceed the +-10 V A/D), so ``h = V_adc / hall_adc_gain`` with
-  ``hall_adc_gain = 1`` (the same reading as ``maglev_sim.options``);
+  ``hall_adc_gain = 1`` (the same reading as the simulator's A/D model);
 - slider: 2048 pulse/rev encoder on a 6 mm lead ball screw, so
   ``ys = lead/cpr * counts`` and (2.1) ``ys_dot = lead/(cpr*Ts) * dcounts``;
 - slider speed input (2.2): ``V = 60/(rpm_per_volt * lead) * u`` (0.225 m/s -> 4.5 V);
 - coil: DAC -> power amplifier of gain ``coil_amp_gain`` -> coil.
 
 ADC and DAC codes are signed 16-bit; code ``c`` means ``c * full_scale / 32768`` volts.
+The scale factors are :class:`maglev_model.params.Scales`, the ``scales``
+section of ``plant.yaml`` (one place for the driver, the board emulator and
+the simulator).
 Calibration (per channel ``value = gain * raw + offset``) is applied after
 the nominal conversion.
 """
@@ -23,33 +26,10 @@ import math
 from dataclasses import dataclass
 from typing import Sequence, Tuple
 
+from maglev_model.params import Scales  # the rig's scales, read from plant.yaml ``scales``
+
 CODE_SPAN = 32768  # 2**15: codes are int16
 CODE_MIN, CODE_MAX = -32768, 32767
-
-
-@dataclass(frozen=True)
-class Scales:
-    """Nominal scale factors of the board and the rig's amplifiers."""
-
-    shunt_adc_full_scale: float = 10.0    # V at the ADC input for |code| = 32768 (+-10 V, 16 bit)
-    hall_adc_full_scale: float = 10.0     # V at the ADC input for |code| = 32768
-    dac_full_scale: float = 10.0          # V at the DAC output for |code| = 32768
-    shunt_resistance: float = 0.1         # ohm (SPEC §1)
-    shunt_amp_gain: float = 10.0          # V/V (SPEC §10)
-    hall_adc_gain: float = 1.0            # ADC V per V of h (h is referred to the ADC, see below)
-    coil_amp_gain: float = 1.0            # coil V per DAC V (drive circuit)
-    encoder_cpr: float = 2048.0           # counts per screw revolution (2.1)
-    screw_lead: float = 6e-3              # m per revolution (2.1)
-    speed_rpm_per_volt: float = 500.0     # servo drive speed input (2.2)
-
-    @property
-    def metres_per_count(self) -> float:
-        return self.screw_lead / self.encoder_cpr
-
-    @property
-    def volts_per_speed(self) -> float:
-        """Speed command voltage per m/s, (2.2): 60 / (rpm_per_volt * lead) = 20 V/(m/s)."""
-        return 60.0 / (self.speed_rpm_per_volt * self.screw_lead)
 
 
 @dataclass(frozen=True)

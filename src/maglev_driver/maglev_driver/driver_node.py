@@ -102,14 +102,14 @@ class DriverNode(Node):
     def _check_update(self, params) -> SetParametersResult:
         """Cross-parameter rules (e.g. limits.coil_voltage_min < max), with a reason."""
         try:
-            build_config(self._candidate(params))
+            build_config(self._candidate(params), self.cfg.scales)
         except (ValueError, TypeError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
         return SetParametersResult(successful=True)
 
     def _apply_update(self, params) -> None:
         self._values = self._candidate(params)
-        cfg = build_config(self._values)
+        cfg = build_config(self._values, self.cfg.scales)    # plant_file is read-only
         with self._lock:
             self.cfg = cfg
             self.core.reconfigure(cfg)

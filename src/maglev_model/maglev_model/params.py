@@ -1,4 +1,4 @@
-"""Plant and sensor parameters (Table 2.1, Table 3.3, Tables 6.1-6.3).
+"""Plant and sensor parameters (Table 2.1, Table 3.3, Tables 6.1-6.3) and the rig's I/O scales.
 
 Parameters are explicit frozen dataclasses, validated on construction; every
 field carries its unit. ``config/plant.yaml`` holds the numbers, each with its
@@ -49,6 +49,7 @@ __all__ = [
     "ModelParams",
     "PlantParams",
     "ReferenceValues",
+    "Scales",
     "config_path",
     "cross_check",
     "default_params",
@@ -344,12 +345,73 @@ class ReferenceValues:
             )
 
 
+# ----------------------------------------------------------------------------
+# the rig's I/O scales: what a code or a count of the board means in SI
+
+_SCALE_FIELDS: dict[str, str] = {
+    # name: unit
+    "shunt_adc_full_scale": "V",
+    "hall_adc_full_scale": "V",
+    "dac_full_scale": "V",
+    "shunt_resistance": "ohm",
+    "shunt_amp_gain": "V/V",
+    "hall_adc_gain": "V/V",
+    "coil_amp_gain": "V/V",
+    "encoder_cpr": "1/rev",
+    "screw_lead": "m/rev",
+    "speed_rpm_per_volt": "rpm/V",
+}
+
+
+@dataclass(frozen=True)
+class Scales:
+    """The rig's converters, amplifiers and encoders (``plant.yaml`` ``scales``; SPEC 1, 10; (2.1), (2.2)).
+
+    One description of the signal chain for everything that turns the rig's
+    codes and counts into SI or back: the simulator's A/D and encoder models
+    (``maglev_sim.sensors``), the board emulator and the driver
+    (``maglev_driver.conversions``). ADC and DAC codes are signed 16-bit;
+    code ``c`` means ``c * full_scale / 32768`` volts. All values > 0.
+    """
+
+    shunt_adc_full_scale: float  #: V at the current ADC input for |code| = 32768
+    hall_adc_full_scale: float  #: V at a Hall ADC input for |code| = 32768
+    dac_full_scale: float  #: V at the DAC output for |code| = 32768
+    shunt_resistance: float  #: coil current shunt (ohm)
+    shunt_amp_gain: float  #: shunt differential amplifier gain (V/V)
+    hall_adc_gain: float  #: ADC volts per volt of h; h of (3.16) is the amplified board value (V/V)
+    coil_amp_gain: float  #: coil volts per DAC volt, drive circuit (V/V)
+    encoder_cpr: float  #: encoder counts per screw revolution (1/rev), (2.1)
+    screw_lead: float  #: ball-screw lead (m/rev), (2.1)
+    speed_rpm_per_volt: float  #: servo drive speed input gain (rpm/V), (2.2)
+
+    def __post_init__(self) -> None:
+        for name, unit in _SCALE_FIELDS.items():
+            object.__setattr__(self, name, check_positive(f"scales.{name}", getattr(self, name), unit))
+
+    @property
+    def current_adc_gain(self) -> float:
+        """ADC volts per ampere of coil current, ``shunt_resistance * shunt_amp_gain`` (V/A)."""
+        return self.shunt_resistance * self.shunt_amp_gain
+
+    @property
+    def metres_per_count(self) -> float:
+        """Slider travel per encoder count, ``screw_lead / encoder_cpr`` (m), (2.1)."""
+        return self.screw_lead / self.encoder_cpr
+
+    @property
+    def volts_per_speed(self) -> float:
+        """Speed command voltage per m/s, (2.2): ``60 / (rpm_per_volt * lead)`` (V s/m)."""
+        return 60.0 / (self.speed_rpm_per_volt * self.screw_lead)
+
+
 @dataclass(frozen=True)
 class ModelParams:
-    """Everything the plant model needs: plant, Hall sensors, mechanics options."""
+    """Everything the plant model needs: plant, Hall sensors, the rig's I/O scales, mechanics options."""
 
     plant: PlantParams
     hall: HallParams
+    scales: Scales
     mechanics: MechanicsOptions = field(default_factory=MechanicsOptions)
     reference: ReferenceValues = field(default_factory=ReferenceValues)
 
@@ -380,7 +442,7 @@ def cross_check(params: ModelParams) -> list[tuple[str, float, float, float]]:
 # dictionaries and files
 
 
-_TOP_KEYS = ("plant", "hall", "mechanics", "reference")
+_TOP_KEYS = ("plant", "hall", "scales", "mechanics", "reference")
 _HALL_KEYS = ("a", "b", "p", "q", "r", "s", "H1", "spacing", "per_sensor")
 _PER_SENSOR_KEYS = ("k", "k_after_10min", "H_table_6_2", "H_table_6_3", "yz_sign")
 
@@ -393,7 +455,7 @@ def _section(d: Mapping[str, Any], key: str, prefix: str = "") -> Mapping[str, A
 def params_from_dict(d: Mapping[str, Any]) -> ModelParams:
     """Build :class:`ModelParams` from the parsed ``plant.yaml`` mapping.
 
-    Sections ``plant`` and ``hall`` are required, ``mechanics`` and
+    Sections ``plant``, ``hall`` and ``scales`` are required, ``mechanics`` and
     ``reference`` optional. Unknown keys, missing keys, wrong types and
     non-physical values raise :class:`ParameterError` naming the key.
     """
@@ -419,6 +481,10 @@ def params_from_dict(d: Mapping[str, Any]) -> ModelParams:
         per_sensor_yz_sign=per.get("yz_sign", -1.0),
     )
 
+    scales_d = _section(d, "scales")
+    check_unknown_keys(scales_d, tuple(_SCALE_FIELDS), "scales")
+    scales = Scales(**{k: require_key(scales_d, k, "scales", u) for k, u in _SCALE_FIELDS.items()})
+
     mech_d = check_mapping("mechanics", d.get("mechanics", {}) or {})
     check_unknown_keys(mech_d, tuple(f.name for f in fields(MechanicsOptions)), "mechanics")
     mechanics = MechanicsOptions(**mech_d)
@@ -426,12 +492,12 @@ def params_from_dict(d: Mapping[str, Any]) -> ModelParams:
     ref_d = check_mapping("reference", d.get("reference", {}) or {})
     check_unknown_keys(ref_d, tuple(f.name for f in fields(ReferenceValues)), "reference")
     reference = ReferenceValues(**ref_d)
-    return ModelParams(plant=plant, hall=hall, mechanics=mechanics, reference=reference)
+    return ModelParams(plant=plant, hall=hall, scales=scales, mechanics=mechanics, reference=reference)
 
 
 def params_to_dict(params: ModelParams) -> dict[str, Any]:
     """Inverse of :func:`params_from_dict` (plain Python types, YAML-ready)."""
-    p, h, mech, ref = params.plant, params.hall, params.mechanics, params.reference
+    p, h, sc, mech, ref = params.plant, params.hall, params.scales, params.mechanics, params.reference
     out: dict[str, Any] = {
         "plant": {name: getattr(p, name) for name in _PLANT_FIELDS},
         "hall": {
@@ -444,6 +510,7 @@ def params_to_dict(params: ModelParams) -> dict[str, Any]:
                 "yz_sign": h.per_sensor_yz_sign,
             },
         },
+        "scales": {name: getattr(sc, name) for name in _SCALE_FIELDS},
         "mechanics": {
             "horizontal_model": mech.horizontal_model,
             "saturation_length": mech.saturation_length,

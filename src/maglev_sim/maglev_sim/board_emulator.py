@@ -25,6 +25,7 @@ The backend is any object with the ``maglev_sim.rig.Rig`` API
 from __future__ import annotations
 
 import argparse
+import functools
 import select
 import json
 import signal
@@ -33,7 +34,7 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, Mapping, NamedTuple, Optional, Tuple
 
 from maglev_driver import conversions as cv
@@ -69,14 +70,19 @@ class BoardConfig:
     mode: str = REALTIME
     lockstep_wait: float = 0.5          # s (wall), lockstep: longest wait for the answer to a sample
     safe_coil_voltage: float = 0.0      # V, coil output when disabled or tripped
-    scales: cv.Scales = field(default_factory=cv.Scales)
-    plant_file: str = ""
+    plant_file: str = ""                # the simulated rig; "" = the installed plant.yaml
     seed: int = 0
     initial: str = "support"            # "support" (ball resting) or "levitating" (equilibrium)
 
     @property
     def period_ns(self) -> int:
         return int(round(self.period * 1e9))
+
+    @functools.cached_property
+    def scales(self) -> cv.Scales:
+        """The rig's converter, amplifier and encoder scales: the plant file's ``scales`` section."""
+        from maglev_model.params import load_params
+        return load_params(self.plant_file or None).scales
 
 
 def _get(section: Mapping[str, Any], key: str, default: Any) -> Any:
@@ -89,30 +95,16 @@ def config_from_dict(d: Mapping[str, Any]) -> BoardConfig:
                                          check_nonnegative, check_positive, check_range,
                                          check_string, check_unknown_keys)
     d = check_mapping("board", d or {})
-    check_unknown_keys(d, ("network", "timing", "safe_output", "converters", "rig", "simulation"), "board")
+    check_unknown_keys(d, ("network", "timing", "safe_output", "simulation"), "board")
     b = BoardConfig()
-    s = b.scales
     net = check_mapping("network", d.get("network", {}))
     check_unknown_keys(net, ("address", "port", "driver_address", "driver_port"), "network")
     tim = check_mapping("timing", d.get("timing", {}))
     check_unknown_keys(tim, ("period", "command_timeout", "mode", "lockstep_wait"), "timing")
     safe = check_mapping("safe_output", d.get("safe_output", {}))
     check_unknown_keys(safe, ("coil_voltage",), "safe_output")
-    conv = check_mapping("converters", d.get("converters", {}))
-    check_unknown_keys(conv, ("shunt_adc_full_scale", "hall_adc_full_scale", "dac_full_scale"), "converters")
-    rig = check_mapping("rig", d.get("rig", {}))
-    check_unknown_keys(rig, ("shunt_resistance", "shunt_amp_gain", "hall_adc_gain", "coil_amp_gain",
-                             "encoder_cpr", "screw_lead", "speed_rpm_per_volt"), "rig")
     sim = check_mapping("simulation", d.get("simulation", {}))
     check_unknown_keys(sim, ("plant_file", "seed", "initial"), "simulation")
-    scales = cv.Scales(**{
-        k: check_positive(f"{sec}.{k}", _get(src, k, getattr(s, k)), unit)
-        for sec, src, k, unit in (
-            ("converters", conv, "shunt_adc_full_scale", "V"), ("converters", conv, "hall_adc_full_scale", "V"),
-            ("converters", conv, "dac_full_scale", "V"), ("rig", rig, "shunt_resistance", "ohm"),
-            ("rig", rig, "shunt_amp_gain", "V/V"), ("rig", rig, "hall_adc_gain", "V/V"),
-            ("rig", rig, "coil_amp_gain", "V/V"), ("rig", rig, "encoder_cpr", "1/rev"),
-            ("rig", rig, "screw_lead", "m"), ("rig", rig, "speed_rpm_per_volt", "rpm/V"))})
     cfg = BoardConfig(
         address=check_string("network.address", net.get("address", b.address)),
         port=check_int("network.port", net.get("port", b.port), 1, 65535),
@@ -124,7 +116,6 @@ def config_from_dict(d: Mapping[str, Any]) -> BoardConfig:
         lockstep_wait=check_nonnegative("timing.lockstep_wait", tim.get("lockstep_wait", b.lockstep_wait), "s"),
         safe_coil_voltage=check_range("safe_output.coil_voltage", safe.get("coil_voltage", b.safe_coil_voltage),
                                       -100.0, 100.0, "V"),
-        scales=scales,
         plant_file=check_string("simulation.plant_file", sim.get("plant_file", b.plant_file)),
         seed=check_int("simulation.seed", sim.get("seed", b.seed), 0),
         initial=check_choice("simulation.initial", sim.get("initial", b.initial), ("support", "levitating")),

@@ -173,18 +173,10 @@ class SimOptions:
         True, "analog 4th-order Butterworth low-pass before the A/D, f_c = 5 kHz, G5 of (6.8), on "
         "the current and Hall channels (on by default: the rig as rebuilt in Sec. 6.3)")
 
-    # --- sensors: A/D converter and encoders ------------------------------------------
+    # --- sensors: A/D resolution. Its range, the amplifier gains and the encoders are
+    # the rig's scales (plant.yaml ``scales``, maglev_model.params.Scales): one place for
+    # the simulator, the board emulator and the driver.
     adc_bits: int = _opt(16, "A/D converter resolution (DS1104)", "bit", 8, 24)
-    adc_range: float = _opt(10.0, "A/D input range +-adc_range (DS1104)", "V", 0.1, 100.0)
-    current_adc_gain: float = _opt(
-        1.0, "A/D volts per ampere of coil current (0.1 ohm shunt, x10 amplifier, Sec. 2.1)",
-        "V/A", 1.0e-3, 1.0e3)
-    hall_adc_gain: float = _opt(
-        1.0, "A/D volts per volt of h_n (h of (3.16) is the board value after the x10 amplifier; "
-        "assumption)", "V/V", 1.0e-3, 1.0e3)
-    encoder_counts: int = _opt(
-        2048, "encoder counts per revolution (2.1)", "1/rev", 1, 1 << 24)
-    screw_lead: float = _opt(6.0e-3, "ball-screw lead (2.1)", "m/rev", 1.0e-4, 0.1)
 
     # --- sensor faults (fault-injection hooks) -----------------------------------------
     fault_current: str = _opt(
@@ -228,11 +220,6 @@ class SimOptions:
     def faults(self) -> dict[str, str]:
         """Sensor fault mode by channel name (``CHANNELS``)."""
         return {c: getattr(self, "fault_" + c) for c in CHANNELS}
-
-    @property
-    def encoder_quantum(self) -> float:
-        """Slider travel per encoder count ``lead / counts`` (m), (2.1)."""
-        return self.screw_lead / self.encoder_counts
 
 
 def option_spec(f: dataclasses.Field) -> ParamSpec:

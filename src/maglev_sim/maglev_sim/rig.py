@@ -195,7 +195,7 @@ class Rig:
         sc[K.S_THETA_H] = sc[K.S_THETA_R] = self.options.thermal_initial
         self._configure_thermal(self.options)
         noise_seq, pwm_seq = np.random.SeedSequence(self.seed).spawn(2)
-        self.sensors = SensorChain(self.options, np.random.default_rng(noise_seq),
+        self.sensors = SensorChain(self.params.scales, self.options, np.random.default_rng(noise_seq),
                                    np.random.default_rng(pwm_seq), b)
         self._noise_row = self.sensors.noise_row
         s = self.engine.state

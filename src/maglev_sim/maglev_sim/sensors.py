@@ -16,6 +16,8 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
+from maglev_model.params import Scales
+
 from . import kernel as K
 from .kernel import FAULT_CODES
 from .options import CHANNELS, SimOptions
@@ -96,6 +98,8 @@ class SensorChain:
 
     Parameters
     ----------
+    scales : maglev_model.params.Scales
+        The rig's A/D ranges, amplifier gains and encoders (plant.yaml ``scales``).
     options : SimOptions
     rng : numpy.random.Generator of the white noise and the PWM frequency jitter
         (drawn a block at a time: deterministic per seed).
@@ -105,8 +109,9 @@ class SensorChain:
 
     BLOCK = 4096
 
-    def __init__(self, options: SimOptions, rng: np.random.Generator, pwm_rng: np.random.Generator,
-                 buffers):
+    def __init__(self, scales: Scales, options: SimOptions, rng: np.random.Generator,
+                 pwm_rng: np.random.Generator, buffers):
+        self.scales = scales
         self.b = buffers
         self._rng = rng
         self.b.pwm_theta[:] = pwm_rng.uniform(0.0, 2.0 * math.pi, size=(5, 2))
@@ -121,7 +126,7 @@ class SensorChain:
         self.configure(options)
 
     def configure(self, options: SimOptions) -> None:
-        """(Re)read the options (noise, PWM, A/D, encoder, faults); keeps the stream state."""
+        """(Re)read the options (noise, PWM, A/D resolution, faults); keeps the stream state."""
         self.options = options
         b, sc = self.b, self.b.scalars
         b.sigma[:] = np.sqrt([options.noise_variance_current] + [options.noise_variance_hall] * 4)
@@ -134,10 +139,14 @@ class SensorChain:
         sc[K.S_PWM_FREQ] = options.pwm_frequency
         sc[K.S_PWM_JITTER] = options.pwm_frequency_jitter
         sc[K.S_V_FULL] = options.pwm_full_speed
-        b.adc_gain[:] = [options.current_adc_gain] + [options.hall_adc_gain] * 4
+        # one LSB (that of the Hall range) for every channel: the current channel's
+        # other range is folded into its gain (A/D volts per ampere x hall range / shunt range)
+        q = self.scales
+        b.adc_gain[:] = ([q.current_adc_gain * q.hall_adc_full_scale / q.shunt_adc_full_scale]
+                         + [q.hall_adc_gain] * 4)
         sc[K.S_ADC_MAX] = float(2 ** (options.adc_bits - 1) - 1)
-        sc[K.S_ADC_LSB] = options.adc_range / 2 ** (options.adc_bits - 1)
-        sc[K.S_ENC_Q] = options.encoder_quantum
+        sc[K.S_ADC_LSB] = q.hall_adc_full_scale / 2 ** (options.adc_bits - 1)
+        sc[K.S_ENC_Q] = q.metres_per_count
         b.iscalars[K.I_FILTER_ON] = 1 if options.anti_alias_filter else 0
         for name in CHANNELS:
             self.set_fault(name, options.faults[name])
