@@ -58,8 +58,7 @@
       count: 10
       recover: 0.1        # s without exceedance before valid again
     sensors:
-      hall_range: [-10.0, 10.0]      # V, A/D range in h units (DS1104 +-10 V)
-      current_range: [-10.0, 10.0]   # A, A/D range (1 V/A)
+      # the A/D ranges (+-10 V of h, +-10 A) are the rig's scales: plant_file's `scales`
       range_tol: 1.0e-3              # V or A: at the limit
       zero_tol_hall: 0.01            # V: open circuit (a powered Hall reads >= ~50 mV)
       zero_tol_current: 0.01         # A: open circuit

@@ -203,7 +203,7 @@ def test_nis_of_a_gated_sample_is_judged_with_its_own_dof(params):
 @pytest.mark.parametrize("kind, value, code", [
     ("stuck", None, FAULT_STUCK), ("saturated", 9.9997, FAULT_SATURATED), ("open", 0.0, FAULT_DISCONNECTED)])
 def test_sensor_diagnostics_tell_faults_apart(kind, value, code):
-    diag = SensorDiagnostics(SensorConfig(), DT)
+    diag = SensorDiagnostics(SensorConfig(), load_params().scales, DT)   # A/D limit 32767/32768 * 10 V
     rng = np.random.default_rng(1)
     hall = 1.25 + rng.normal(0, 2.2e-3, (100, 4))
     cur = 0.765 + rng.normal(0, 2.2e-3, 100)
@@ -219,7 +219,7 @@ def test_sensor_diagnostics_tell_faults_apart(kind, value, code):
 
 
 def test_current_zero_only_a_fault_while_driven():
-    diag = SensorDiagnostics(SensorConfig(), DT)
+    diag = SensorDiagnostics(SensorConfig(), load_params().scales, DT)
     rng = np.random.default_rng(2)
     for k in range(200):  # coil off: 0 A is right (the Hall elements still read b (p/X1 + s))
         assert not diag.update(rng.normal(0, 2e-3), 0.05 + rng.normal(0, 2e-3, 4), 0.0, False, k * DT)
@@ -239,8 +239,8 @@ def test_config_rejects_bad_values():
         ObserverConfig(output_model="spline")
     with pytest.raises(ValueError, match="nis.count"):
         NisMonitor(NisConfig(window=0.005, count=10), 7, DT)
-    with pytest.raises(ValueError, match="hall_range"):
-        SensorConfig(hall_range=(1.0, -1.0))
+    with pytest.raises(ValueError, match="sensors.range_tol"):
+        SensorConfig(range_tol=-1.0)
 
 
 def test_config_file_profiles(config_dir, params):

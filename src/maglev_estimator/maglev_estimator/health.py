@@ -45,6 +45,8 @@ from typing import Sequence
 import numpy as np
 from scipy import stats
 
+from maglev_model.params import Scales
+
 __all__ = [
     "CHANNEL_NAMES",
     "FAULT_DISCONNECTED",
@@ -206,10 +208,13 @@ class NisMonitor:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Raw-channel fault tests (see module doc). Times in s."""
+    """Raw-channel fault tests (see module doc). Times in s.
 
-    hall_range: tuple[float, float] = (-10.0, 10.0)  #: A/D range of a Hall channel in h units (V): +-10 V DS1104
-    current_range: tuple[float, float] = (-10.0, 10.0)  #: A/D range of the current channel (A): 1 V/A
+    The A/D ranges the tests judge against are not settings: they are the
+    rig's scales (plant.yaml ``scales``, :class:`maglev_model.params.Scales`),
+    which :class:`SensorDiagnostics` takes.
+    """
+
     range_tol: float = 1.0e-3  #: a reading within this of a limit is "at the limit" (V or A; > 1 LSB)
     zero_tol_hall: float = 0.01  #: |h| below this reads as open circuit (V)
     zero_tol_current: float = 0.01  #: |i| below this reads as open circuit (A)
@@ -220,11 +225,6 @@ class SensorConfig:
     disconnected_time: float = 0.005  #: ~0 this long = disconnected (s)
 
     def __post_init__(self) -> None:
-        for name in ("hall_range", "current_range"):
-            lo, hi = getattr(self, name)
-            if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-                raise ValueError(f"sensors.{name} = {[lo, hi]!r}: expected finite [low, high] with low < high")
-            object.__setattr__(self, name, (float(lo), float(hi)))
         for name in ("range_tol", "zero_tol_hall", "zero_tol_current", "current_expected_min",
                      "stuck_tol", "stuck_time", "saturated_time", "disconnected_time"):
             value = getattr(self, name)
@@ -262,17 +262,18 @@ class SensorDiagnostics:
     leaves it out of this sample's update while the fault is being confirmed.
     """
 
-    def __init__(self, config: SensorConfig, dt: float) -> None:
+    def __init__(self, config: SensorConfig, scales: Scales, dt: float) -> None:
         self.config = config
         n = lambda s: max(1, int(math.ceil(s / dt - 1e-9)))  # noqa: E731
         self.n_stuck = n(config.stuck_time) if config.stuck_time > 0 else 0
         self.n_sat = n(config.saturated_time)
         self.n_disc = n(config.disconnected_time)
-        lo_h, hi_h = config.hall_range
-        lo_i, hi_i = config.current_range
+        # A/D ranges in SI: +-full scale through the channel's gain (10 A at 1 V/A, 10 V of h)
+        hall = scales.hall_adc_full_scale / scales.hall_adc_gain
+        current = scales.shunt_adc_full_scale / scales.current_adc_gain
         tol = config.range_tol
-        self._lo = [lo_i + tol] + [lo_h + tol] * 4
-        self._hi = [hi_i - tol] + [hi_h - tol] * 4
+        self._lo = [-current + tol] + [-hall + tol] * 4
+        self._hi = [current - tol] + [hall - tol] * 4
         self._zero = [config.zero_tol_current] + [config.zero_tol_hall] * 4
         self.faults: list[SensorFault] = []
         self.reset()

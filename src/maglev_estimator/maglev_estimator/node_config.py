@@ -53,11 +53,8 @@ SPECS = (
               read_only=True),
     ParamSpec("nis.recover", _NC.recover, "exceedance-free time before valid again", "s", 0.0, 100.0,
               read_only=True),
-    ParamSpec("sensors.hall_range", list(_SC.hall_range), "A/D range of a Hall channel (h units)", "V",
-              -100.0, 100.0, read_only=True),
-    ParamSpec("sensors.current_range", list(_SC.current_range), "A/D range of the current channel", "A",
-              -100.0, 100.0, read_only=True),
-    ParamSpec("sensors.range_tol", _SC.range_tol, "reading within this of a limit = at the limit", "V|A",
+    ParamSpec("sensors.range_tol", _SC.range_tol, "reading within this of an A/D limit (the plant file's "
+              "scales) = at the limit", "V|A",
               0.0, 1.0, read_only=True),
     ParamSpec("sensors.zero_tol_hall", _SC.zero_tol_hall, "|h| below this = open circuit", "V", 0.0, 1.0,
               read_only=True),

@@ -198,9 +198,6 @@ class ObserverConfig:
                 kw[name] = float(f[f"augmented.{name}"])
         kw["nis"] = NisConfig(**{n: f[f"nis.{n}"] for n in NisConfig.__dataclass_fields__ if f"nis.{n}" in f})
         sen = {n: f[f"sensors.{n}"] for n in SensorConfig.__dataclass_fields__ if f"sensors.{n}" in f}
-        for n in ("hall_range", "current_range"):
-            if n in sen:
-                sen[n] = tuple(sen[n])
         kw["sensors"] = SensorConfig(**sen)
         return cls(**kw)
 
@@ -394,7 +391,7 @@ class Observer:
         self._bias_frozen = np.zeros(4)
         self._w_frozen = 0.0
         self.nis_monitor = NisMonitor(config.nis, N_OUTPUTS, self.dt)
-        self.sensors = SensorDiagnostics(config.sensors, self.dt)
+        self.sensors = SensorDiagnostics(config.sensors, params.scales, self.dt)
         # preallocated work arrays
         self._x = np.zeros(self.n)
         self._xp = np.zeros(self.n)
