@@ -8,8 +8,8 @@ from maglev_model.validation import ParameterError, ParameterTypeError
 
 
 def test_a_value_comes_back_in_the_default_s_type():
-    assert ParamSpec("period", 1e-3, "loop period", "s", 1e-5, 0.1).checked(2) == 2.0
-    assert type(ParamSpec("period", 1e-3, "loop period", "s", 1e-5, 0.1).checked(2)) is float
+    period = ParamSpec("period", 1e-3, "loop period", "s", 1e-5, 10.0).checked(2)
+    assert period == 2.0 and type(period) is float
     assert ParamSpec("port", 47001, "port", "", 1, 65535).checked(80) == 80
     gains = ParamSpec("gain", [1.0, 1.0], "gains", "", 0.5, 2.0, size=2).checked(np.array([1, 2]))
     assert gains == [1.0, 2.0] and all(type(g) is float for g in gains)
