@@ -13,21 +13,14 @@ not (marked "assumption" in the descriptions and in ``config/sim.yaml``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from maglev_model.param_spec import ParamSpec
 from maglev_model.params import MechanicsOptions
-from maglev_model.validation import (
-    ParameterError,
-    check_bool,
-    check_choice,
-    check_int,
-    check_mapping,
-    check_range,
-    check_shape,
-    check_unknown_keys,
-)
+from maglev_model.validation import ParameterError, check_mapping, check_unknown_keys
 
 __all__ = [
     "CHANNELS",
@@ -37,6 +30,7 @@ __all__ = [
     "AMPLIFIER_MODES",
     "SimOptions",
     "option_fields",
+    "option_spec",
     "options_from_dict",
     "options_to_dict",
 ]
@@ -179,18 +173,10 @@ class SimOptions:
         True, "analog 4th-order Butterworth low-pass before the A/D, f_c = 5 kHz, G5 of (6.8), on "
         "the current and Hall channels (on by default: the rig as rebuilt in Sec. 6.3)")
 
-    # --- sensors: A/D converter and encoders ------------------------------------------
+    # --- sensors: A/D resolution. Its range, the amplifier gains and the encoders are
+    # the rig's scales (plant.yaml ``scales``, maglev_model.params.Scales): one place for
+    # the simulator, the board emulator and the driver.
     adc_bits: int = _opt(16, "A/D converter resolution (DS1104)", "bit", 8, 24)
-    adc_range: float = _opt(10.0, "A/D input range +-adc_range (DS1104)", "V", 0.1, 100.0)
-    current_adc_gain: float = _opt(
-        1.0, "A/D volts per ampere of coil current (0.1 ohm shunt, x10 amplifier, Sec. 2.1)",
-        "V/A", 1.0e-3, 1.0e3)
-    hall_adc_gain: float = _opt(
-        1.0, "A/D volts per volt of h_n (h of (3.16) is the board value after the x10 amplifier; "
-        "assumption)", "V/V", 1.0e-3, 1.0e3)
-    encoder_counts: int = _opt(
-        2048, "encoder counts per revolution (2.1)", "1/rev", 1, 1 << 24)
-    screw_lead: float = _opt(6.0e-3, "ball-screw lead (2.1)", "m/rev", 1.0e-4, 0.1)
 
     # --- sensor faults (fault-injection hooks) -----------------------------------------
     fault_current: str = _opt(
@@ -235,28 +221,24 @@ class SimOptions:
         """Sensor fault mode by channel name (``CHANNELS``)."""
         return {c: getattr(self, "fault_" + c) for c in CHANNELS}
 
-    @property
-    def encoder_quantum(self) -> float:
-        """Slider travel per encoder count ``lead / counts`` (m), (2.1)."""
-        return self.screw_lead / self.encoder_counts
+
+def option_spec(f: dataclasses.Field) -> ParamSpec:
+    """The parameter row of the option field ``f``, from its metadata (the sim node declares it)."""
+    meta = f.metadata
+    default = list(f.default_factory()) if f.default is dataclasses.MISSING else f.default
+    return ParamSpec(f.name, default, meta["description"], meta["unit"], meta["low"], meta["high"],
+                     meta["choices"], size=meta["size"])
+
+
+@functools.cache
+def _option_specs() -> dict[str, ParamSpec]:
+    return {f.name: option_spec(f) for f in fields(SimOptions)}
 
 
 def _check_field(f: dataclasses.Field, value: Any) -> Any:
-    meta = f.metadata
-    name = f.name
-    if isinstance(f.default, bool):
-        return check_bool(name, value)
-    if isinstance(f.default, int):
-        return check_int(name, value, meta["low"], meta["high"])
-    if isinstance(f.default, float):
-        return check_range(name, value, meta["low"], meta["high"], meta["unit"])
-    if isinstance(f.default, str):
-        return check_choice(name, value, meta["choices"])
-    # list field
-    array = check_shape(name, value, (meta["size"],), meta["unit"])
-    for v in array:
-        check_range(name, float(v), meta["low"], meta["high"], meta["unit"])
-    return tuple(float(v) for v in array)
+    """``value`` of option ``f`` checked by its row (a list becomes a tuple of floats)."""
+    result = _option_specs()[f.name].checked(value)
+    return tuple(float(v) for v in result) if isinstance(result, list) else result
 
 
 def option_fields() -> tuple[str, ...]:
