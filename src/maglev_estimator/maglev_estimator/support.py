@@ -125,14 +125,11 @@ class SupportCalibration:
         self.accepted = np.zeros(4, dtype=bool)
         self.fits = 0
         self.t_fit = math.nan
-        self._offset = self.H_plant.copy()  # deviation = scale(i) * h - offset
-        self._den_a = np.zeros(4)
-        self._den_b = np.ones(4)
-        self._num_a = np.zeros(4)
-        self._num_b = np.ones(4)
         self._sh = np.zeros(4)
         self._sih = np.zeros(4)
-        self._set_rows()
+        # per sensor (a, b, a_n, b_n, H): deviation = h (a i + b) / (a_n i + b_n) - H;
+        # without a fit (0, 1, 0, 1, H1n): h - H1n
+        self._rows = tuple((0.0, 1.0, 0.0, 1.0, float(H)) for H in self.H_plant)
         self.reset()
 
     def reset(self) -> None:
@@ -146,18 +143,6 @@ class SupportCalibration:
         self._fitted = False
         self._sh[:] = 0.0
         self._sih[:] = 0.0
-
-    def forget(self) -> None:
-        """Forget the fit too: back to the plant file's steady voltages."""
-        self.reset()
-        self.gains = None
-        self.accepted[:] = False
-        self._offset[:] = self.H_plant
-        self._num_a[:] = 0.0
-        self._num_b[:] = 1.0
-        self._den_a[:] = 0.0
-        self._den_b[:] = 1.0
-        self._set_rows()
 
     @property
     def in_session(self) -> bool:
@@ -217,16 +202,9 @@ class SupportCalibration:
         if not self._fitted:
             self._fitted = True
             self.fits += 1
-        self._num_a[:] = np.where(ok, self._a, 0.0)
-        self._num_b[:] = np.where(ok, self._b, 1.0)
-        self._den_a[:] = np.where(ok, a_n, 0.0)
-        self._den_b[:] = np.where(ok, b_n, 1.0)
-        self._offset[:] = np.where(ok, self.H_model, self.H_plant)
-        self._set_rows()
-
-    def _set_rows(self) -> None:
-        self._rows = tuple(zip(*(v.tolist() for v in (self._num_a, self._num_b, self._den_a, self._den_b,
-                                                       self._offset))))
+        self._rows = tuple((self._a, self._b, float(an), float(bn), self.H_model) if good
+                           else (0.0, 1.0, 0.0, 1.0, float(H))
+                           for an, bn, good, H in zip(a_n, b_n, ok, self.H_plant))
 
     def deviations(self, current: float, hall: Sequence[float], out: np.ndarray) -> np.ndarray:
         """``out[:] = h~_n - H``: the readings mapped onto the design model, less its steady
@@ -249,9 +227,3 @@ class SupportCalibration:
                      for j, (r, ok) in enumerate(zip(ratios, self.accepted))]
             state = f"gain at I_eq {', '.join(parts)} (t = {self.t_fit:.3f} s)"
         return state + (", session open" if self._open else "")
-
-    def describe(self) -> dict[str, Any]:
-        """The fit as a mapping (gains, accepted sensors, time), for reports."""
-        return {"fitted": self.gains is not None,
-                "gains": None if self.gains is None else self.gains.tolist(),
-                "accepted": self.accepted.tolist(), "t": self.t_fit}
