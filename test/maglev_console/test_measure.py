@@ -3,7 +3,9 @@ from the times the page recorded."""
 
 import pytest
 
-from maglev_console.measure import CLICK_HOPS, click_latencies, summary
+from types import SimpleNamespace
+
+from maglev_console.measure import CLICK_HOPS, _trouble, click_latencies, summary
 
 
 def test_click_latency_is_the_first_different_mode_after_the_click_and_its_hops_add_up():
@@ -34,3 +36,14 @@ def test_summary():
     assert s["median"] == 6.0 and s["n"] == 11 and s["p90"] == pytest.approx(10.8)
     assert summary([None]) == {"median": None, "p90": None, "n": 0}
     assert summary([5.0]) == {"median": 5.0, "p90": 5.0, "n": 1}
+
+
+def test_a_landing_or_fault_of_the_rig_itself_is_named_with_the_controllers_reasons():
+    reason = "no state_estimate for 0.043 s (> 20 periods)"
+    landing = SimpleNamespace(rig=SimpleNamespace(last_status=SimpleNamespace(mode_name="landing", faults=[reason])))
+    idle = SimpleNamespace(rig=SimpleNamespace(last_status=SimpleNamespace(mode_name="idle", faults=[])))
+    assert _trouble("LIFTOFF", idle.rig) is None
+    assert _trouble("ESTOP", SimpleNamespace(last_status=None)) is None
+    assert _trouble("LEVITATE", landing.rig) == f"rig landing during the cycle: {reason}"
+    # the page already shows the fault while the rig's own reader has no status yet
+    assert _trouble("FAULT", SimpleNamespace(last_status=None)) == "rig fault during the cycle: no fault reason"

@@ -99,6 +99,62 @@ def click_latencies(stats: dict) -> tuple[list[float], dict[str, list[float]]]:
     return out, hops
 
 
+#: cycles done again after the rig landed or faulted by itself, before the run fails
+RETRIES = 3
+
+
+class RigLanded(RuntimeError):
+    """The rig landed or faulted by itself during the measurement (the reason is the
+    controller's own fault list)."""
+
+
+def _trouble(mode_shown: str, rig) -> str | None:
+    """The rig's own landing or fault (``LANDING``/``FAULT`` not asked for by the
+    measurement), with the controller's fault reasons from its latest status; None if not."""
+    status = rig.last_status
+    if status is not None and status.mode_name in ("landing", "fault"):
+        what = status.mode_name
+    elif mode_shown in ("LANDING", "FAULT"):
+        what = mode_shown.lower()
+    else:
+        return None
+    faults = "; ".join(status.faults) if status is not None and status.faults else "no fault reason"
+    return f"rig {what} during the cycle: {faults}"
+
+
+def _cycle(driver, wait, mode, rig) -> str | None:
+    """One cycle of clicks: lift-off (-> LIFTOFF or LEVITATE), emergency stop (-> ESTOP),
+    reset (-> IDLE): mode changes the controller makes at once, whatever the load does to
+    the physics. Returns None, or what the rig did by itself (:func:`_trouble`) when it
+    landed or faulted instead."""
+    for button, shown in (("liftoff", ("LIFTOFF", "LEVITATE")), ("estop", ("ESTOP",)),
+                          ("reset", ("IDLE",))):
+        wait.until(lambda d: d.find_element("id", "btn-" + button).is_enabled() or _trouble(mode(), rig),
+                   message=f"{button} not enabled (mode {mode()})")
+        if (trouble := _trouble(mode(), rig)) is not None:
+            return trouble
+        driver.find_element("id", "btn-" + button).click()
+        wait.until(lambda d: mode() in shown or (button != "estop" and _trouble(mode(), rig)),
+                   message=f"{button}: mode {mode()}")
+        if mode() not in shown:
+            return _trouble(mode(), rig)
+        time.sleep(0.7)  # reset needs 0.5 s of coil off
+    return None
+
+
+def _back_to_idle(driver, wait, mode, rig) -> None:
+    """After the rig's own landing: wait for the landing's end; from FAULT (or a stop),
+    reset after the coil's 0.5 s off; ends in IDLE on the page and in the rig's status."""
+    wait.until(lambda d: mode() in ("IDLE", "FAULT", "ESTOP"), message=f"landing did not end (mode {mode()})")
+    if mode() != "IDLE":
+        time.sleep(0.7)
+        wait.until(lambda d: d.find_element("id", "btn-reset").is_enabled(),
+                   message=f"reset not enabled (mode {mode()})")
+        driver.find_element("id", "btn-reset").click()
+    wait.until(lambda d: mode() == "IDLE" and rig.last_status is not None and rig.last_status.mode_name == "idle",
+               message=f"not back in idle (mode {mode()})")
+
+
 def _cpu_seconds(pids: list[int]) -> float:
     import psutil
 
@@ -162,16 +218,21 @@ def measure(cycles: int = 8, screenshot: Path | None = None, log_dir: Path | Non
         pids = {"console": [console.pid], "chromium": _chromium_pids(driver)}
         cpu0 = {k: _cpu_seconds(v) for k, v in pids.items()}
         t0 = time.monotonic()
-        for _ in range(cycles):
-            # mode changes the controller makes at once, whatever the load does to the
-            # physics: IDLE -> LIFTOFF, -> ESTOP, and back to IDLE by reset
-            for button, shown in (("liftoff", ("LIFTOFF", "LEVITATE")), ("estop", ("ESTOP",)),
-                                  ("reset", ("IDLE",))):
-                wait.until(lambda d: d.find_element("id", "btn-" + button).is_enabled(),
-                           message=f"{button} not enabled (mode {mode()})")
-                driver.find_element("id", "btn-" + button).click()
-                wait.until(lambda d: mode() in shown, message=f"{button}: mode {mode()}")
-                time.sleep(0.7)  # reset needs 0.5 s of coil off
+        out["rig_landed"] = []
+        done = 0
+        while done < cycles:
+            trouble = _cycle(driver, wait, mode, rig)
+            if trouble is None:
+                done += 1
+                continue
+            # the rig landed or faulted by itself (its own reason, not the console's): said,
+            # and the cycle done again once it is back in IDLE, up to RETRIES times
+            out["rig_landed"].append(trouble)
+            print(f"console --measure: {trouble}; retrying the cycle", file=sys.stderr)
+            if len(out["rig_landed"]) > RETRIES:
+                raise RigLanded(f"the rig landed or faulted by itself {len(out['rig_landed'])} times "
+                                f"(not the console's measurement): " + " | ".join(out["rig_landed"]))
+            _back_to_idle(driver, wait, mode, rig)
         c1 = _fresh_counters(rig)
         out["window_s"] = time.monotonic() - t0
         out["cpu"] = {k: round((_cpu_seconds(v) - cpu0[k]) / out["window_s"], 3) for k, v in pids.items()}
@@ -240,6 +301,8 @@ def main(cycles: int = 8) -> int:
               f"p99 {r.get('latency_p99_ms', float('nan')):.3f} ms (target <= 0.5 ms), "
               f"max {r.get('latency_max_ms', float('nan')):.2f} ms, {r['late_commands']} late, "
               f"{r['overruns']} overruns")
+    for trouble in r["rig_landed"]:
+        print(f"  cycle done again: {trouble}")
     if "screenshot" in r:
         print(f"  screenshot: {r['screenshot']}")
     print(json.dumps(r))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import threading
 import time
 from typing import Any
@@ -45,6 +46,9 @@ SERVICE_TIMEOUT = 10.0
 STALE_AGE = 5.0
 #: s, window of the on-time fraction computed from the sim's counters
 DEADLINE_WINDOW = 10.0
+#: queue depth of each 1 kHz reader (best effort, keep last): the oldest sample the console
+#: takes is at most this many periods old (docs/performance.md: the A/B of 50 and 1)
+SAMPLE_DEPTH = int(os.environ.get("MAGLEV_CONSOLE_SAMPLE_DEPTH", "10"))
 
 
 class ActionError(RuntimeError):
@@ -86,26 +90,60 @@ class ConsoleClient(RigClient):
         self._levels: dict[str, tuple[int, str, float]] = {}  # level, message, when
         self._counters: collections.deque = collections.deque()
         self._on_change = on_change
-        # its own subscriptions of the 1 kHz topics (below). (rclpy's EventsExecutor was tried
-        # for them: its service answers did not reach the console, docs/performance.md)
         super().__init__(namespace, use_sim_time=False, name="maglev_console", estimates=False,
                          truth=False)
+        import rclpy
         from maglev_msgs.msg import GroundTruth, RawSample, StateEstimate
         from maglev_msgs.srv import Calibrate
+        from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-        # the 1 kHz topics best-effort: a console that falls behind drops what it cannot take
-        # in time (a reliable deep reader, as RigClient's ground truth for tests, would plot
-        # ever older samples) and the writers keep no history and send no repair for it
-        light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50,
+        # The 1 kHz topics on a node, executor and thread of their own: the RigClient's
+        # executor (controller status, move progress, /diagnostics, the service answers) then
+        # never waits behind samples (on one executor the status queued behind 3 kHz of them,
+        # 0.4-0.56 s: docs/performance.md). Best-effort keep-last SAMPLE_DEPTH: a console that
+        # falls behind takes the newest samples and drops the rest (the writers keep no history
+        # and send no repair for it), so no sample waits in its queue longer than that depth.
+        light = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=SAMPLE_DEPTH,
                            reliability=ReliabilityPolicy.BEST_EFFORT)
-        self.node.create_subscription(GroundTruth, "ground_truth", self._on_truth, light)
-        self.node.create_subscription(RawSample, "raw_sample", self._on_sample, light)
-        self.node.create_subscription(StateEstimate, "state_estimate", self._on_state_estimate, light)
+        self.sample_node = rclpy.create_node(f"{self.node.get_name()}_samples",
+                                             namespace=self.node.get_namespace(), context=self.context)
+        self.sample_node.create_subscription(GroundTruth, "ground_truth", self._on_truth, light)
+        self.sample_node.create_subscription(RawSample, "raw_sample", self._on_sample, light)
+        self.sample_node.create_subscription(StateEstimate, "state_estimate", self._on_state_estimate, light)
+        self._sample_executor = SingleThreadedExecutor(context=self.context)
+        self._sample_executor.add_node(self.sample_node)
+        self._sample_stop = threading.Event()
+        self._sample_thread = threading.Thread(target=self._spin_samples, name="console-samples",
+                                               daemon=True)
+        self._sample_thread.start()
         self.types["Calibrate"] = Calibrate
         self.clients["calibrate"] = self.node.create_client(Calibrate, "estimator/calibrate")
 
-    # -- callbacks (ROS thread) ---------------------------------------------------
+    # -- the samples' thread ------------------------------------------------------
+    def _spin_samples(self) -> None:
+        while not self._sample_stop.is_set() and self.context.ok():
+            try:
+                self._sample_executor.spin_once(timeout_sec=0.05)
+            except Exception:  # noqa: BLE001 - shutting down
+                if self._sample_stop.is_set() or not self.context.ok():
+                    break
+                raise
+
+    def close(self) -> None:
+        """Stop the samples' thread and node, then the RigClient's (idempotent)."""
+        if not getattr(self, "_closed", True) and not self._sample_stop.is_set():
+            self._sample_stop.set()
+            self._sample_thread.join(timeout=5.0)
+            try:
+                self._sample_executor.remove_node(self.sample_node)
+                self._sample_executor.shutdown(timeout_sec=1.0)
+            except Exception:  # noqa: BLE001
+                pass
+            self.sample_node.destroy_node()
+        super().close()
+
+    # -- callbacks (ROS threads: samples on their own, the rest on RigClient's) ----
     def _on_sample(self, msg) -> None:
         self._seen = time.monotonic()
         t = stamp_seconds(msg.header.stamp)
