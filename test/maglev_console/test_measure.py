@@ -40,10 +40,9 @@ def test_summary():
 
 def test_a_landing_or_fault_of_the_rig_itself_is_named_with_the_controllers_reasons():
     reason = "no state_estimate for 0.043 s (> 20 periods)"
-    landing = SimpleNamespace(rig=SimpleNamespace(last_status=SimpleNamespace(mode_name="landing", faults=[reason])))
-    idle = SimpleNamespace(rig=SimpleNamespace(last_status=SimpleNamespace(mode_name="idle", faults=[])))
-    assert _trouble("LIFTOFF", idle.rig) is None
-    assert _trouble("ESTOP", SimpleNamespace(last_status=None)) is None
-    assert _trouble("LEVITATE", landing.rig) == f"rig landing during the cycle: {reason}"
-    # the page already shows the fault while the rig's own reader has no status yet
-    assert _trouble("FAULT", SimpleNamespace(last_status=None)) == "rig fault during the cycle: no fault reason"
+    rig = lambda mode, faults: SimpleNamespace(last_status=SimpleNamespace(mode_name=mode, faults=faults))  # noqa: E731
+    assert _trouble(rig("idle", [])) is None
+    assert _trouble(rig("estop", [])) is None
+    assert _trouble(SimpleNamespace(last_status=None)) is None
+    assert _trouble(rig("landing", [reason])) == f"rig landing during the cycle: {reason}"
+    assert _trouble(rig("fault", [])) == "rig fault during the cycle: no fault reason"

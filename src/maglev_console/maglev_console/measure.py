@@ -108,18 +108,15 @@ class RigLanded(RuntimeError):
     controller's own fault list)."""
 
 
-def _trouble(mode_shown: str, rig) -> str | None:
-    """The rig's own landing or fault (``LANDING``/``FAULT`` not asked for by the
-    measurement), with the controller's fault reasons from its latest status; None if not."""
+def _trouble(rig) -> str | None:
+    """The rig's own landing or fault (``landing``/``fault``, never asked for by the
+    measurement) in the controller's latest status, with its fault reasons; None if not.
+    (The rig's status, not the page: one WebDriver round trip less in each poll.)"""
     status = rig.last_status
-    if status is not None and status.mode_name in ("landing", "fault"):
-        what = status.mode_name
-    elif mode_shown in ("LANDING", "FAULT"):
-        what = mode_shown.lower()
-    else:
+    if status is None or status.mode_name not in ("landing", "fault"):
         return None
-    faults = "; ".join(status.faults) if status is not None and status.faults else "no fault reason"
-    return f"rig {what} during the cycle: {faults}"
+    faults = "; ".join(status.faults) if status.faults else "no fault reason"
+    return f"rig {status.mode_name} during the cycle: {faults}"
 
 
 def _cycle(driver, wait, mode, rig) -> str | None:
@@ -129,15 +126,15 @@ def _cycle(driver, wait, mode, rig) -> str | None:
     landed or faulted instead."""
     for button, shown in (("liftoff", ("LIFTOFF", "LEVITATE")), ("estop", ("ESTOP",)),
                           ("reset", ("IDLE",))):
-        wait.until(lambda d: d.find_element("id", "btn-" + button).is_enabled() or _trouble(mode(), rig),
+        wait.until(lambda d: d.find_element("id", "btn-" + button).is_enabled() or _trouble(rig),
                    message=f"{button} not enabled (mode {mode()})")
-        if (trouble := _trouble(mode(), rig)) is not None:
+        if (trouble := _trouble(rig)) is not None:
             return trouble
         driver.find_element("id", "btn-" + button).click()
-        wait.until(lambda d: mode() in shown or (button != "estop" and _trouble(mode(), rig)),
+        wait.until(lambda d: mode() in shown or (button != "estop" and _trouble(rig)),
                    message=f"{button}: mode {mode()}")
         if mode() not in shown:
-            return _trouble(mode(), rig)
+            return _trouble(rig)
         time.sleep(0.7)  # reset needs 0.5 s of coil off
     return None
 

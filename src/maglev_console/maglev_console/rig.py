@@ -10,6 +10,11 @@ which decimates them) and the latest controller status, move progress and
 the 1 kHz topics are read best-effort (the writers keep no history and send no
 repair for it), and nothing is published.
 
+Two executors, two threads: the RigClient's (controller status, move progress,
+``/diagnostics``, the service answers: what a click waits for) and one of a
+second node for the three 1 kHz readers, so that the first never queues behind
+samples (docs/performance.md, "The operator's console").
+
 Time base: the samples' header stamps (s): the sim's clock in lockstep, the
 wall clock (epoch) in real time and on the real rig.
 """
@@ -18,7 +23,6 @@ from __future__ import annotations
 
 import collections
 import math
-import os
 import threading
 import time
 from typing import Any
@@ -46,9 +50,9 @@ SERVICE_TIMEOUT = 10.0
 STALE_AGE = 5.0
 #: s, window of the on-time fraction computed from the sim's counters
 DEADLINE_WINDOW = 10.0
-#: queue depth of each 1 kHz reader (best effort, keep last): the oldest sample the console
-#: takes is at most this many periods old (docs/performance.md: the A/B of 50 and 1)
-SAMPLE_DEPTH = int(os.environ.get("MAGLEV_CONSOLE_SAMPLE_DEPTH", "10"))
+#: queue depth of each 1 kHz reader (best effort, keep last): a sample the console takes
+#: waited at most this many periods in its queue (10 ms: half of a 20 ms frame)
+SAMPLE_DEPTH = 10
 
 
 class ActionError(RuntimeError):
