@@ -13,6 +13,7 @@
     link_timeout: 0.02              # s without a valid sample: link lost
     late_tolerance: 5.0e-4          # s above the fastest arrival: late (published, counted)
     stale_age: 0.01                 # s above the fastest arrival: stale (dropped)
+    receive_spin: 0.2               # read-only: poll the socket from this fraction of a period before a sample is due to as long after
     reorder_window: 64              # older seq within this many: out-of-order; further back: board restart
     # the rig's converter, amplifier and encoder scales: the `scales` section of this
     # plant file (the one place of them; the simulator and the board emulator read it too)

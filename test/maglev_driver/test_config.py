@@ -38,6 +38,8 @@ def test_every_parameter_has_a_unit_or_is_dimensionless():
     ("calibration.hall_gain", [1.0, 1.0, 1.0], "a list of 4 values"),
     ("calibration.hall_gain", [1.0, 1.0, 1.0, 5.0], "calibration.hall_gain[3] = 5.0"),
     ("reenable_on_enable_edge", 1, "true or false"),
+    ("receive_spin", 0.5, "receive_spin = 0.5"),
+    ("receive_spin", -0.1, "receive_spin = -0.1"),
     ("no_such_parameter", 1, "known driver parameter"),
 ])
 def test_bad_values_are_rejected_with_a_reason(name, value, words):

@@ -75,3 +75,12 @@ def test_a_burst_after_a_gap_counts_the_superseded_apart_from_the_lost(link_and_
     assert (c.gaps, c.lost_samples) == (1, 2)             # the two never received
     assert c.rejected == {"foreign_source": 1} and c.datagrams == 5
     assert c.accepted == 2                                # seq 0 and seq 5
+
+
+def test_wait_returns_when_a_datagram_is_waiting_and_not_before(link_and_board):
+    link, board, to = link_and_board
+    assert link.wait(0.02) is False                       # silence: the time-out passes
+    board.sendto(_sample(0), to)
+    assert link.wait(5.0) is True                         # (returns at once, not after 5 s)
+    assert link.read(0.0, 1e-3).seq == 0
+    assert link.wait(0.0) is False                        # consumed: nothing waits

@@ -56,6 +56,18 @@ def test_link_follows_slow_clock_drift():
     assert kinds == {"accept"}
 
 
+def test_next_sample_is_due_one_period_after_the_last_on_the_fastest_transport():
+    link = Link(link_timeout=0.02, late_tolerance=5e-4, stale_age=0.01)
+    assert link.next_due() is None                                 # nothing seen yet
+    link.classify(10, 10 * DT, 5.0 + 10 * DT + 3e-4, period=DT)    # 0.3 ms transport
+    link.classify(11, 11 * DT, 5.0 + 11 * DT + 1e-4, period=DT)    # 0.1 ms: the floor
+    link.classify(12, 12 * DT, 5.0 + 12 * DT + 4e-4, period=DT)    # slower again
+    assert link.next_due() == pytest.approx(5.0 + 13 * DT + 1e-4, abs=1e-9)
+    lockstep = Link()
+    lockstep.classify(1, DT, 100.0, timing=False, period=DT)       # simulated clock: no due time
+    assert lockstep.next_due() is None
+
+
 def test_link_loss_and_recovery():
     link = Link(link_timeout=0.02)
     link.classify(0, 0.0, 0.0)

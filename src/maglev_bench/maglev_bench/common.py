@@ -255,12 +255,19 @@ class Proc:
         return "\n".join(self.lines)
 
     def wait_for_line(self, text: str, timeout: float) -> bool:
+        """Whether a line containing ``text`` is in the output within ``timeout`` s. A child
+        that has exited has no more to say once its output is read to the end (the reader
+        thread may still be reading what it wrote last)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if any(text in line for line in self.output().splitlines()):
                 return True
             if self.popen.poll() is not None:
-                return False
+                reader = self._reader
+                if reader is None or not reader.is_alive():
+                    return any(text in line for line in self.output().splitlines())
+                reader.join(max(0.0, deadline - time.monotonic()))
+                continue
             time.sleep(0.02)
         return False
 

@@ -328,6 +328,9 @@ def _check_choice(name: str, value: str, choices: Sequence[str]) -> None:
 
 #: processes of the control path (they take ``rt_priority``; the recorder does not)
 CONTROL_PATH = ("sim", "driver", "estimator", "controller")
+#: processes that take ``rt_priority``: the control path and the board emulator's board
+#: thread (it stands for the board, a device with its own hard-real-time clock)
+REALTIME_PROCESSES = CONTROL_PATH + ("board_emulator",)
 
 
 def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
@@ -345,7 +348,8 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
     (``single``/``multi``/``events``, "" = the nodes' own) goes to every ROS
     process as ``MAGLEV_EXECUTOR`` and to the composed process as ``--executor``.
     ``rt_priority`` > 0: the processes of :data:`CONTROL_PATH` take SCHED_FIFO at
-    that priority once built (``MAGLEV_RT_PRIORITY``, :func:`maglev_ros.run.promote_self`).
+    that priority once built (``MAGLEV_RT_PRIORITY``, :func:`maglev_ros.run.promote_self`),
+    and so does the board emulator's board thread (:data:`REALTIME_PROCESSES`).
     """
     _check_choice("compose", compose, COMPOSE)
     _check_choice("executor", executor, EXECUTORS)
@@ -356,7 +360,7 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
     for s in specs:
         if executor and s.ros:
             s.env["MAGLEV_EXECUTOR"] = executor
-        if rt_priority and s.ros and s.name in CONTROL_PATH:
+        if rt_priority and s.name in REALTIME_PROCESSES:
             s.env["MAGLEV_RT_PRIORITY"] = str(rt_priority)
     names = {s.name for s in specs}
     hardware = "driver" if "driver" in names else "sim"

@@ -35,6 +35,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     ParamSpec("link_timeout", 0.02, "no valid sample for this long: link lost (diagnostics ERROR)", "s", 1e-3, 10.0),
     ParamSpec("late_tolerance", 5e-4, "a sample arriving this much later than the fastest one is counted late", "s", 1e-5, 1.0),
     ParamSpec("stale_age", 0.01, "a sample arriving this much later than the fastest one is dropped as stale", "s", 1e-4, 10.0),
+    ParamSpec("receive_spin", 0.2, "the receive polls its socket from this fraction of the period before a "
+              "sample is due until as long after, when its thread runs at a real-time policy (0, or normal "
+              "scheduling: it sleeps until the datagram wakes it, 50-100 us later on a VM)", "", 0.0, 0.45, read_only=True),
     ParamSpec("reorder_window", 64, "an older seq within this many samples is out-of-order (dropped); further back is a board restart", "", 1, 1000000),
     # the rig's scales (converters, amplifiers, encoders): plant.yaml's ``scales`` section
     ParamSpec("plant_file", "", "plant parameter file whose scales section gives the board's converter, "
@@ -73,6 +76,7 @@ class DriverConfig:
     late_tolerance: float = 5e-4
     stale_age: float = 0.01
     reorder_window: int = 64
+    receive_spin: float = 0.2
     scales: Scales = field(default_factory=lambda: default_params().scales)
     plant_file: str = ""
     calibration: Calibration = Calibration()
@@ -137,7 +141,7 @@ def build_config(values: Mapping[str, Any] | None = None, scales: Scales | None 
         board_address=board, board_port=v["board_port"],
         period=v["period"], link_timeout=v["link_timeout"],
         late_tolerance=v["late_tolerance"], stale_age=v["stale_age"],
-        reorder_window=v["reorder_window"], calibration=cal,
+        reorder_window=v["reorder_window"], receive_spin=v["receive_spin"], calibration=cal,
         scales=load_params(v["plant_file"] or None).scales if scales is None else scales,
         plant_file=v["plant_file"],
         coil_voltage_min=v["limits.coil_voltage_min"],

@@ -136,7 +136,8 @@ class DriverCore:
             return None
         timing = not (pkt.flags & pr.S_LOCKSTEP)
         board_time = pkt.board_time_ns * 1e-9
-        verdict = link.classify(pkt.seq, board_time, now, timing=timing, superseded=superseded)
+        verdict = link.classify(pkt.seq, board_time, now, timing=timing, superseded=superseded,
+                                period=pkt.period_ns * 1e-9)
         if not verdict.ok:
             self._log(WARNING, verdict.kind,
                       f"dropped {verdict.kind} sample seq {pkt.seq} (last {link.last_seq}"

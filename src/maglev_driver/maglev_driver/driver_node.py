@@ -21,7 +21,6 @@ without a thread hand-off) instead of the ``actuator_command`` subscription.
 """
 from __future__ import annotations
 
-import select
 import sys
 import threading
 import time
@@ -130,11 +129,10 @@ class DriverNode(Node):
                     self.get_logger().error(f"driver: receive loop error ({failures} so far): {exc!r}")
 
     def _rx_once(self) -> None:
-        try:                              # (the wait without the lock)
-            select.select([self.sock], [], [], _POLL)
-        except (OSError, ValueError):
-            self._stop.wait(_POLL)        # socket closed under us: shutting down
+        if self.sock.fileno() < 0:        # socket closed under us: shutting down
+            self._stop.wait(_POLL)
             return
+        self.link.wait(_POLL)             # (the wait without the lock)
         with self._lock:
             s = self.link.receive(0.0)    # the newest sample; link supervision either way
             logs = self.core.drain_logs()

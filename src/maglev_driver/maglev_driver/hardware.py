@@ -21,6 +21,7 @@ a late cycle later by a decode per waiting datagram (docs/performance.md).
 
 from __future__ import annotations
 
+import os
 import select
 import socket
 import time
@@ -61,6 +62,8 @@ class BoardLink:
         self.send_errors = 0
         self._anchor_ns = 0
         self._last: Optional[SampleSI] = None
+        self._realtime = False      # wait(): the calling thread's policy, looked at each second
+        self._policy_checked = -1e9
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self.sock.bind((cfg.bind_address, cfg.bind_port))
@@ -71,6 +74,41 @@ class BoardLink:
         self.sock.setblocking(False)
 
     # -- receive ----------------------------------------------------------------------
+    def wait(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s for a datagram; True when one is waiting.
+
+        Around the time the next sample is due (:meth:`Link.next_due
+        <maglev_driver.link.Link.next_due>`, +- ``receive_spin`` periods) it polls the
+        socket instead of sleeping in ``select``: a sleeping thread is woken
+        50-100 us after the datagram on this VM (more when the core's caches
+        went to other processes meanwhile), a polling one within a few us.
+        Outside that window, with ``receive_spin`` 0, and when the calling thread
+        is not at a real-time policy (polling would then buy no punctuality and
+        cost the other processes), it sleeps."""
+        sock = self.sock
+        now = time.monotonic()
+        end = now + max(0.0, timeout)
+        link = self.core.link
+        if now >= self._policy_checked + 1.0:     # promoted after start: look again each second
+            self._policy_checked = now
+            self._realtime = os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
+        due = link.next_due() if self.cfg.receive_spin > 0 and self._realtime else None
+        spin = 0.0 if due is None else self.cfg.receive_spin * link.period
+        try:
+            if due is not None and due + spin > now:
+                start = due - spin
+                if start > now:               # sleep until the window (a datagram ends it early)
+                    if select.select([sock], [], [], min(start, end) - now)[0]:
+                        return True
+                stop = min(due + spin, end)
+                while time.monotonic() < stop:
+                    if select.select([sock], [], [], 0.0)[0]:
+                        return True
+            remaining = end - time.monotonic()
+            return remaining > 0 and bool(select.select([sock], [], [], remaining)[0])
+        except (OSError, ValueError):
+            return False                  # socket closed under us: shutting down
+
     def receive(self, timeout: float) -> Optional[SampleSI]:
         """Wait up to ``timeout`` s for datagrams, take every one waiting, decode the newest
         from the board (the older ones counted ``superseded``), supervise the link; returns

@@ -84,6 +84,7 @@ class Link:
         self.last_seq: Optional[int] = None
         self.last_board_time: Optional[float] = None
         self.last_accept_time: Optional[float] = None
+        self.period: Optional[float] = None       # s, as the last accepted sample reported it
         self._offset_floor: Optional[float] = None
         self._floor_time: Optional[float] = None
 
@@ -97,12 +98,13 @@ class Link:
 
     # -- samples -----------------------------------------------------------------
     def classify(self, seq: int, board_time: float, now: float, timing: bool = True,
-                 superseded: int = 0) -> Verdict:
+                 superseded: int = 0, period: float = 0.0) -> Verdict:
         """Classify one decoded sample received at local time ``now`` [s] and update state.
 
         ``superseded``: datagrams received before this one in the same drain and dropped
         undecoded (the host was late); they fill the seq gap before it first, so only what
-        is left of the gap counts as ``lost_samples`` (never received)."""
+        is left of the gap counts as ``lost_samples`` (never received). ``period``: the
+        board's sampling period [s] that the sample reports (for :meth:`next_due`)."""
         c = self.counters
         resync = self.last_seq is None or self.state != UP
         gap = 0
@@ -148,8 +150,17 @@ class Link:
         self.last_seq = seq
         self.last_board_time = board_time
         self.last_accept_time = now
+        self.period = period if period > 0 else self.period
         self.state = UP
         return Verdict(kind, gap=gap, resync=resync, latency=latency)
+
+    def next_due(self) -> Optional[float]:
+        """Local time (s) at which the next sample would arrive on the fastest transport
+        seen: the last accepted sample's board time plus one period, on the offset floor.
+        None before a timed sample, or when the period is not known yet."""
+        if self._offset_floor is None or self.last_board_time is None or self.period is None:
+            return None
+        return self.last_board_time + self.period + self._offset_floor
 
     def poll(self, now: float) -> Optional[str]:
         """Check for link loss at ``now``; returns LOST on the transition, else None."""

@@ -30,6 +30,7 @@ import argparse
 import functools
 import select
 import json
+import os
 import signal
 import socket
 import struct
@@ -41,6 +42,8 @@ from typing import Any, Mapping, NamedTuple, Optional, Tuple
 
 from maglev_driver import conversions as cv
 from maglev_driver import protocol as pr
+
+from maglev_ros.run import RT_PRIORITY_ENV
 
 from .answer_times import AnswerTimes
 
@@ -61,6 +64,11 @@ REALTIME, LOCKSTEP = "realtime", "lockstep"
 #: real time: a tick later than this many periods re-anchors the schedule (the process was
 #: suspended); a later one by less steps the ticks it passed and sends the newest sample only
 MAX_SKIP = 50
+
+#: s, real time at SCHED_FIFO: the board thread sleeps until this long before each tick,
+#: then polls its socket until the tick is due (a hardware board's timer does not wake
+#: late; a sleep to the tick itself wakes 50-100 us late on this VM)
+SPIN_MARGIN = 2.0e-4
 
 
 @dataclass(frozen=True)
@@ -361,12 +369,29 @@ class BoardCore:
         return pr.encode_sample(pkt)
 
 
+def _promote_thread(priority: int) -> str:
+    """SCHED_FIFO ``priority`` for the calling thread only; returns what it got."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return f"SCHED_FIFO {priority} refused ({exc.strerror or exc}): normal scheduling"
+    return f"board thread at SCHED_FIFO {priority}"
+
+
 class BoardEmulator:
     """UDP endpoint of a BoardCore: real-time pacing or lockstep, in a thread or inline."""
 
-    def __init__(self, cfg: BoardConfig, backend=None, lockstep: Optional[bool] = None):
+    def __init__(self, cfg: BoardConfig, backend=None, lockstep: Optional[bool] = None,
+                 rt_priority: int = 0):
         self.cfg = cfg
         self.core = BoardCore(cfg, make_rig(cfg) if backend is None else backend, lockstep)
+        if isinstance(rt_priority, bool) or not isinstance(rt_priority, int) or not 0 <= rt_priority <= 99:
+            raise ValueError(f"rt_priority = {rt_priority!r}: expected an integer 0..99 (0 = normal)")
+        #: real time: SCHED_FIFO priority of the board thread (0: normal scheduling)
+        self.rt_priority = rt_priority
+        #: what the board thread got: "" (normal), or the real-time policy or its refusal
+        self.rt_note = ""
+        self._spin = False          # real time at SCHED_FIFO: poll the socket before each tick
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((cfg.address, cfg.port))
         self.sock.setblocking(False)
@@ -415,8 +440,11 @@ class BoardEmulator:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return
+            wait = remaining - SPIN_MARGIN if self._spin else remaining
+            if wait <= 0:
+                continue            # real time, the tick is near: poll the socket until it is due
             try:
-                select.select([self.sock], [], [], min(remaining, 0.05))
+                select.select([self.sock], [], [], min(wait, 0.05))
             except (OSError, ValueError):
                 return
 
@@ -436,8 +464,13 @@ class BoardEmulator:
             return self.answers.window()
 
     def run(self, duration: Optional[float] = None) -> None:
-        """Run until stop() (or ``duration`` board seconds); blocking."""
+        """Run until stop() (or ``duration`` board seconds); blocking. In real time the
+        calling thread takes SCHED_FIFO :attr:`rt_priority` first (when not 0)."""
         core, dt = self.core, self.core.period
+        if not core.lockstep and self.rt_priority:
+            self.rt_note = _promote_thread(self.rt_priority)
+            # (polling without real-time priority buys no punctuality and costs the others)
+            self._spin = os.sched_getscheduler(0) == os.SCHED_FIFO
         self._send(core.start())
         end_seq = None if duration is None else int(round(duration / dt))
         if core.lockstep:
@@ -496,6 +529,9 @@ def main(argv=None) -> int:
     ap.add_argument("--command-timeout", type=float, default=None, help="override timing.command_timeout [s]")
     ap.add_argument("--initial", choices=("support", "levitating"), default=None)
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--rt-priority", type=int, default=None, metavar="P",
+                    help=f"real time: SCHED_FIFO priority of the board thread, 0 = normal "
+                         f"(default: ${RT_PRIORITY_ENV}, else 0)")
     args = ap.parse_args(argv)
     try:
         cfg = load_config(args.config)
@@ -515,7 +551,14 @@ def main(argv=None) -> int:
         if args.realtime:
             over["mode"] = REALTIME
         cfg = replace(cfg, **over)
-        emu = BoardEmulator(cfg)
+        priority = args.rt_priority
+        if priority is None:
+            text = os.environ.get(RT_PRIORITY_ENV, "").strip() or "0"
+            try:
+                priority = int(text)
+            except ValueError:
+                raise ValueError(f"{RT_PRIORITY_ENV} = {text!r}: expected an integer 0..99") from None
+        emu = BoardEmulator(cfg, rt_priority=priority)
     except (ValueError, TypeError, OSError) as exc:
         print(f"board_emulator: error: {exc}", file=sys.stderr)
         return 1
@@ -534,10 +577,14 @@ def main(argv=None) -> int:
           flush=True)
     thread = emu.start_thread(args.duration)
     last_state = None
+    rt_said = False
     try:
         while thread.is_alive() and not emu.stop_event.is_set():
             thread.join(timeout=0.1)
             core = emu.core
+            if emu.rt_note and not rt_said:
+                rt_said = True
+                print(f"board_emulator: {emu.rt_note}", flush=True)
             if window_asked.is_set():
                 window_asked.clear()
                 print("board_emulator: answers " + json.dumps(emu.answer_window()), flush=True)

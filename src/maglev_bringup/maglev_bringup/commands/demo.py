@@ -151,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
     client = emulator = tap = None
     try:
         if args.board == "emulator":
-            emulator, tap = start_emulator(args.mode, ports[0], ports[1], plant_file)
+            emulator, tap = start_emulator(args.mode, ports[0], ports[1], plant_file, priority)
         try:
             graph.start()
         except GraphError as exc:
@@ -288,9 +288,11 @@ class TruthTap:
         return SimpleNamespace(accepted=True, reason="")
 
 
-def start_emulator(mode: str, board_port: int, driver_port: int, plant_file: str = ""):
+def start_emulator(mode: str, board_port: int, driver_port: int, plant_file: str = "",
+                   rt_priority: int = 0):
     """The board emulator over a :class:`TruthTap`, running in a thread of this process;
-    ``plant_file``: the simulated rig's plant ("" = the board config's)."""
+    ``plant_file``: the simulated rig's plant ("" = the board config's); ``rt_priority``:
+    SCHED_FIFO of that thread in real time (the graph's control path priority)."""
     from dataclasses import replace
 
     from maglev_sim import board_emulator as be
@@ -301,7 +303,7 @@ def start_emulator(mode: str, board_port: int, driver_port: int, plant_file: str
     if plant_file:
         cfg = replace(cfg, plant_file=plant_file)
     tap = TruthTap(be.make_rig(cfg))
-    emu = be.BoardEmulator(cfg, backend=tap)
+    emu = be.BoardEmulator(cfg, backend=tap, rt_priority=rt_priority)
     emu.start_thread()
     return emu, tap
 
