@@ -43,7 +43,7 @@ from typing import Any, Mapping, NamedTuple, Optional, Tuple
 from maglev_driver import conversions as cv
 from maglev_driver import protocol as pr
 
-from maglev_ros.run import RT_PRIORITY_ENV
+from maglev_ros.run import RT_PRIORITY_ENV, promote_self
 
 from .answer_times import AnswerTimes
 
@@ -465,12 +465,14 @@ class BoardEmulator:
 
     def run(self, duration: Optional[float] = None) -> None:
         """Run until stop() (or ``duration`` board seconds); blocking. In real time the
-        calling thread takes SCHED_FIFO :attr:`rt_priority` first (when not 0)."""
+        calling thread takes SCHED_FIFO :attr:`rt_priority` first (when not 0: the board
+        hosted in a thread of another process; the ``board_emulator`` process promotes all
+        of its threads instead), and at a real-time policy polls before each tick."""
         core, dt = self.core, self.core.period
         if not core.lockstep and self.rt_priority:
             self.rt_note = _promote_thread(self.rt_priority)
-            # (polling without real-time priority buys no punctuality and costs the others)
-            self._spin = os.sched_getscheduler(0) == os.SCHED_FIFO
+        # (polling without real-time priority buys no punctuality and costs the others)
+        self._spin = not core.lockstep and os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
         self._send(core.start())
         end_seq = None if duration is None else int(round(duration / dt))
         if core.lockstep:
@@ -551,14 +553,7 @@ def main(argv=None) -> int:
         if args.realtime:
             over["mode"] = REALTIME
         cfg = replace(cfg, **over)
-        priority = args.rt_priority
-        if priority is None:
-            text = os.environ.get(RT_PRIORITY_ENV, "").strip() or "0"
-            try:
-                priority = int(text)
-            except ValueError:
-                raise ValueError(f"{RT_PRIORITY_ENV} = {text!r}: expected an integer 0..99") from None
-        emu = BoardEmulator(cfg, rt_priority=priority)
+        emu = BoardEmulator(cfg)
     except (ValueError, TypeError, OSError) as exc:
         print(f"board_emulator: error: {exc}", file=sys.stderr)
         return 1
@@ -575,16 +570,18 @@ def main(argv=None) -> int:
     print(f"board_emulator: listening on {host}:{port}, sending to {cfg.driver_address}:{cfg.driver_port}, "
           f"period {cfg.period * 1e3:g} ms, {cfg.mode}, command time-out {cfg.command_timeout * 1e3:g} ms",
           flush=True)
+    if cfg.mode == REALTIME:
+        # every thread (this one too: a thread at normal priority holding the GIL or the
+        # answers' lock would hold the board thread), before the board thread starts
+        _changed, note = promote_self(args.rt_priority)
+        if note:
+            print(f"board_emulator: {note}", flush=True)
     thread = emu.start_thread(args.duration)
     last_state = None
-    rt_said = False
     try:
         while thread.is_alive() and not emu.stop_event.is_set():
             thread.join(timeout=0.1)
             core = emu.core
-            if emu.rt_note and not rt_said:
-                rt_said = True
-                print(f"board_emulator: {emu.rt_note}", flush=True)
             if window_asked.is_set():
                 window_asked.clear()
                 print("board_emulator: answers " + json.dumps(emu.answer_window()), flush=True)
