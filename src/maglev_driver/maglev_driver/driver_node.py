@@ -35,6 +35,7 @@ from maglev_msgs.msg import ActuatorCommand, RawSample
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
+from maglev_ros.slack_gc import SlackCollector
 
 from .config import PARAMETERS, build_config
 from .core import ERR, INFO, WARNING, SampleSI
@@ -85,6 +86,7 @@ class DriverNode(Node):
             self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
         self.create_service(Trigger, "~/reenable", self._on_reenable)
         self.create_timer(self.cfg.diagnostics_period, self._publish_diagnostics)
+        self._gc = SlackCollector()
         self._thread = threading.Thread(target=self._rx_loop, name="driver-rx", daemon=True)
         self._thread.start()
         self.get_logger().info(
@@ -118,15 +120,25 @@ class DriverNode(Node):
     # -- receive path -------------------------------------------------------------
     def _rx_loop(self) -> None:
         failures = 0
-        while not self._stop.is_set():
-            try:
-                self._rx_once()
-            except Exception as exc:  # noqa: BLE001 - the link must outlive a bug in one datagram
-                if self._stop.is_set():
-                    break
-                failures += 1
-                if failures == 1 or failures % 1000 == 0:
-                    self.get_logger().error(f"driver: receive loop error ({failures} so far): {exc!r}")
+        self._gc.start()                  # the cyclic collector in the slack, not amid a cycle
+        try:
+            while not self._stop.is_set():
+                try:
+                    self._rx_once()
+                except Exception as exc:  # noqa: BLE001 - the link must outlive a bug in one datagram
+                    if self._stop.is_set():
+                        break
+                    failures += 1
+                    if failures == 1 or failures % 1000 == 0:
+                        self.get_logger().error(f"driver: receive loop error ({failures} so far): {exc!r}")
+        finally:
+            self._gc.stop()
+
+    def _collect_in_slack(self) -> None:
+        """Run the collector's due generation if the next sample is not due too soon."""
+        due = self.link.core.link.next_due()
+        slack = _POLL if due is None else due - time.monotonic() - self.cfg.receive_spin * self.cfg.period
+        self._gc.collect(int(slack * 1e9))
 
     def _rx_once(self) -> None:
         if self.sock.fileno() < 0:        # socket closed under us: shutting down
@@ -146,6 +158,7 @@ class DriverNode(Node):
                 if self.pub.get_subscription_count():    # (volatile: no reader, no copy)
                     self._publish_sample(s, stamp_ns)
         self._emit(logs)
+        self._collect_in_slack()
 
     def _publish_sample(self, s: SampleSI, stamp_ns: int) -> None:
         msg = RawSample()
@@ -202,7 +215,10 @@ class DriverNode(Node):
     def _publish_diagnostics(self) -> None:
         with self._lock:
             level, message, values = self.core.diagnostics(time.monotonic())
-        values = values + [("send_errors", str(self.send_errors))]
+        gc_stats = self._gc.stats
+        values = values + [("send_errors", str(self.send_errors)),
+                           ("gc_collections", ",".join(str(n) for n in gc_stats.collections)),
+                           ("gc_max_us", f"{gc_stats.max_us:.0f}"), ("gc_deferred", str(gc_stats.deferred))]
         status = DiagnosticStatus(level=bytes([level]), name=f"{self.get_fully_qualified_name()}: board link",
                                   message=message,
                                   hardware_id=f"io-board udp {self.cfg.board_address}:{self.cfg.board_port}",

@@ -44,6 +44,7 @@ from maglev_driver import conversions as cv
 from maglev_driver import protocol as pr
 
 from maglev_ros.run import RT_PRIORITY_ENV, promote_self
+from maglev_ros.slack_gc import SlackCollector
 
 from .answer_times import AnswerTimes
 
@@ -482,6 +483,15 @@ class BoardEmulator:
                 answered = core.answered()
                 self._send(core.tick())
             return
+        collector = SlackCollector()      # the cyclic collector after a send, not amid a tick
+        collector.start()
+        try:
+            self._run_realtime(end_seq, collector)
+        finally:
+            collector.stop()
+
+    def _run_realtime(self, end_seq: Optional[int], collector: SlackCollector) -> None:
+        core, dt = self.core, self.core.period
         t0 = time.monotonic()
         wall = time.time_ns() - time.monotonic_ns()     # CLOCK_REALTIME - CLOCK_MONOTONIC
         while not self.stop_event.is_set() and (end_seq is None or core.seq < end_seq):
@@ -506,6 +516,7 @@ class BoardEmulator:
             with self.answers_lock:
                 self.answers.on_send(core.seq, int(deadline * 1e9) + wall, woke + wall, sent)
             self._send(datagram)
+            collector.collect(int((deadline + dt - SPIN_MARGIN - time.monotonic()) * 1e9))
 
     def start_thread(self, duration: Optional[float] = None) -> threading.Thread:
         self._thread = threading.Thread(target=self.run, args=(duration,), name="board", daemon=True)
