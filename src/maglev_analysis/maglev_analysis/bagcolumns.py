@@ -264,45 +264,60 @@ class TopicColumns:
 
 
 class _Collector:
-    """Per topic: the chunks' columns of one file, then every file's, in order."""
+    """Per topic: the decoded pieces (one per batch of chunks) of every file, in rosbags' order.
+
+    A file's pieces are kept as they are when their receive times are already
+    in order (the recorder writes them so: no copy); otherwise that file's
+    pieces are concatenated and stably sorted (a copy of one file only).
+    :meth:`result` concatenates the pieces field by field and frees each
+    field's pieces as it goes, so the peak memory is the columns plus one
+    field, not twice the columns.
+    """
 
     def __init__(self, topic: str, fields: tuple[str, ...] | None):
         self.topic = topic
         self.fields = fields
         self.msgtype = ""
-        self.files: list[tuple[np.ndarray, dict[str, np.ndarray], list | None]] = []
-        self._times: list[np.ndarray] = []
-        self._cols: dict[str, list[np.ndarray]] = {f: [] for f in fields or ()}
-        self._data: list[bytes] | None = None if fields is not None else []
+        self.pieces: list[tuple[np.ndarray, dict[str, np.ndarray], list | None]] = []
+        self._file: list[tuple[np.ndarray, dict[str, np.ndarray], list | None]] = []
         self.layouts: dict[int, list[Layout]] = {}
 
     def add(self, log_time: np.ndarray, cols: dict[str, np.ndarray] | None, data: list | None) -> None:
-        self._times.append(log_time)
-        for name, col in (cols or {}).items():
-            self._cols[name].append(col)
-        if data is not None:
-            self._data.extend(data)
+        """One piece of the current file: receive times (ns), the decoded fields or the raw data."""
+        self._file.append((log_time.astype(np.int64, copy=False), dict(cols or {}), data))
 
     def end_file(self, sort: bool = True) -> None:
         """Close one file's messages: stable by receive time (rosbags' order) unless ``sort`` is False."""
-        if not self._times:
+        pieces, self._file = self._file, []
+        if not pieces:
             return
-        t = np.concatenate(self._times)
-        order = np.argsort(t, kind="stable") if sort else np.arange(t.size)
-        cols = {n: np.concatenate(v)[order] for n, v in self._cols.items()}
-        data = [self._data[i] for i in order] if self._data is not None else None
-        self.files.append((t[order], cols, data))
-        self._times = []
-        self._cols = {f: [] for f in self.fields or ()}
-        self._data = None if self.fields is not None else []
+        times = [p[0] for p in pieces]
+        ordered = all(bool(np.all(t[1:] >= t[:-1])) for t in times) and all(
+            a[-1] <= b[0] for a, b in zip(times[:-1], times[1:]) if a.size and b.size)
+        if not sort or ordered:  # a stable sort would be the identity
+            self.pieces.extend(pieces)
+            return
+        t = np.concatenate(times)
+        order = np.argsort(t, kind="stable")
+        cols = {n: np.concatenate([p[1][n] for p in pieces])[order] for n in self.fields or ()}
+        data = None
+        if self.fields is None:
+            flat = [d for p in pieces for d in p[2]]
+            data = [flat[i] for i in order]
+        self.pieces.append((t[order], cols, data))
 
     def result(self, store) -> TopicColumns:
+        """The topic's columns (the pieces are consumed: call once)."""
         out = TopicColumns(self.topic, self.msgtype)
-        if self.files:
-            out.log_time = np.concatenate([f[0] for f in self.files]).astype(np.int64)
-            out.fields = {n: np.concatenate([f[1][n] for f in self.files]) for n in self.fields or ()}
+        pieces, self.pieces = self.pieces, []
+        if pieces:
+            out.log_time = np.concatenate([p[0] for p in pieces])
+            for n in self.fields or ():
+                out.fields[n] = np.concatenate([p[1][n] for p in pieces])
+                for p in pieces:  # free this field's pieces before the next field is joined
+                    del p[1][n]
             if self.fields is None:
-                out.data = [d for f in self.files for d in f[2]]
+                out.data = [d for p in pieces for d in p[2]]
         elif self.fields is None:
             out.data = []
         elif self.msgtype:
@@ -378,7 +393,7 @@ def _chunk_messages(store, collectors: dict[int, _Collector], buf: np.ndarray,
         if (head[:, 0] != _OP_MESSAGE).any() or (head[:, 9:11].copy().view("<u2")[:, 0] != cid).any():
             raise LayoutError(f"{col.topic}: the chunk's message index does not point at its "
                               "message records")
-        log_time = head[:, 15:23].copy().view("<u8")[:, 0]
+        log_time = head[:, 15:23].copy().view("<i8")[:, 0]  # ns since the epoch: < 2**63
         sizes = head[:, 1:9].copy().view("<u8")[:, 0].astype(np.intp) - (_MESSAGE_HEAD - 9)
         if col.fields is None:
             data = [buf[s + _MESSAGE_HEAD:s + _MESSAGE_HEAD + z].tobytes() for s, z in zip(starts, sizes)]
@@ -400,7 +415,9 @@ def _chunk_messages(store, collectors: dict[int, _Collector], buf: np.ndarray,
 
 
 #: decompressed chunk bytes decoded together: the numpy work per call grows with the
-#: messages, its Python overhead does not (a chunk holds ~0.1-0.5 s of messages)
+#: messages, its Python overhead does not (a chunk holds ~0.1-0.5 s of messages). The
+#: batch and its gathered rows are the reading's transient memory (16 MiB: no less peak
+#: memory measured, docs/recording.md)
 BATCH_BYTES = 64 * 2**20
 
 
@@ -419,10 +436,13 @@ class _Batch:
         self.size += len(data)
 
     def decode(self, store, by_channel: dict[int, _Collector]) -> None:
-        if self.bufs:
-            buf = np.frombuffer(b"".join(self.bufs), dtype=np.uint8)
-            _chunk_messages(store, by_channel, buf, {c: np.concatenate(v) for c, v in self.index.items()})
+        bufs, index = self.bufs, self.index
         self.__init__()
+        if bufs:
+            joined = b"".join(bufs)
+            del bufs[:]  # the chunks' own bytes go before the decoding's copies are made
+            buf = np.frombuffer(joined, dtype=np.uint8)
+            _chunk_messages(store, by_channel, buf, {c: np.concatenate(v) for c, v in index.items()})
 
 
 def _message_index(region: bytes, start: int, offsets: Mapping[int, int],

@@ -114,19 +114,34 @@ FIELDS = {
 
 
 def _stamps(c) -> np.ndarray:
-    """``header.stamp`` in s, as :func:`maglev_ros.stamps.stamp_seconds` computes it."""
-    sec = c.fields["header.stamp.sec"].astype(np.float64)
-    return sec + 1e-9 * c.fields["header.stamp.nanosec"].astype(np.float64)
+    """``header.stamp`` in s, as :func:`maglev_ros.stamps.stamp_seconds` computes it
+    (the two stamp columns are taken out of ``c.fields``: their memory is freed)."""
+    sec = c.fields.pop("header.stamp.sec").astype(np.float64)
+    return sec + 1e-9 * c.fields.pop("header.stamp.nanosec").astype(np.float64)
+
+
+def _column(c, name: str, dtype) -> np.ndarray:
+    """Field ``name`` of ``c`` as ``dtype``, taken out of ``c.fields``: the decoded array
+    itself when it has that type already (most fields are float64), else a converted copy."""
+    return c.fields.pop(name).astype(dtype, copy=False)
 
 
 def _matrix(c, names) -> np.ndarray:
-    """Columns side by side as one float array (``seq``, ``stamp`` and the named fields)."""
-    parts = []
-    for name in names:
-        v = _stamps(c) if name == "stamp" else c.fields[name]
-        v = np.asarray(v, dtype=np.float64)
-        parts.append(v.reshape(len(c), int(np.prod(v.shape[1:]))))
-    return np.hstack(parts) if parts else np.zeros((0, 0))
+    """Columns side by side as one float64 array (``stamp`` and the named fields).
+
+    Written into one preallocated array, each field taken out of ``c.fields``
+    as it is copied: an hour's topic costs its float64 matrix and what is left
+    of its decoded columns, not a float64 copy of every part besides.
+    """
+    n = len(c)
+    widths = [1 if name == "stamp" else int(np.prod(c.fields[name].shape[1:])) for name in names]
+    out = np.empty((n, sum(widths)), dtype=np.float64)
+    j = 0
+    for name, w in zip(names, widths):
+        v = _stamps(c) if name == "stamp" else c.fields.pop(name)
+        out[:, j:j + w] = v.reshape(n, w)
+        j += w
+    return out
 
 
 def _recorder_status(datas: list, store) -> dict | None:
@@ -170,46 +185,50 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
                                   reader=reader)
     data: dict[str, Any] = {}
 
+    # each topic's decoded columns are taken out of `got` as they are converted, so that
+    # the float64 arrays of the run replace them rather than add to them
     if names["raw_sample"]:
-        c = got[names["raw_sample"]]
-        f = c.fields
-        data["raw"] = {"seq": f["seq"].astype(np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
-                       "period": f["period"].astype(np.float64), "current": f["current"].astype(np.float64),
+        c = got.pop(names["raw_sample"])
+        data["raw"] = {"seq": _column(c, "seq", np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                       "period": _column(c, "period", np.float64),
+                       "current": _column(c, "current", np.float64),
                        "hall": _matrix(c, ["hall"]), "slider_position": _matrix(c, ["slider_position"]),
                        "slider_velocity": _matrix(c, ["slider_velocity"]),
-                       "coil_voltage": f["coil_voltage"].astype(np.float64),
-                       "slider_command": _matrix(c, ["slider_command"]), "enabled": f["enabled"].astype(bool),
-                       "flags": f["flags"].astype(np.int64)}
+                       "coil_voltage": _column(c, "coil_voltage", np.float64),
+                       "slider_command": _matrix(c, ["slider_command"]),
+                       "enabled": _column(c, "enabled", bool), "flags": _column(c, "flags", np.int64)}
     if names["ground_truth"]:
-        data["truth"] = _matrix(got[names["ground_truth"]], ["seq", "stamp", "state", "disturbance_force",
-                                                             "pole_contact", "on_support"]).reshape(-1, 18)
+        data["truth"] = _matrix(got.pop(names["ground_truth"]),
+                                ["seq", "stamp", "state", "disturbance_force", "pole_contact",
+                                 "on_support"]).reshape(-1, 18)
     if names["state_estimate"]:
-        data["est"] = _matrix(got[names["state_estimate"]], ["seq", "stamp", "state", "nis", "valid"]).reshape(-1, 13)
+        data["est"] = _matrix(got.pop(names["state_estimate"]),
+                              ["seq", "stamp", "state", "nis", "valid"]).reshape(-1, 13)
     if names["actuator_command"]:
-        c = got[names["actuator_command"]]
-        f = c.fields
-        data["cmd"] = {"seq": f["seq"].astype(np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
-                       "coil_voltage": f["coil_voltage"].astype(np.float64),
-                       "slider_velocity": _matrix(c, ["slider_velocity"]), "enable": f["enable"].astype(bool)}
+        c = got.pop(names["actuator_command"])
+        data["cmd"] = {"seq": _column(c, "seq", np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                       "coil_voltage": _column(c, "coil_voltage", np.float64),
+                       "slider_velocity": _matrix(c, ["slider_velocity"]),
+                       "enable": _column(c, "enable", bool)}
     if names["controller_status"]:
-        c = got[names["controller_status"]]
-        f = c.fields
-        data["status"] = {"seq": f["seq"].astype(np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
-                          "mode": f["mode"].astype(np.int64), "move_active": f["move_active"].astype(bool),
-                          "move_id": f["move_id"].astype(np.int64),
+        c = got.pop(names["controller_status"])
+        data["status"] = {"seq": _column(c, "seq", np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+                          "mode": _column(c, "mode", np.int64),
+                          "move_active": _column(c, "move_active", bool),
+                          "move_id": _column(c, "move_id", np.int64),
                           "tracking_error": _matrix(c, ["tracking_error"]),
                           "slider_reference": _matrix(c, ["slider_reference"]),
-                          "gap_reference": f["gap_reference"].astype(np.float64),
-                          "late_estimates": f["late_estimates"].astype(np.float64)}
+                          "gap_reference": _column(c, "gap_reference", np.float64),
+                          "late_estimates": _column(c, "late_estimates", np.float64)}
     if names["move_progress"]:
-        c = got[names["move_progress"]]
-        f = c.fields
+        c = got.pop(names["move_progress"])
         data["progress"] = {"stamp": _stamps(c), "recv": c.log_time * 1e-9,
-                            "move_id": f["move_id"].astype(np.int64), "state": f["state"].astype(np.int64),
-                            "fraction": f["fraction"].astype(np.float64),
+                            "move_id": _column(c, "move_id", np.int64),
+                            "state": _column(c, "state", np.int64),
+                            "fraction": _column(c, "fraction", np.float64),
                             "position_error": _matrix(c, ["position_error"]),
                             "residual_swing": _matrix(c, ["residual_swing"]),
-                            "time_left": f["time_left"].astype(np.float64)}
+                            "time_left": _column(c, "time_left", np.float64)}
     recorder = None
     if names["/diagnostics"]:
         recorder = _recorder_status(got[names["/diagnostics"]].data or [], store)
@@ -221,13 +240,20 @@ def _sim_time(stamps: np.ndarray) -> bool:
     return stamps.size > 0 and float(np.nanmin(stamps)) < 1.0e8
 
 
+def _by_first_column(rows: np.ndarray) -> np.ndarray:
+    """``rows`` stably sorted by their first column (the seq); the array itself, not a copy,
+    when it is in order already (as a recorded run is: the stable sort is then the identity)."""
+    key = rows[:, 0]
+    if np.all(key[1:] >= key[:-1]):
+        return rows
+    return rows[np.argsort(key, kind="stable")]
+
+
 def _assemble(bag, counts, data, recorder, move_distance) -> Run:
     raw = data.get("raw")
     period = float(np.median(raw["period"])) if raw is not None and raw["period"].size else 1.0e-3
     if "truth" in data and data["truth"].shape[0]:
-        gt = data["truth"]
-        order = np.argsort(gt[:, 0], kind="stable")
-        gt = gt[order]
+        gt = _by_first_column(data["truth"])
         seq = gt[:, 0].astype(np.int64)
         t = gt[:, 1] if _sim_time(gt[:, 1]) else seq * period
         truth = gt[:, 2:13]
@@ -244,7 +270,7 @@ def _assemble(bag, counts, data, recorder, move_distance) -> Run:
         support = (raw["flags"][order] & FLAG_ON_SUPPORT) > 0
         source = "state_estimate"
     elif "est" in data and data["est"].shape[0]:
-        est_rows = data["est"][np.argsort(data["est"][:, 0], kind="stable")]
+        est_rows = _by_first_column(data["est"])
         seq = est_rows[:, 0].astype(np.int64)
         t = est_rows[:, 1] if _sim_time(est_rows[:, 1]) else seq * period
         truth = force = pole = support = None
@@ -254,7 +280,7 @@ def _assemble(bag, counts, data, recorder, move_distance) -> Run:
 
     estimate = None
     if "est" in data and data["est"].shape[0]:
-        e = data["est"][np.argsort(data["est"][:, 0], kind="stable")]
+        e = _by_first_column(data["est"])
         eseq = e[:, 0].astype(np.int64)
         idx = np.searchsorted(eseq, seq)
         ok = (idx < eseq.size) & (eseq[np.minimum(idx, eseq.size - 1)] == seq)
