@@ -1,14 +1,18 @@
 """./maglev soak machinery: a short soak reports memory, drift and deadline keys (no timing asserted)."""
 
 import json
+import os
+import signal
+import threading
+import time
 
 import pytest
 
 from maglev_bringup import cli
 
-pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
-
+@pytest.mark.graph
+@pytest.mark.slow
 def test_soak_reports_memory_drift_and_deadlines(ros_env, capsys):
     cli.main(["soak", "--minutes", "0.1", "--window", "2", "--json", "-q"])
     res = json.loads(capsys.readouterr().out)
@@ -21,6 +25,8 @@ def test_soak_reports_memory_drift_and_deadlines(ros_env, capsys):
     assert "levitating_at_end" in res and "touched_pole_face" in res
 
 
+@pytest.mark.graph
+@pytest.mark.slow
 def test_soak_records_the_run_into_a_bag(ros_env, capsys, tmp_path):
     """``--bag``: the recorder records every configured topic for the whole soak; the
     bag is closed complete and its raw samples span the soaked sim time."""
@@ -44,6 +50,58 @@ def test_soak_records_the_run_into_a_bag(ros_env, capsys, tmp_path):
     assert rc in (0, 1) and res["passed"] == (rc == 0)
 
 
+@pytest.mark.graph
+@pytest.mark.slow
+def test_soak_stops_cleanly_on_sigterm(ros_env, capsys, tmp_path):
+    """SIGTERM while recording: the soak ends early, stops the graph (every node exits
+    by itself), and reports; the bag is closed complete, no recovery needed."""
+    bag = tmp_path / "soak_bag"
+    handler = signal.getsignal(signal.SIGTERM)
+
+    def terminate_once_recording():
+        deadline = time.monotonic() + 300.0
+        while not (bag / "metadata.yaml").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(2.0)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    killer = threading.Thread(target=terminate_once_recording, daemon=True)
+    killer.start()
+    rc = cli.main(["soak", "--minutes", "30", "--json", "-q", "--bag", str(bag)])
+    killer.join(5.0)
+    res = json.loads(capsys.readouterr().out)
+    assert rc == 1 and res["interrupted"] == "SIGTERM" and not res["ok"], res
+    assert res["sim_minutes_done"] < 30
+    assert all(code == 0 for code in res["exit_codes"].values()), res["exit_codes"]
+    info = res["bag"]
+    assert info["complete"] and info["problems"] == [] and info["recorder"]["dropped"] == 0, info
+    assert info["message_count"] > 0
+    assert signal.getsignal(signal.SIGTERM) is handler  # the soak's handler is gone again
+
+
+def test_stop_request_takes_one_signal_then_the_defaults():
+    """The first SIGINT/SIGTERM is recorded, a second one interrupts; the handlers are restored."""
+    from maglev_bench.soak import StopRequest
+
+    before = signal.getsignal(signal.SIGINT)
+    with StopRequest() as stop:
+        assert not stop
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.01)
+        assert stop and stop.signal == "SIGTERM"
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)
+    assert signal.getsignal(signal.SIGINT) is before
+    with StopRequest() as stop:
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(0.01)
+        assert stop.signal == "SIGINT"
+    assert signal.getsignal(signal.SIGINT) is before
+
+
+@pytest.mark.graph
+@pytest.mark.slow
 def test_soak_rejects_bad_arguments(capsys, tmp_path):
     assert cli.main(["soak", "--minutes", "0"]) == 2
     assert cli.main(["soak", "--window", "0"]) == 2

@@ -25,11 +25,21 @@ the ball for the whole run. Reported:
 
 The errors are computed on the fly in a small node (truth kept by seq for
 the last 4096 samples), so memory of the soak itself stays flat.
+
+SIGINT (Ctrl-C) or SIGTERM ends the soak early and cleanly (:class:`StopRequest`):
+the measurement loop ends at its next check (within a second; a signal during the
+lift-off takes effect once the ball levitates, at most ``levitate_timeout``), the
+graph is stopped as at the normal end (the recorder closes its bag), and the
+report is made of what was measured, with ``interrupted`` naming the signal and
+``ok`` false. A second signal is not caught (SIGINT: ``KeyboardInterrupt``, the
+graph still stopped; SIGTERM: the default, the children end by their
+``PR_SET_PDEATHSIG``).
 """
 
 from __future__ import annotations
 
 import math
+import signal
 import threading
 import time
 from pathlib import Path
@@ -108,6 +118,42 @@ class ErrorTap:
             self._acc = None
 
 
+class StopRequest:
+    """SIGINT and SIGTERM as a request to end the soak early (a context manager).
+
+    While active, the first of these signals only records its name
+    (:attr:`signal`, truthy); the handlers are then the defaults again, so a
+    second signal interrupts or terminates as usual. The previous handlers
+    are restored on exit. Outside the main thread (where Python cannot set
+    signal handlers) it is inert.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self.signal: str | None = None
+        self._previous: dict[int, object] = {}
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            for sig in self.SIGNALS:
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame) -> None:
+        self.signal = signal.Signals(signum).name
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+    def __exit__(self, *_exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous = {}
+
+    def __bool__(self) -> bool:
+        return self.signal is not None
+
+
 def _int(values: dict, key: str) -> int:
     try:
         return int(values.get(key, 0))
@@ -153,15 +199,20 @@ def bag_report(bag: Path | str) -> dict:
 
 
 def _run(minutes, window, warmup, progress, log_dir, bag=None, pace=None) -> dict:
+    with StopRequest() as stop:
+        return _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop)
+
+
+def _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop: StopRequest) -> dict:
     t_wall0 = time.monotonic()
     taps: list[ErrorTap] = []
 
     def body(run_, probe, out: dict) -> None:
         out.update(minutes=minutes, window_s=window)
         tap = taps[0]
-        probe.wait_for(lambda: not math.isnan(tap.last_t), 60.0)
+        probe.wait_for(lambda: stop or not math.isnan(tap.last_t), 60.0)
         t_start = tap.last_t
-        probe.wait_for(lambda: tap.last_t >= t_start + warmup, 600.0)
+        probe.wait_for(lambda: stop or tap.last_t >= t_start + warmup, 600.0)
         t0 = tap.last_t
         rss0 = run_.rss()
         diag0 = {"sim": dict(probe.diag("simulator")), "est": dict(probe.diag("state estimate"))}
@@ -175,6 +226,10 @@ def _run(minutes, window, warmup, progress, log_dir, bag=None, pace=None) -> dic
         while True:
             t = tap.last_t
             if t >= end:
+                break
+            if stop:
+                out["interrupted"] = stop.signal
+                progress(f"soak: {stop.signal}: stopping the graph")
                 break
             if run_.dead():
                 out["died"] = run_.dead()
