@@ -554,6 +554,23 @@ def _fields_by_deserializing(store, msgtype: str, datas: list, fields: tuple[str
     return out
 
 
+def release_free_memory() -> None:
+    """Give the C heap's free pages back to the system (glibc ``malloc_trim``; elsewhere a no-op).
+
+    The decoding allocates and frees many arrays of a few MiB (the pieces of
+    every batch) from the heap, and the heap keeps the pages of the freed ones:
+    without this the process's resident memory stayed near twice its live
+    arrays through the rest of ``analyze`` (docs/recording.md, "Memory").
+    """
+    import ctypes
+    import ctypes.util
+
+    try:
+        ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):  # not glibc
+        pass
+
+
 #: the readers of :func:`read_columns`
 READERS = ("mcap", "rosbags")
 
@@ -602,4 +619,6 @@ def read_columns(path: os.PathLike | str, topics: Mapping[str, Iterable[str] | N
         warnings.warn(f"{p}: {exc}; reading it message by message with rosbags (slow)", stacklevel=2)
         collectors = {t: _Collector(t, c.fields) for t, c in collectors.items()}
         _read_rosbags(p, store, collectors)
-    return {t: c.result(store) for t, c in collectors.items()}
+    out = {t: c.result(store) for t, c in collectors.items()}
+    release_free_memory()
+    return out

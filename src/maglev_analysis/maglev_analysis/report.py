@@ -229,6 +229,7 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
                             "position_error": _matrix(c, ["position_error"]),
                             "residual_swing": _matrix(c, ["residual_swing"]),
                             "time_left": _column(c, "time_left", np.float64)}
+    bagcolumns.release_free_memory()  # the decoded columns' pages, now that the run's arrays replaced them
     recorder = None
     if names["/diagnostics"]:
         recorder = _recorder_status(got[names["/diagnostics"]].data or [], store)
