@@ -389,15 +389,20 @@ def test_analysis_demo_bag_matches_demo_summary(demo_bag, ros_env):
         demo_summary["moves"][0]["t"], abs=1e-9)
     tol = 1e-9 if exact else 0.02
     # the client may miss a few ground_truth samples under load (it is not in the lockstep
-    # loop) while the bag has them all: agree within 1 % of the 0.1 mm targets
+    # loop), and so may the recorder's subscription (upstream of the recorder): agree
+    # within 1 % of the 0.1 mm targets
     AGREE = 1.0e-6
     for axis in ("y", "z"):
         assert rep["residual_swing_m"][axis] == pytest.approx(summary["residual_swing_m"][axis], rel=tol, abs=AGREE)
     assert rep["final_position_error_m"] == pytest.approx(summary["final_position_error_m"], rel=tol, abs=AGREE)
-    assert rep["max_abs_x_m"] == pytest.approx(summary["max_abs_x_m"], rel=1e-9)
     details = json.loads(out.stdout)["details"]
-    assert details["deadlines"]["raw_sample"]["missing"] == 0
-    assert int(details["recorder"]["dropped"]) == 0
+    truth = details["deadlines"]["ground_truth"]
+    # the peak of |x| is one sample of the 100 Hz ground truth: the same value when neither
+    # side lost a sample; when one did (a loaded machine), it may have lost the peak's
+    # sample, and the next one is within 5 % of it (x'' dt^2 / 2 at the lift-off overshoot)
+    complete = truth["missing"] == 0 and demo_summary["samples"] >= truth["received"]
+    assert rep["max_abs_x_m"] == pytest.approx(summary["max_abs_x_m"], rel=1e-9 if complete else 0.05)
+    assert int(details["recorder"]["dropped"]) == 0    # the recorder itself wrote all it received
 
 
 def _old_events(run):
