@@ -151,6 +151,11 @@ def test_composition_keeps_every_node_its_parameters(tmp_path, stub_env):
     env = {s.name: s.env for s in specs}
     assert env["rig"]["MAGLEV_EXECUTOR"] == "events" and env["rig"]["MAGLEV_RT_PRIORITY"] == "50"
     assert "MAGLEV_RT_PRIORITY" not in env["recorder"]  # the recorder is not on the control path
+    # at SCHED_FIFO no BLAS worker threads (they spin waiting for work and never yield)
+    assert env["rig"]["OPENBLAS_NUM_THREADS"] == "1" and "OPENBLAS_NUM_THREADS" not in env["recorder"]
+    board = {s.name: s.env for s in G.sim_graph("realtime", "emulator", root=root, rt_priority=50)}
+    assert board["board_emulator"]["MAGLEV_RT_PRIORITY"] == "50"    # it stands for the board
+    assert board["board_emulator"]["OMP_NUM_THREADS"] == "1"
     direct = G.sim_graph("realtime", "sim", root=root, compose="direct")
     assert [s.name for s in direct] == ["sim", "estimator_controller"]
     assert "--param estimator:use_sim_time" not in " ".join(direct[1].args)

@@ -629,19 +629,17 @@ def case_board_link_loss(workdir: Path) -> dict:
     from .graphrun import shipped
 
     cfg = shipped("realtime", "emulator")
+    # real time on a shared 2-core machine: the graph at SCHED_FIFO (docs/performance.md),
+    # each process taking it once built, as the graph ships (a promotion from outside
+    # after a fixed wait caught a loaded machine's processes still designing: their BLAS
+    # threads, spinning at FIFO 50 on both cores, held the designing threads for minutes)
     specs = G.sim_graph("realtime", "emulator", root=G.repo_root(), config_dir=cfg_dir,
                         board_port=port, driver_port=driver_port, compose=cfg.compose,
-                        executor=cfg.executor)
+                        executor=cfg.executor, rt_priority=cfg.rt_priority)
     graph = G.Graph(specs, namespace=ns, env=dds_env(), log_dir=workdir / f"{ns}-logs", root=G.repo_root())
     probe = None
     try:
         graph.start()
-        # real time on a shared 2-core machine: the graph at SCHED_FIFO (docs/performance.md)
-        from .common import set_realtime
-        time.sleep(3.0)
-        for c in graph.children:
-            for pid in c.members():
-                set_realtime(pid, 50)
         # the probe (a Python callback per sample) below the graph: at its priority it
         # took a core from the control path during lift-off (an estimate gap of 189 ms)
         from .graphrun import probe_priority

@@ -331,6 +331,11 @@ CONTROL_PATH = ("sim", "driver", "estimator", "controller")
 #: processes that take ``rt_priority``: the control path and the board emulator's board
 #: thread (it stands for the board, a device with its own hard-real-time clock)
 REALTIME_PROCESSES = CONTROL_PATH + ("board_emulator",)
+#: their environment: the BLAS and OpenMP of numpy/scipy in the calling thread only. A
+#: BLAS worker thread waits for work by spinning; at SCHED_FIFO it never yields, and a
+#: design (a few matrices of tens of states: threads buy nothing) called after the
+#: promotion could hold both cores with its own workers and the thread that feeds them
+SINGLE_THREADED_MATH = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
 def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
@@ -349,7 +354,8 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
     process as ``MAGLEV_EXECUTOR`` and to the composed process as ``--executor``.
     ``rt_priority`` > 0: the processes of :data:`CONTROL_PATH` take SCHED_FIFO at
     that priority once built (``MAGLEV_RT_PRIORITY``, :func:`maglev_ros.run.promote_self`),
-    and so does the board emulator's board thread (:data:`REALTIME_PROCESSES`).
+    and so does the board emulator's board thread (:data:`REALTIME_PROCESSES`); their
+    numpy/scipy run single-threaded (:data:`SINGLE_THREADED_MATH`).
     """
     _check_choice("compose", compose, COMPOSE)
     _check_choice("executor", executor, EXECUTORS)
@@ -362,6 +368,7 @@ def compose_specs(specs: Sequence[NodeSpec], compose: str = "separate",
             s.env["MAGLEV_EXECUTOR"] = executor
         if rt_priority and s.name in REALTIME_PROCESSES:
             s.env["MAGLEV_RT_PRIORITY"] = str(rt_priority)
+            s.env.update(SINGLE_THREADED_MATH)
     names = {s.name for s in specs}
     hardware = "driver" if "driver" in names else "sim"
     members = [hardware, "estimator", "controller"] if compose == "all" else ["estimator", "controller"]
