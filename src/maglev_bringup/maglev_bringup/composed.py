@@ -164,7 +164,9 @@ class RigHost:
 
     Build it first, then the nodes with :meth:`hardware_kwargs` and
     :meth:`stage_kwargs`, then :meth:`attach` them (the hardware node last: its
-    thread hands samples in from its construction on).
+    thread hands samples in from its construction on), and :meth:`bind` the
+    hardware node once the process is ready to run the loop: samples before
+    that are not answered (the rig holds its start-up output).
 
     Parameters
     ----------
@@ -212,7 +214,7 @@ class RigHost:
             self._thread.start()
 
     def bind(self, hardware) -> None:
-        """The hardware node, once built."""
+        """The hardware node: the loop answers its samples from now on."""
         self._node = hardware
         if self.kind == "sim":
             self._frame_id = str(hardware.values.get("frame_id", ""))
@@ -432,8 +434,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                 if local:
                     kwargs["cli_args"] = ["--ros-args", *local]
                 nodes[name] = factory(**kwargs)
-                if isinstance(host, RigHost) and name in HARDWARE:
-                    host.bind(nodes[name])
             if isinstance(host, EstimateHandOff):
                 host.attach(nodes["controller"])
         except (ValueError, TypeError) as exc:
@@ -447,6 +447,12 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         _, note = promote_self()
         freeze_heap()
+        if isinstance(host, RigHost):
+            # the loop answers from here on: not during the start-up's full collection
+            # (tens of ms holding the GIL), which a board whose commands had begun would
+            # count against its command watchdog (50 ms: tripped, until re-enabled); the
+            # rig holds its start-up output until its first command
+            host.bind(next(nodes[n] for n in nodes if n in HARDWARE))
         print(f"composed: running {', '.join(nodes)}" + (" (direct)" if args.direct else "")
               + (f", {note}" if note else ""), flush=True)
         # the events executor must be spun from the main thread (spin_once loop): from a
