@@ -481,7 +481,7 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
 
     # the shipped composition (sim_rig's defaults); ground truth at 100 Hz unless the
     # scenario says otherwise: enough for every metric, and the client keeps up with it
-    sparams = {"truth_decimation": TRUTH_DECIMATION, **sparams}
+    sparams = {"truth_decimation": TRUTH_DECIMATION, "lockstep_max_rate": SCENARIO_MAX_RATE, **sparams}
     if truth_plant is not None:
         sparams["plant_file"] = truth_plant.file_for(log_dir)
     specs = sim_graph("lockstep", "sim", root=root, sim_parameters=sparams,
@@ -535,6 +535,13 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
         wall_time=float(wall), t0=float(t0), samples=int(gt.shape[0]), namespace=ns,
         log_dir=str(graph.log_dir) if graph.log_dir else None, exit_codes=dict(codes),
         total_wall_time=time.monotonic() - started, truth=gt)
+
+
+#: periods per wall second at most of a scenario's lockstep sim: its events are service calls
+#: from this process, outside the lockstep loop; flat out (3000-4000 periods/s) the sim ran
+#: past a force due 1 s after a move before the call that schedules it could be made, on a
+#: loaded machine (GraphScenarioError "the sim clock passed it"); at 1000 that 1 s is 1 s of wall
+SCENARIO_MAX_RATE = 1000.0
 
 
 def _describe(exc: Exception, client, graph) -> str:
