@@ -27,7 +27,7 @@ def _session(cal, truth, t0=0.0, n_off=100, n_ramp=300, top=0.7, x=X_S):
     t = t0
     for k in range(n_off + n_ramp):
         i = 0.0 if k < n_off else top * cal.I_support * (k - n_off + 1) / n_ramp
-        cal.add(t, i, hall_nonlinear(x, 0.0, 0.0, i, truth))
+        cal.add(t, i, hall_nonlinear(x, 0.0, 0.0, i, truth), enabled=k >= n_off)
         t += 1e-3
     return t
 
@@ -76,24 +76,65 @@ def test_a_session_needs_the_coil_off_and_ends_at_the_current_limit():
     h_eq = hall_nonlinear(0.0, 0.0, 0.0, DESIGN.plant.I_eq, truth)
     # a run that starts levitating: no session, the plant file's steady voltages
     for k in range(200):
-        cal.add(k * 1e-3, DESIGN.plant.I_eq, h_eq)
+        cal.add(k * 1e-3, DESIGN.plant.I_eq, h_eq, enabled=True)
     assert cal.gains is None and not cal.in_session
     np.testing.assert_allclose(cal.deviations(DESIGN.plant.I_eq, h_eq, out), h_eq - np.array(DESIGN.hall.H1))
     # too short a coil-off (shorter than settle_time) opens no session
     t = 0.5
     for k in range(30):
-        cal.add(t, 0.0, hall_nonlinear(X_S, 0, 0, 0.0, truth))
+        cal.add(t, 0.0, hall_nonlinear(X_S, 0, 0, 0.0, truth), enabled=False)
         t += 1e-3
     assert not cal.in_session
     # a real one: the fit, then the lift-off current ends the session and the fit stays
     t = _session(cal, truth, t0=t + 0.1, n_off=100)
     assert cal.in_session and cal.fits == 1
     g = cal.gains.copy()
-    cal.add(t, 0.8 * cal.I_support, hall_nonlinear(0.0, 0, 0, 0.8 * cal.I_support, truth))
+    cal.add(t, 0.8 * cal.I_support, hall_nonlinear(0.0, 0, 0, 0.8 * cal.I_support, truth), enabled=True)
     assert not cal.in_session
-    cal.add(t + 1e-3, 0.5 * cal.I_support, hall_nonlinear(-1e-3, 0, 0, 0.5 * cal.I_support, truth))
+    cal.add(t + 1e-3, 0.5 * cal.I_support, hall_nonlinear(-1e-3, 0, 0, 0.5 * cal.I_support, truth),
+                enabled=True)
     np.testing.assert_array_equal(cal.gains, g)    # samples in flight are not fitted
 
+
+
+def _gain_after_rest(n_off, seed, n_ramp=150):
+    """Fitted gain a_n / a - 1 of sensor 1 after ``n_off`` ms on the support and the pre-charge's
+    ``n_ramp`` ms, every current sample carrying the ADC's noise (config/sim.yaml: 5e-6 A^2)."""
+    sigma = np.sqrt(5.0e-6)
+    rng_off, rng_ramp = np.random.default_rng([seed, 1]), np.random.default_rng([seed, 2])
+    cal = SupportCalibration(DESIGN, SupportConfig())
+    for k in range(n_off + n_ramp):
+        off = k < n_off
+        i = 0.0 if off else 0.7 * cal.I_support * (k - n_off + 1) / n_ramp
+        cal.add(k * 1e-3, i + sigma * (rng_off if off else rng_ramp).standard_normal(),
+                hall_nonlinear(X_S, 0.0, 0.0, i, DESIGN), enabled=not off)
+    assert cal.fits == 1
+    return float(cal.gains[0, 0] / DESIGN.hall.a - 1.0)
+
+
+def test_a_long_rest_does_not_bias_the_fit():
+    """20 s on the support before the pre-charge: fitted at their noisy measured current, the
+    20 000 coil-off samples would dilute the slope by n sigma^2 / S_ii = 0.42 % (enough to leave an
+    LQG ball on the support); fitted at i = 0 the gain has no bias (mean of three noise seeds)."""
+    errors = [_gain_after_rest(20000, seed) for seed in range(3)]
+    assert abs(np.mean(errors)) < 0.1e-2, errors
+    assert max(abs(e) for e in errors) < 0.2e-2, errors
+
+
+def test_an_lqg_lift_off_after_a_long_rest_leaves_the_support():
+    """The thesis' LQG, nominal plant, lift-off requested after 14 s with the coil off: the ball
+    leaves the support during the ramp, and the law reaches LEVITATE (a graph test's lift-off that
+    ended its ramp at 0.921 A against the 0.924 A needed, before the fit ignored the ADC noise)."""
+    from maglev_bringup import offline
+    t_req = 14.0
+    sc = offline.OfflineScenario(name="rest", duration=t_req + 1.6, initial="support",
+                                 controller={"levitation_law": "lqg"},
+                                 events=[offline.Event(t_req, "levitate")])
+    res = offline.run(sc, params=DESIGN, metrics=False)
+    t, x = np.asarray(res.t), np.asarray(res.truth)[:, 0]
+    lifted = t[(t > t_req) & (x < X_S - 0.1e-3)]
+    assert lifted.size and lifted[0] - t_req < 0.5, lifted[:1]
+    assert offline.MODE_LEVITATE in set(np.asarray(res.mode)[t > t_req].tolist())
 
 def test_a_sensor_without_a_plausible_fit_keeps_the_plant_voltage():
     """h3 stuck at 0.9 V through the session: rejected, it keeps H13; the others are fitted."""
@@ -103,7 +144,7 @@ def test_a_sensor_without_a_plausible_fit_keeps_the_plant_voltage():
         i = 0.0 if k < 100 else 0.7 * cal.I_support * (k - 99) / 300
         h = hall_nonlinear(X_S, 0.0, 0.0, i, truth)
         h[2] = 0.9
-        cal.add(k * 1e-3, i, h)
+        cal.add(k * 1e-3, i, h, enabled=k >= 100)
     assert cal.accepted.tolist() == [True, True, False, True]
     out = np.zeros(4)
     h = hall_nonlinear(0.0, 0.0, 0.0, DESIGN.plant.I_eq, truth)

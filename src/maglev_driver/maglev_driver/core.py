@@ -73,7 +73,6 @@ class DriverCore:
         self.board_trips = 0
         self.board_tripped = False
         self.board_flags = 0
-        self.board_period: Optional[float] = None
         self.board_rx_rejected = 0
         self.last_sample: Optional[SampleSI] = None
         self._start_time = start_time
@@ -136,6 +135,7 @@ class DriverCore:
             return None
         timing = not (pkt.flags & pr.S_LOCKSTEP)
         board_time = pkt.board_time_ns * 1e-9
+        previous_period = link.period
         verdict = link.classify(pkt.seq, board_time, now, timing=timing, superseded=superseded,
                                 period=pkt.period_ns * 1e-9)
         if not verdict.ok:
@@ -153,7 +153,7 @@ class DriverCore:
         if verdict.kind == "late":
             self._log(WARNING, "late", f"sample seq {pkt.seq} {verdict.latency * 1e3:.2f} ms late", now)
         sample = self._convert(pkt, verdict.kind == "late", verdict.gap, verdict.resync)
-        self._track_board(pkt, now)
+        self._track_board(pkt, now, previous_period)
         self.last_sample = sample
         return sample
 
@@ -190,7 +190,7 @@ class DriverCore:
             enabled=bool(bf & pr.S_ENABLED), flags=flags, board_flags=bf,
             late=late, gap=gap, resync=resync)
 
-    def _track_board(self, pkt: pr.SamplePacket, now: float) -> None:
+    def _track_board(self, pkt: pr.SamplePacket, now: float, previous_period: Optional[float]) -> None:
         tripped = bool(pkt.flags & pr.S_TRIPPED)
         if tripped and not self.board_tripped:
             self.board_trips += 1
@@ -207,10 +207,14 @@ class DriverCore:
         self.board_rx_rejected = pkt.rx_rejected
         self.board_flags = pkt.flags
         period = pkt.period_ns * 1e-9
-        if self.board_period != period and abs(period - self.cfg.period) > 1e-3 * self.cfg.period:
+        if previous_period != period and abs(period - self.cfg.period) > 1e-3 * self.cfg.period:
             self._log(WARNING, "period", f"board period {period * 1e3:.4f} ms differs from the "
                       f"configured {self.cfg.period * 1e3:.4f} ms", now)
-        self.board_period = period
+
+    @property
+    def board_period(self) -> Optional[float]:
+        """s, the sampling period the board's last accepted sample reported (None before one)."""
+        return self.link.period
 
     def poll(self, now: float) -> Optional[str]:
         """Call periodically: detects link loss (returns LOST once on the transition)."""

@@ -535,7 +535,7 @@ class Observer:
         y[Output.I] = current - self.I_eq
         support = self.support
         if support is not None:
-            support.add(t, current, hall)
+            support.add(t, current, hall, enabled=bool(sample.enabled))
             support.deviations(current, hall, self._yh)   # a view of y[1:5]
         else:
             H1 = self.H1

@@ -32,8 +32,14 @@ and its deviation is taken from the model's steady voltage (3.21)
 ``H = (a I_eq + b)(p / X_1 + s)``: exact for errors of ``a``, ``b`` and a
 common scale of ``p`` and ``s``, whatever the current; what remains is the
 error of the ratio ``p/s``, about 13 um of gap per 2 % (docs/robustness.md).
-Before the first session (a run that starts levitating) the deviations are
-``h_n - H1n`` of the plant file, as without this calibration. The fit stays
+
+A sample with the coil drive off is fitted at ``i = 0``, not at its measured current, which is
+the ADC's noise (variance ``sigma_i^2``): noise in the regressor biases a least-squares slope
+towards zero by the factor ``1 / (1 + n_off sigma_i^2 / S_ii)`` (regression dilution), and
+``n_off`` grows with the time the ball has lain on the support.
+
+Before the first session (a run that starts levitating) the deviations are ``h_n - H1n`` of
+the plant file, as without this calibration. The fit stays
 until the next session has its own (the next lift-off from the support).
 """
 
@@ -149,8 +155,12 @@ class SupportCalibration:
         """Whether the samples are being fitted (the ball on the support)."""
         return self._open
 
-    def add(self, t: float, current: float, hall: Sequence[float]) -> None:
-        """Book one sample (time ``t`` s, coil current A, h1..h4 V)."""
+    def add(self, t: float, current: float, hall: Sequence[float], *, enabled: bool) -> None:
+        """Book one sample (time ``t`` s, measured coil current A, h1..h4 V).
+
+        ``enabled``: the sample's coil drive (``RawSample.enabled``). With the drive off the
+        current is zero whatever the ADC reads, and the sample is fitted at ``i = 0``.
+        """
         cfg = self.config
         off = current < cfg.off_current
         if off:
@@ -170,12 +180,13 @@ class SupportCalibration:
         if not self._open:
             return
         h = np.asarray(hall, dtype=float)
+        i = current if enabled else 0.0
         self._n += 1
         self._n_off += off
-        self._si += current
-        self._sii += current * current
+        self._si += i
+        self._sii += i * i
         self._sh += h
-        self._sih += current * h
+        self._sih += i * h
         if current > self._i_top:
             self._i_top = current
         if self._n_off >= cfg.min_off_samples and self._i_top >= self._i_fit:

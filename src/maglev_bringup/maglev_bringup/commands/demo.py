@@ -160,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
         say(f"demo: graph up ({', '.join(f'{c.name} ({c.pid})' for c in graph.children)}"
             f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
             f"logs in {graph.log_dir}")
+        if emulator is not None and emulator.rt_note:    # the board thread's real-time policy, or its refusal
+            say(f"demo: board emulator: {emulator.rt_note}")
         realtime = args.mode == "realtime"
         # with the hosted board the estimates' stamps are the only link between the
         # controller's stamps (move_progress, status) and the board's time (no ground_truth)
