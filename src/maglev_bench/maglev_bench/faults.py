@@ -492,12 +492,15 @@ def case_malformed_packets(count: int = 20000) -> dict:
 
 
 def case_bad_service_inputs(workdir: Path) -> dict:
-    """Bad requests to the services of a live lockstep graph: each refused with a reason."""
+    """Bad requests to the services of a live lockstep graph, the ball levitating (so that a move
+    is refused for its value, not for the mode): each refused with a reason; nothing moves."""
     res = {"name": "bad_service_inputs",
-           "expected": "each bad request refused with a reason naming the value (set_mode request 99, "
-                       "move with NaN/negative speed, inject_disturbance NaN force or unknown kind, "
-                       "sim parameters out of range: seed, fault_h1, sample_loss_fraction, "
-                       "late_command_fraction, command_watchdog_periods); the graph keeps running"}
+           "expected": "the ball levitating, each bad request refused with a reason naming the value "
+                       "(set_mode request 99, move with NaN/negative/zero speed or an infinite or "
+                       "5 m distance, inject_disturbance NaN force or unknown kind, sim parameters out "
+                       "of range: seed, fault_h1, sample_loss_fraction, late_command_fraction, "
+                       "command_watchdog_periods); still levitating (no move was accepted), the "
+                       "graph keeps running"}
     ns = unique_ns("badsrv")
     run = GraphRun(GraphConfig(mode="lockstep"), ns, log_dir=workdir / f"{ns}-logs")
     probe = None
@@ -511,14 +514,25 @@ def case_bad_service_inputs(workdir: Path) -> dict:
         if missing:
             res.update(observed=f"services missing: {missing}", passed=False)
             return res
+        err = levitate(probe, timeout=60.0, settle_wall=0.5)
+        if err:
+            res.update(observed=f"lift-off before the requests: {err}", passed=False)
+            return res
         checks = []
+
+        def move_check(name: str, field_name: str, **request) -> None:
+            r = probe.call("move", Move.Request(**{"distance_y": 0.1, "distance_z": 0.0, "max_speed": 0.1,
+                                                   **request}))
+            reason = getattr(r, "reason", None)
+            # refused for the value: the reason names the field (not the mode, not a running move)
+            checks.append((name, r is not None and not r.accepted and field_name in str(reason), reason))
+
         r = probe.call("set_mode", SetMode.Request(request=99))
         checks.append(("set_mode request=99", r is not None and not r.success, getattr(r, "reason", None)))
         for speed in (float("nan"), -0.1, 0.0):
-            r = probe.call("move", Move.Request(distance_y=0.1, distance_z=0.0, max_speed=speed))
-            checks.append((f"move max_speed={speed}", r is not None and not r.accepted, getattr(r, "reason", None)))
-        r = probe.call("move", Move.Request(distance_y=float("inf"), distance_z=0.0, max_speed=0.1))
-        checks.append(("move distance_y=inf", r is not None and not r.accepted, getattr(r, "reason", None)))
+            move_check(f"move max_speed={speed}", "max_speed", max_speed=speed)
+        move_check("move distance_y=inf", "distance_y", distance_y=float("inf"))
+        move_check("move distance_y=5 m", "distance_y", distance_y=5.0)
         r = probe.call("inject_disturbance", InjectDisturbance.Request(
             kind=0, force=[float("nan"), 0.0, 0.0], start_time=-1.0, duration=0.01))
         checks.append(("inject force=NaN", r is not None and not r.accepted, getattr(r, "reason", None)))
@@ -536,13 +550,15 @@ def case_bad_service_inputs(workdir: Path) -> dict:
                             ("command_watchdog_periods", 0)):
             r = probe.set_sim_parameter(name, value)
             checks.append((f"sim {name}={value}", r is not None and not r[0], r[1] if r else None))
+        still = probe.mode() == MODE_LEVITATE
         alive = not run.dead()
-        ok = all(refused and reason for _, refused, reason in checks) and alive
+        ok = all(refused and reason for _, refused, reason in checks) and alive and still
         answers = [{"request": n, "refused": bool(rf), "reason": rs} for n, rf, rs in checks]
         bad = [a["request"] for a in answers if not (a["refused"] and a["reason"])]
         res["answers"] = answers
         res["observed"] = (f"{sum(1 for a in answers if a['refused'] and a['reason'])} of {len(answers)} "
                            f"refused with a reason" + (f"; NOT refused/explained: {bad}" if bad else "")
+                           + ("; still levitating" if still else f"; mode {probe.mode()}, not LEVITATE")
                            + ("; graph still running" if alive else f"; nodes died: {run.dead()}")
                            + "; " + "; ".join(f"{a['request']}: {str(a['reason'])[:90]!r}" for a in answers))
         res["passed"] = ok

@@ -91,11 +91,11 @@ def promote_self(priority: int | None = None) -> tuple[int, str]:
         return 0, f"{RT_PRIORITY_ENV} = {priority}: expected 1..99; normal scheduling"
     changed, error = 0, ""
     for tid in os.listdir("/proc/self/task"):
-        try:
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+        failed = _set_fifo(int(tid), priority)
+        if failed:
+            error = failed
+        else:
             changed += 1
-        except OSError as exc:
-            error = exc.strerror or str(exc)
     if error and not changed:
         return 0, f"SCHED_FIFO {priority} refused ({error}): normal scheduling"
     # a thread waiting for the GIL asks its holder to let go after the switch interval
@@ -103,6 +103,25 @@ def promote_self(priority: int | None = None) -> tuple[int, str]:
     sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
     return changed, (f"SCHED_FIFO {priority} on {changed} threads, GIL switch interval "
                      f"{REALTIME_SWITCH_INTERVAL * 1e6:.0f} us")
+
+
+def promote_thread(priority: int) -> str:
+    """SCHED_FIFO ``priority`` for the calling thread only: a real-time thread in a process
+    that is not (the board emulator hosted by ``./maglev demo``). Returns what it got; never
+    raises (see :func:`promote_self`)."""
+    error = _set_fifo(0, priority)
+    if error:
+        return f"SCHED_FIFO {priority} refused ({error}): normal scheduling"
+    return f"thread at SCHED_FIFO {priority}"
+
+
+def _set_fifo(tid: int, priority: int) -> str:
+    """SCHED_FIFO ``priority`` for thread ``tid`` (0: the calling one); "" or the refusal."""
+    try:
+        os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return ""
 
 
 def make_executor(kind: str):

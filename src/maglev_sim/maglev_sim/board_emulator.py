@@ -43,7 +43,7 @@ from typing import Any, Mapping, NamedTuple, Optional, Tuple
 from maglev_driver import conversions as cv
 from maglev_driver import protocol as pr
 
-from maglev_ros.run import RT_PRIORITY_ENV, promote_self
+from maglev_ros.run import RT_PRIORITY_ENV, promote_self, promote_thread
 from maglev_ros.slack_gc import SlackCollector
 
 from .answer_times import AnswerTimes
@@ -370,15 +370,6 @@ class BoardCore:
         return pr.encode_sample(pkt)
 
 
-def _promote_thread(priority: int) -> str:
-    """SCHED_FIFO ``priority`` for the calling thread only; returns what it got."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as exc:
-        return f"SCHED_FIFO {priority} refused ({exc.strerror or exc}): normal scheduling"
-    return f"board thread at SCHED_FIFO {priority}"
-
-
 class BoardEmulator:
     """UDP endpoint of a BoardCore: real-time pacing or lockstep, in a thread or inline."""
 
@@ -471,7 +462,7 @@ class BoardEmulator:
         of its threads instead), and at a real-time policy polls before each tick."""
         core, dt = self.core, self.core.period
         if not core.lockstep and self.rt_priority:
-            self.rt_note = _promote_thread(self.rt_priority)
+            self.rt_note = "board " + promote_thread(self.rt_priority)
         # (polling without real-time priority buys no punctuality and costs the others)
         self._spin = not core.lockstep and os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
         self._send(core.start())
