@@ -14,7 +14,7 @@ def test_the_loop_answers_alike_in_every_host(ros_env, config_dir):
     from builtin_interfaces.msg import Time
     from maglev_bringup import offline
     from maglev_bringup.composed import RigHost
-    from maglev_control.controller_node import _make_node_class
+    from maglev_control.controller_node import ControllerNode
     from maglev_estimator.estimator_node import EstimatorNode
     from maglev_model.loop import ControlLoop, ControllerStage, ObserverStage
     from maglev_model.params import default_params_path, load_params
@@ -34,7 +34,7 @@ def test_the_loop_answers_alike_in_every_host(ros_env, config_dir):
             est = EstimatorNode(context=ctx, namespace=ns, cli_args=[
                 "--ros-args", "--params-file", str(config_dir / "estimator.yaml"),
                 "-p", "hall_steady:=model"], **kw.get("estimator", {}))
-            ctl = _make_node_class()(context=ctx, namespace=ns, cli_args=[
+            ctl = ControllerNode(context=ctx, namespace=ns, cli_args=[
                 "--ros-args", "--params-file", str(config_dir / "controller.yaml")],
                 **kw.get("controller", {}))
             nodes.extend((est, ctl))

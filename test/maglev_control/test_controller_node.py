@@ -149,7 +149,7 @@ def test_watchdog_counts_the_rigs_samples_when_composed_with_it(ros_env):
     stall of the rig's own thread stops samples and estimates alike. Alone, it is the node
     clock's time since the last estimate arrived."""
     import rclpy
-    from maglev_control.controller_node import _make_node_class
+    from maglev_control.controller_node import ControllerNode
     from maglev_msgs.msg import StateEstimate
 
     ctx = rclpy.context.Context()
@@ -157,8 +157,8 @@ def test_watchdog_counts_the_rigs_samples_when_composed_with_it(ros_env):
     try:
         latest = [None]
         ns = f"/wd_{time.monotonic_ns() % 10**6}"
-        alone = _make_node_class()(context=ctx, namespace=ns + "a")
-        node = _make_node_class()(context=ctx, namespace=ns, sample_clock=lambda: latest[0])
+        alone = ControllerNode(context=ctx, namespace=ns + "a")
+        node = ControllerNode(context=ctx, namespace=ns, sample_clock=lambda: latest[0])
         ages = []
         alone.core.watchdog = lambda age: ages.append(age)
         node.core.watchdog = lambda age: ages.append(age)     # what the node hands its core

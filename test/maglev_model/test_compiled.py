@@ -158,7 +158,7 @@ def test_compiled_falls_back_where_there_is_no_steady_linear_filter():
 def test_compiled_is_a_run_time_parameter_of_both_nodes(ros_env, config_dir):
     import rclpy
     from rclpy.parameter import Parameter
-    from maglev_control.controller_node import _make_node_class
+    from maglev_control.controller_node import ControllerNode
     from maglev_estimator.estimator_node import EstimatorNode
 
     ctx = rclpy.context.Context()
@@ -167,7 +167,7 @@ def test_compiled_is_a_run_time_parameter_of_both_nodes(ros_env, config_dir):
     try:
         est = EstimatorNode(context=ctx, namespace="/compiled_param", cli_args=[
             "--ros-args", "--params-file", str(config_dir / "estimator.yaml")])
-        ctl = _make_node_class()(context=ctx, namespace="/compiled_param", cli_args=[
+        ctl = ControllerNode(context=ctx, namespace="/compiled_param", cli_args=[
             "--ros-args", "--params-file", str(config_dir / "controller.yaml")])
         nodes += [est, ctl]
         assert est.observer.compiled and ctl.core.compiled          # the YAML's default

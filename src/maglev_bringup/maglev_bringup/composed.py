@@ -8,8 +8,8 @@ Each node stays its own node (own name, parameters, topics, services,
         --ros-args -r __ns:=/rig1
 
 Nodes: the names ``sim``, ``driver``, ``estimator``, ``controller``,
-``recorder`` (the graph's node classes) or ``module:factory`` (a Node subclass
-or a function returning one). ``--params NAME=FILE`` gives a node its own
+``recorder`` (the graph's node classes) or ``module:Class`` (a Node subclass).
+``--params NAME=FILE`` gives a node its own
 parameter file (node-local ``--ros-args --params-file``; the node class must
 take ``**kwargs`` or ``cli_args``), ``--param NAME:KEY:=VALUE`` one parameter
 of one node (node-local ``-p``, after the file). Arguments after
@@ -73,7 +73,7 @@ KNOWN = {
     "sim": "maglev_sim.sim_node:SimNode",
     "driver": "maglev_driver.driver_node:DriverNode",
     "estimator": "maglev_estimator.estimator_node:EstimatorNode",
-    "controller": "maglev_control.controller_node:_make_node_class()",
+    "controller": "maglev_control.controller_node:ControllerNode",
     "recorder": "maglev_analysis.recorder_node:Recorder",
 }
 #: the nodes whose thread hands the samples in (the rig's hardware)
@@ -81,15 +81,12 @@ HARDWARE = ("sim", "driver")
 
 
 def resolve(spec: str) -> Callable:
-    """``name`` of :data:`KNOWN` or ``module:attr`` (``attr()`` = call it for the class)."""
+    """The node class of ``name`` in :data:`KNOWN`, or of ``module:Class``."""
     target = KNOWN.get(spec, spec)
     module_name, sep, attr = target.partition(":")
     if not sep:
-        raise ValueError(f"node = {spec!r}: expected one of {sorted(KNOWN)} or module:factory")
-    call = attr.endswith("()")
-    attr = attr[:-2] if call else attr
-    obj = getattr(importlib.import_module(module_name), attr)
-    return obj() if call else obj
+        raise ValueError(f"node = {spec!r}: expected one of {sorted(KNOWN)} or module:Class")
+    return getattr(importlib.import_module(module_name), attr)
 
 
 def _accepts_kwargs(factory: Callable) -> bool:
@@ -325,7 +322,7 @@ def parse_args(argv: Sequence[str]) -> tuple[argparse.Namespace, list[str]]:
         i = argv.index("--ros-args")
         argv, ros_args = argv[:i], argv[i:]
     p = argparse.ArgumentParser(prog="composed", description=__doc__.split("\n\n")[0])
-    p.add_argument("nodes", nargs="+", metavar="NODE", help=f"{', '.join(KNOWN)} or module:factory")
+    p.add_argument("nodes", nargs="+", metavar="NODE", help=f"{', '.join(KNOWN)} or module:Class")
     p.add_argument("--params", action="append", default=[], metavar="NAME=FILE",
                    help="parameter file of one node (repeatable)")
     p.add_argument("--param", action="append", default=[], metavar="NAME:KEY:=VALUE",
