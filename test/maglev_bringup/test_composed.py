@@ -18,11 +18,11 @@ def test_the_loop_answers_alike_in_every_host(ros_env, config_dir):
     from maglev_estimator.estimator_node import EstimatorNode
     from maglev_model.loop import ControlLoop, ControllerStage, ObserverStage
     from maglev_model.params import default_params_path, load_params
-    from maglev_msgs.msg import ActuatorCommand, StateEstimate
+    from maglev_msgs.msg import ActuatorCommand, RawSample, StateEstimate
+    from maglev_ros.messages import fill_raw_sample
     from maglev_ros.qos import CONTROL
     from maglev_ros.stamps import Stamped, stamp_seconds
     from maglev_sim.rig import Rig
-    from maglev_sim.sim_node import SimNode
     from rclpy.executors import SingleThreadedExecutor
 
     params = load_params(default_params_path())
@@ -103,7 +103,9 @@ def test_the_loop_answers_alike_in_every_host(ros_env, config_dir):
             stamp = Time(sec=ns // 10**9, nanosec=ns % 10**9)
             sa, sb = rig_a.sample(), rig_b.sample()
             stamp_of[sa.seq] = stamp
-            est_a._on_sample(SimNode.sample_message(_SimStandIn(), sa, 0, stamp))
+            raw = RawSample()
+            raw.header.stamp, raw.header.frame_id = stamp, "magnet"
+            est_a._on_sample(fill_raw_sample(raw, sa))
             ctl_a._on_estimate(take("state_estimate", sa.seq))
             msg_cmd = take("actuator_command", sa.seq)
             host._on_sample(sb, stamp)

@@ -140,19 +140,13 @@ class _HandedIn:
 
 
 class _Header:
-    """The sample's Header, made once and only when a message goes out."""
+    """The sample's header as the nodes' publishers read it (``stamp``, ``frame_id``): the
+    messages are the nodes' own, filled in place, so no Header is built per sample."""
 
-    __slots__ = ("stamp", "frame_id", "_msg")
+    __slots__ = ("stamp", "frame_id")
 
     def __init__(self, stamp, frame_id: str) -> None:
-        self.stamp, self.frame_id, self._msg = stamp, frame_id, None
-
-    def __call__(self):
-        if self._msg is None:
-            from std_msgs.msg import Header
-
-            self._msg = Header(stamp=self.stamp, frame_id=self.frame_id)
-        return self._msg
+        self.stamp, self.frame_id = stamp, frame_id
 
 
 class RigHost:

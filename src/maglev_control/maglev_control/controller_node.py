@@ -92,6 +92,7 @@ class ControllerNode(Node):
         self._last_stamp = None  # its sample's stamp (s)
         self.sample_clock = sample_clock
         self.cmd_pub = self.create_publisher(ActuatorCommand, "actuator_command", CONTROL_PUB)
+        self._command_out = ActuatorCommand()   # filled in place for each command
         self.status_pub = self.create_publisher(ControllerStatus, "controller_status", STATUS)
         self.progress_pub = self.create_publisher(MoveProgress, "move_progress", STATUS)
         if subscribe_inputs:
@@ -148,14 +149,23 @@ class ControllerNode(Node):
         self.publish_command(msg.header, est.seq, cmd)
 
     def publish_command(self, header, seq: int, cmd) -> None:
-        """``actuator_command`` of the core's command ``cmd`` answering sample ``seq``, then
-        the decimated status and the move's progress (:meth:`after_command`). ``header``:
-        the sample's Header, or a function that makes one (then called only for a message
-        that goes out: a Header costs as much as the rest)."""
-        if not callable(header):
-            self.cmd_pub.publish(self.command_message(header, seq, cmd))
-        elif self.cmd_pub.get_subscription_count():
-            self.cmd_pub.publish(self.command_message(header(), seq, cmd))
+        """``actuator_command`` of the core's command ``cmd`` answering sample ``seq`` (when
+        a reader is matched: the topic is volatile), then the decimated status and the
+        move's progress (:meth:`after_command`). ``header``: the sample's Header, or anything
+        with its ``stamp`` and ``frame_id``.
+
+        The command message is the node's own, filled in place and published at once (as
+        realtime_tools' ``RealtimePublisher`` keeps its ``msg_``). One thread calls this:
+        the estimate callback's or the loop's (the watchdog's safe command is its own)."""
+        if self.cmd_pub.get_subscription_count():
+            out = self._command_out
+            out.header.stamp = header.stamp
+            out.header.frame_id = header.frame_id
+            out.seq = seq
+            out.coil_voltage = float(cmd.coil_voltage)
+            out.slider_velocity = (float(cmd.slider_velocity[0]), float(cmd.slider_velocity[1]))
+            out.enable = bool(cmd.enable)
+            self.cmd_pub.publish(out)
         self.after_command(header)
 
     def step_estimate(self, est):
@@ -173,20 +183,9 @@ class ControllerNode(Node):
         with self.lock:
             return self.stage.update(stamp, self.dt, est)
 
-    def command_message(self, header, seq: int, cmd) -> ActuatorCommand:
-        """The actuator_command message of the core's command ``cmd`` for sample ``seq``."""
-        out = ActuatorCommand()
-        out.header = header
-        out.seq = seq
-        out.coil_voltage = float(cmd.coil_voltage)
-        out.slider_velocity = [float(cmd.slider_velocity[0]), float(cmd.slider_velocity[1])]
-        out.enable = bool(cmd.enable)
-        return out
-
     def after_command(self, header) -> None:
         """After a command went out: the decimated status and the move's progress.
-        ``header``: the sample's Header, or a function that makes it (called only for a
-        message that goes out: most periods publish neither)."""
+        ``header``: the sample's Header, or anything with its ``stamp`` and ``frame_id``."""
         self._count += 1
         with self.lock:
             self._publish_status(header, force=self._count % int(self.values["status_decimation"]) == 0)
@@ -253,7 +252,7 @@ class ControllerNode(Node):
         self._last_mode = st.mode
         msg = ControllerStatus()
         if header is not None:
-            msg.header = header() if callable(header) else header
+            msg.header.stamp, msg.header.frame_id = header.stamp, header.frame_id
         else:
             msg.header.stamp = self.get_clock().now().to_msg()
         msg.seq = st.seq
@@ -295,7 +294,7 @@ class ControllerNode(Node):
         if p.move_id == 0:
             return
         msg = MoveProgress()
-        msg.header = header() if callable(header) else header
+        msg.header.stamp, msg.header.frame_id = header.stamp, header.frame_id
         msg.move_id = int(p.move_id)
         msg.state = int(p.state)
         msg.fraction = float(p.fraction)

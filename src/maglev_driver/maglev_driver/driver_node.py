@@ -32,6 +32,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from maglev_msgs.msg import ActuatorCommand, RawSample
+from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
@@ -81,6 +82,7 @@ class DriverNode(Node):
         self.core = self.link.core
         self.sock = self.link.sock
         self.pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
+        self._sample_out = RawSample()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         if on_sample is None:
             self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
@@ -161,20 +163,11 @@ class DriverNode(Node):
         self._collect_in_slack()
 
     def _publish_sample(self, s: SampleSI, stamp_ns: int) -> None:
-        msg = RawSample()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg = self._sample_out       # filled in place (maglev_ros.messages); the receive thread's
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
         msg.header.frame_id = self.cfg.frame_id
-        msg.seq = s.seq
-        msg.period = s.period
-        msg.current = s.current
-        msg.hall = list(s.hall)
-        msg.slider_position = list(s.slider_position)
-        msg.slider_velocity = list(s.slider_velocity)
-        msg.coil_voltage = s.coil_voltage
-        msg.slider_command = list(s.slider_command)
-        msg.enabled = s.enabled
-        msg.flags = s.flags
-        self.pub.publish(msg)
+        self.pub.publish(fill_raw_sample(msg, s))
 
     def _emit(self, logs) -> None:
         # one call site per severity: rclpy caches the severity of each call site

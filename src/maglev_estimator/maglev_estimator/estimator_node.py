@@ -89,6 +89,7 @@ class EstimatorNode(Node):
         self._init_state()
         sample_group = MutuallyExclusiveCallbackGroup()
         self.pub = self.create_publisher(StateEstimate, "state_estimate", CONTROL_PUB)
+        self._estimate_out = StateEstimate()     # filled in place for each estimate
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         if subscribe_inputs:
             self.create_subscription(RawSample, "raw_sample", self._on_sample, CONTROL,
@@ -147,14 +148,16 @@ class EstimatorNode(Node):
         self.finish_sample(sample, est)
 
     def publish_estimate(self, header, est) -> None:
-        """``state_estimate`` of the core's Estimate ``est`` with its sample's ``header``
-        (a Header, or a function that makes one: called only when a reader is matched,
-        since the topic is volatile and a Header costs as much as the rest)."""
-        if callable(header):
-            if not self.pub.get_subscription_count():
-                return
-            header = header()
-        self.pub.publish(self.estimate_message(header, est))
+        """``state_estimate`` of the core's Estimate ``est`` at its sample's ``header`` (a
+        Header, or anything with its ``stamp`` and ``frame_id``), when a reader is matched
+        (the topic is volatile: a reader not matched yet would not get it either).
+
+        The message is the node's own, filled in place and published at once (as
+        realtime_tools' ``RealtimePublisher`` keeps its ``msg_``): building one costs as much
+        as publishing it. One thread calls this: the sample callback's or the loop's."""
+        if not self.pub.get_subscription_count():
+            return
+        self.pub.publish(self._fill_estimate(header, est))
 
     def step_sample(self, sample, period: float):
         """The estimator stage's answer to one sample (``SampleLike`` with ``t`` its stamp's
@@ -180,10 +183,11 @@ class EstimatorNode(Node):
         if self._cal_avg is not None:
             self._calibration_sample(sample, est)
 
-    def estimate_message(self, header, est) -> StateEstimate:
-        """The state_estimate message of the core's Estimate ``est`` (its sample's header)."""
-        out = StateEstimate()
-        out.header = header
+    def _fill_estimate(self, header, est) -> StateEstimate:
+        """The node's state_estimate message filled from ``est`` and its sample's ``header``."""
+        out = self._estimate_out
+        out.header.stamp = header.stamp
+        out.header.frame_id = header.frame_id
         out.seq = est.seq
         out.state = est.state
         out.state_std = est.state_std

@@ -92,6 +92,7 @@ from std_srvs.srv import Trigger
 from maglev_model.dynamics import equilibrium_state
 from maglev_model.params import load_params
 from maglev_model.validation import ParameterError
+from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
@@ -226,6 +227,9 @@ class SimNode(Node):
         self.sample_pub = self.create_publisher(RawSample, "raw_sample", CONTROL_PUB)
         self.truth_pub = self.create_publisher(GroundTruth, "ground_truth", STATUS)
         self.clock_pub = self.create_publisher(Clock, "/clock", CLOCK) if self.mode == "lockstep" else None
+        # the per-period messages, filled in place (maglev_ros.messages); the thread that
+        # publishes is the tick's (real time) or the one holding the lock (lockstep)
+        self._sample_out, self._truth_out, self._clock_out = RawSample(), GroundTruth(), Clock()
         self.diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", STATUS)
         if on_sample is None:
             self.create_subscription(ActuatorCommand, "actuator_command", self._on_command, CONTROL)
@@ -463,9 +467,14 @@ class SimNode(Node):
     def _publish(self, sample, truth, t: float, flags: int = 0, publish: bool = True,
                  stamp=None) -> None:
         """/clock (lockstep), raw_sample (unless lost), ground_truth, due /diagnostics."""
-        if self.clock_pub is not None:
-            self.clock_pub.publish(Clock(clock=_to_time_msg(t)))
-        stamp = _to_time_msg(t) if stamp is None else stamp
+        if self.clock_pub is not None:           # lockstep: the sim's time, also the stamp
+            clock = self._clock_out
+            clock.clock = _to_time_msg(t)
+            self.clock_pub.publish(clock)
+            if stamp is None:
+                stamp = clock.clock
+        elif stamp is None:
+            stamp = _to_time_msg(t)
         if publish:
             self._publish_sample(sample, flags, stamp)
         if truth is not None:
@@ -479,7 +488,7 @@ class SimNode(Node):
 
     def _publish_truth(self, truth_stamp: tuple) -> None:
         truth, stamp = truth_stamp
-        g = GroundTruth()
+        g = self._truth_out
         g.header.stamp = stamp
         g.header.frame_id = self.values["frame_id"]
         g.seq = truth.seq
@@ -507,29 +516,13 @@ class SimNode(Node):
 
     def _publish_sample(self, sample, flags: int, stamp) -> None:
         hand = self._on_sample
-        if hand is None:
-            self.sample_pub.publish(self.sample_message(sample, flags, stamp))
-            return
-        hand(dataclasses.replace(sample, flags=sample.flags | flags) if flags else sample, stamp)
-        if self.sample_pub.get_subscription_count():   # (volatile: no reader, no copy)
-            self.sample_pub.publish(self.sample_message(sample, flags, stamp))
-
-    def sample_message(self, sample, flags: int, stamp) -> RawSample:
-        """The raw_sample message of ``sample`` (a rig Sample) with extra ``flags``."""
-        msg = RawSample()
-        msg.header.stamp = stamp
-        msg.header.frame_id = self.values["frame_id"]
-        msg.seq = sample.seq
-        msg.period = sample.period
-        msg.current = sample.current
-        msg.hall = sample.hall
-        msg.slider_position = sample.slider_position
-        msg.slider_velocity = sample.slider_velocity
-        msg.coil_voltage = sample.coil_voltage
-        msg.slider_command = sample.slider_command
-        msg.enabled = sample.enabled
-        msg.flags = sample.flags | flags
-        return msg
+        if hand is not None:
+            hand(dataclasses.replace(sample, flags=sample.flags | flags) if flags else sample, stamp)
+        if hand is None or self.sample_pub.get_subscription_count():  # (volatile: no reader, no copy)
+            msg = self._sample_out
+            msg.header.stamp = stamp
+            msg.header.frame_id = self.values["frame_id"]
+            self.sample_pub.publish(fill_raw_sample(msg, sample, flags))
 
     def _handle_reset_request(self) -> bool:
         """Serve a pending sim/reset (caller holds the lock); True if one was served."""
