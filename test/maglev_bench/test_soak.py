@@ -6,6 +6,7 @@ import signal
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from maglev_bringup import cli
@@ -47,6 +48,13 @@ def test_soak_records_the_run_into_a_bag(ros_env, capsys, tmp_path):
     rec = info["recorder"]
     assert rec["source"].startswith("metadata.yaml") and {"dropped", "middleware_gaps"} <= set(rec)
     assert info["size_bytes"] == sum(p.stat().st_size for p in bag.iterdir())
+    # the estimate windows come from the bag (the soak subscribed to no 1 kHz topic):
+    # 6 s soaked in windows of 2 s, each of ~2000 samples; levitating, the estimate's error
+    # is its noise, ~33 um RMS per axis
+    wins = res["estimate"]["windows"]
+    assert len(wins) == 3 and all(1800 <= w["n"] <= 2000 for w in wins), wins
+    assert max(res["estimate"]["max_rms_error_m"]) < 1e-4
+    assert res["touched_pole_face"] is False and res["deadlines"]["steps_per_second_median"] > 0
     assert rc in (0, 1) and res["passed"] == (rc == 0)
 
 
@@ -109,3 +117,67 @@ def test_soak_rejects_bad_arguments(capsys, tmp_path):
     assert "pace = -1.0: expected a finite value >= 0" in capsys.readouterr().err
     assert cli.main(["soak", "--bag", str(tmp_path)]) == 2  # exists
     assert "expected a directory that does not exist yet" in capsys.readouterr().err
+
+
+def _recorded_soak(path, store, errors, lost_estimates=(), contact_at=None):
+    """A bag as a soak's recorder leaves it: ``ground_truth`` and ``state_estimate`` of
+    rig ``rig`` at 1 kHz from sim time 1 s, the estimate off the truth by ``errors(k)``
+    (x, y, z) at sample k."""
+    from maglev_analysis.bagwriter import SplitBagWriter
+
+    T = store.types
+    w = SplitBagWriter(path, store, fsync=False, clock=lambda: 0.0)
+    hg = w.add_topic("/rig/ground_truth", "maglev_msgs/msg/GroundTruth")
+    he = w.add_topic("/rig/state_estimate", "maglev_msgs/msg/StateEstimate")
+    for k in range(3000):
+        ns = 1_000_000_000 + k * 1_000_000
+        header = T["std_msgs/msg/Header"](
+            stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9), frame_id="")
+        truth = np.zeros(11)
+        truth[[0, 2, 4]] = (-5e-3 + 1e-6 * k, 2e-4, -1e-4)
+        g = T["maglev_msgs/msg/GroundTruth"](
+            header=header, seq=k, state=truth, disturbance_force=np.zeros(3), hall_drift=np.zeros(4),
+            resistance=10.0, pole_contact=k == contact_at, on_support=False)
+        w.write(hg, ns, bytes(store.serialize_cdr(g, "maglev_msgs/msg/GroundTruth")))
+        if k in lost_estimates:
+            continue
+        est = np.zeros(9)
+        est[[0, 2, 4]] = truth[[0, 2, 4]] + np.asarray(errors(k))
+        e = T["maglev_msgs/msg/StateEstimate"](
+            header=header, seq=k, state=est, state_std=np.zeros(9), current=0.9,
+            slider_position=np.zeros(2), hall_bias=np.zeros(4), resistance_drift=0.0, nis=1.0,
+            nis_threshold=9.0, valid=True, fault=0, fault_detail="")
+        w.write(he, ns + 1, bytes(store.serialize_cdr(e, "maglev_msgs/msg/StateEstimate")))
+        if k == 1500:
+            w.rotate()                    # a split: a window spans two files
+    w.close()
+
+
+def test_estimate_windows_from_the_bag_join_truth_and_estimate_by_seq(tmp_path):
+    """``--bag``: the windows come from the recorded truth and estimates, joined by seq;
+    a sample whose estimate was lost upstream is left out, a split changes nothing."""
+    from maglev_analysis import bagio
+    from maglev_bench.soak import estimate_windows
+
+    store = bagio.typestore()
+    bag = tmp_path / "soak_bag"
+    # x error 10 um before sample 1500 (sim time 2.5 s), 30 um after; y -20 um; z +-50 um
+    lost = set(range(1700, 1750))
+    _recorded_soak(bag, store, lambda k: (1e-5 if k < 1500 else 3e-5, -2e-5, 5e-5 * (-1) ** k),
+                   lost_estimates=lost)
+    # measured from 1.5 s (after "warm-up") to 3.5 s, 1 s windows; wall clock 2 s per sim second
+    progress = [(100.0 + 2.0 * (t - 1.0), t) for t in (1.0, 2.0, 3.0, 4.0)]
+    wins, touched = estimate_windows(bag, "rig", 1.5, 3.5, 1.0, 1e-3, progress)
+    assert touched is False
+    assert [w["t0"] for w in wins] == [1.5, 2.5]
+    assert [w["n"] for w in wins] == [1000, 1000 - len(lost)]   # samples 500..1499, 1500..2499
+    np.testing.assert_allclose(wins[0]["mean_m"], [1e-5, -2e-5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(wins[0]["rms_m"], [1e-5, 2e-5, 5e-5], rtol=1e-9)
+    np.testing.assert_allclose(wins[1]["mean_m"], [3e-5, -2e-5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(wins[1]["rms_m"], [3e-5, 2e-5, 5e-5], rtol=1e-9)
+    # 1000 steps in 2 s of wall time
+    assert [w["steps_per_second"] for w in wins] == pytest.approx([500.0, 500.0], rel=1e-9)
+    bag2 = tmp_path / "touched"
+    _recorded_soak(bag2, store, lambda k: (0.0, 0.0, 0.0), contact_at=2999)
+    assert estimate_windows(bag2, "rig", 1.5, 3.5, 1.0, 1e-3)[1] is True
+    assert estimate_windows(bag2, "other_rig", 1.5, 3.5, 1.0, 1e-3) == ([], False)

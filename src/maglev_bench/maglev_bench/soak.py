@@ -23,8 +23,13 @@ the ball for the whole run. Reported:
 0 = as fast as the graph goes); None keeps the shipped graph's pacing
 (:data:`maglev_bringup.graph.RECORDING_MAX_RATE` when recording, else none).
 
-The errors are computed on the fly in a small node (truth kept by seq for
-the last 4096 samples), so memory of the soak itself stays flat.
+Without ``bag`` the errors are computed on the fly in a small node (truth kept by
+seq for the last 4096 samples), so memory of the soak itself stays flat. With
+``bag`` the soak subscribes to no per-sample topic: it follows the sim time by the
+controller's status (100 Hz) and computes the windows from the bag once the
+recorder closed it (:func:`estimate_windows`), so that its own client does not load
+the graph it measures (on the 1 kHz topics it took 0.4 of a core, as much as the
+recorder).
 
 SIGINT (Ctrl-C) or SIGTERM ends the soak early and cleanly (:class:`StopRequest`):
 the measurement loop ends at its next check (within a second; a signal during the
@@ -118,6 +123,76 @@ class ErrorTap:
             self._acc = None
 
 
+def _window_stats(err: np.ndarray) -> dict:
+    return {"n": int(err.shape[0]), "mean_m": err.mean(axis=0).tolist(),
+            "rms_m": np.sqrt((err * err).mean(axis=0)).tolist()}
+
+
+def estimate_windows(bag: Path | str, namespace: str, t0: float, t_end: float, window: float,
+                     period: float, progress: list[tuple[float, float]] = ()
+                     ) -> tuple[list[dict], bool]:
+    """Estimate error (x, y, z) per window of sim time, from a recorded soak's bag.
+
+    ``ground_truth`` and ``state_estimate`` are joined by ``seq``; a sample whose
+    truth or estimate was lost upstream is left out.
+
+    Parameters
+    ----------
+    bag : path
+        The closed bag directory.
+    namespace : str
+        The rig's namespace (topics ``/<namespace>/ground_truth``, ...).
+    t0, t_end : float
+        Sim time (s) of the measured span: windows ``[t0 + k window, ...)`` up to ``t_end``.
+    window : float
+        Window length (s of sim time).
+    period : float
+        The rig's sample period (s).
+    progress : sequence of (wall time, sim time)
+        The soak's own samples of the run's progress (``time.monotonic()``, s), for each
+        window's ``steps_per_second``.
+
+    Returns
+    -------
+    windows : list of dict
+        ``t0``, ``n``, ``mean_m`` and ``rms_m`` (3, m), ``steps_per_second`` (or None).
+    touched : bool
+        The ground truth shows pole-face contact anywhere in the bag.
+    """
+    from maglev_analysis.bagcolumns import read_columns
+
+    prefix = f"/{namespace}" if namespace else ""
+    gt_topic, est_topic = f"{prefix}/ground_truth", f"{prefix}/state_estimate"
+    cols = read_columns(bag, {gt_topic: ("seq", "header.stamp.sec", "header.stamp.nanosec",
+                                         "state", "pole_contact"),
+                              est_topic: ("seq", "state")})
+    gt, est = cols[gt_topic], cols[est_topic]
+    if not len(gt) or not len(est):
+        return [], False
+    touched = bool(np.any(gt.fields["pole_contact"]))
+    t = gt.fields["header.stamp.sec"].astype(np.float64) + 1e-9 * gt.fields["header.stamp.nanosec"]
+    _, gi, ei = np.intersect1d(gt.fields["seq"], est.fields["seq"], assume_unique=False,
+                               return_indices=True)
+    axes = [0, 2, 4]                                    # x, y, z of both state vectors
+    err = est.fields["state"][ei][:, axes] - gt.fields["state"][gi][:, axes]
+    t = t[gi]
+    keep = (t >= t0) & (t < t_end)
+    t, err = t[keep], err[keep]
+    k = np.floor((t - t0) / window).astype(np.int64)
+    wall = np.array([w for w, _ in progress], dtype=np.float64)
+    sim = np.array([x for _, x in progress], dtype=np.float64)
+    windows = []
+    for j in np.unique(k):
+        a, b = t0 + j * window, min(t0 + (j + 1) * window, t_end)
+        w = {"t0": float(a), **_window_stats(err[k == j]), "steps_per_second": None}
+        if sim.size >= 2 and sim[0] <= a and sim[-1] >= b:
+            dt_wall = float(np.interp(b, sim, wall) - np.interp(a, sim, wall))
+            if dt_wall > 0.0:
+                w["steps_per_second"] = (b - a) / period / dt_wall
+        windows.append(w)
+    return windows, touched
+
+
 class StopRequest:
     """SIGINT and SIGTERM as a request to end the soak early (a context manager).
 
@@ -203,28 +278,54 @@ def _run(minutes, window, warmup, progress, log_dir, bag=None, pace=None) -> dic
         return _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop)
 
 
+def _estimate_summary(wins: list[dict]) -> dict:
+    first, last = np.array(wins[0]["mean_m"]), np.array(wins[-1]["mean_m"])
+    return {"first_window_mean_error_m": first.tolist(),
+            "last_window_mean_error_m": last.tolist(),
+            "drift_m": (last - first).tolist(),
+            "max_rms_error_m": np.max([w["rms_m"] for w in wins], axis=0).tolist(),
+            "windows": wins}
+
+
+def _steps_per_second(out: dict, wins: list[dict]) -> None:
+    sps = [w["steps_per_second"] for w in wins if w.get("steps_per_second")]
+    out["deadlines"]["steps_per_second_min"] = min(sps) if sps else None
+    out["deadlines"]["steps_per_second_median"] = median(sps) if sps else None
+
+
 def _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop: StopRequest) -> dict:
     t_wall0 = time.monotonic()
     taps: list[ErrorTap] = []
+    span: dict = {}       # with a bag: the measured span and its progress, for the windows
 
     def body(run_, probe, out: dict) -> None:
         out.update(minutes=minutes, window_s=window)
-        tap = taps[0]
-        probe.wait_for(lambda: stop or not math.isnan(tap.last_t), 60.0)
-        t_start = tap.last_t
-        probe.wait_for(lambda: stop or tap.last_t >= t_start + warmup, 600.0)
-        t0 = tap.last_t
+        tap = taps[0] if taps else None
+
+        def sim_time() -> float:
+            if tap is not None:
+                return tap.last_t
+            st = probe.last_status
+            return math.nan if st is None else stamp_seconds(st.header.stamp)
+
+        probe.wait_for(lambda: stop or not math.isnan(sim_time()), 60.0)
+        t_start = sim_time()
+        probe.wait_for(lambda: stop or sim_time() >= t_start + warmup, 600.0)
+        t0 = sim_time()
         rss0 = run_.rss()
         diag0 = {"sim": dict(probe.diag("simulator")), "est": dict(probe.diag("state estimate"))}
         st0 = probe.last_status
         wall0 = time.monotonic()
         rss_trend = []
+        walk = [(wall0, t0)]
         end = t0 + minutes * 60.0
         next_report = t0
         stalled = None
-        last_seen = (tap.last_t, time.monotonic())
+        last_seen = (t0, time.monotonic())
         while True:
-            t = tap.last_t
+            t = sim_time()
+            if t > walk[-1][1]:
+                walk.append((time.monotonic(), t))
             if t >= end:
                 break
             if stop:
@@ -246,7 +347,7 @@ def _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop: Stop
                 next_report = t + window
             time.sleep(1.0)
         wall = time.monotonic() - wall0
-        tap.flush()
+        t_last = sim_time()
         rss1 = run_.rss()
         diag1 = {"sim": dict(probe.diag("simulator")), "est": dict(probe.diag("state estimate"))}
         st1 = probe.last_status
@@ -258,15 +359,6 @@ def _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop: Stop
         out["memory"] = {"rss_start_bytes": rss0, "rss_end_bytes": rss1, "growth_percent": growth,
                          "max_growth_percent": max(growth.values()) if growth else None,
                          "target_percent": 5.0, "trend": rss_trend}
-        wins = tap.windows
-        if wins:
-            first, last = np.array(wins[0]["mean_m"]), np.array(wins[-1]["mean_m"])
-            out["estimate"] = {"first_window_mean_error_m": first.tolist(),
-                               "last_window_mean_error_m": last.tolist(),
-                               "drift_m": (last - first).tolist(),
-                               "max_rms_error_m": np.max([w["rms_m"] for w in wins], axis=0).tolist(),
-                               "windows": wins}
-        sps = [w["steps_per_second"] for w in wins if w.get("steps_per_second")]
         out["deadlines"] = {
             "missing_commands": _int(diag1["sim"], "missing_commands") - _int(diag0["sim"], "missing_commands"),
             "late_commands": _int(diag1["sim"], "late_commands") - _int(diag0["sim"], "late_commands"),
@@ -274,13 +366,19 @@ def _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop: Stop
             "controller_late_estimates": (int(st1.late_estimates) - int(st0.late_estimates)
                                           if st0 is not None and st1 is not None else None),
             "steps": (_int(diag1["sim"], "seq") - _int(diag0["sim"], "seq")),
-            "steps_per_second_min": min(sps) if sps else None,
-            "steps_per_second_median": median(sps) if sps else None,
         }
-        out["sim_minutes_done"] = round((tap.last_t - t0) / 60.0, 3)
+        if tap is not None:
+            tap.flush()
+            if tap.windows:
+                out["estimate"] = _estimate_summary(tap.windows)
+            _steps_per_second(out, tap.windows)
+            out["touched_pole_face"] = tap.touched
+        else:
+            span.update(namespace=probe.namespace, t0=t0, end=min(t_last, end), period=probe.period,
+                        progress=walk)
+        out["sim_minutes_done"] = round((t_last - t0) / 60.0, 3)
         out["wall_minutes"] = round(wall / 60.0, 2)
         out["levitating_at_end"] = probe.mode() == 2
-        out["touched_pole_face"] = tap.touched
         if stalled:
             out["stalled"] = stalled
         out["load_average"] = load_average()
@@ -293,11 +391,23 @@ def _run_graph(minutes, window, warmup, progress, log_dir, bag, pace, stop: Stop
         cfg.sim_parameters = {**cfg.sim_parameters, "lockstep_max_rate": pace}
     out = measure_graph(cfg, body, "soak", use_sim_time=True, levitate_timeout=120.0,
                         settle_wall=0.0, require_levitation=True, log_dir=log_dir,
-                        on_client=lambda probe: taps.append(ErrorTap(probe, window)))
+                        on_client=None if bag is not None else
+                        lambda probe: taps.append(ErrorTap(probe, window)))
     out["total_wall_minutes"] = round((time.monotonic() - t_wall0) / 60.0, 2)
     if bag is not None:  # the graph has stopped: the recorder closed the bag
         try:
             out["bag"] = bag_report(bag)
         except (OSError, ValueError) as exc:
             out["bag"] = {"bag": str(bag), "error": f"{type(exc).__name__}: {exc}"}
+        if span:
+            try:
+                wins, touched = estimate_windows(bag, span["namespace"], span["t0"], span["end"],
+                                                 window, span["period"], span["progress"])
+            except (OSError, ValueError, KeyError) as exc:
+                out["estimate"] = {"error": f"{type(exc).__name__}: {exc}"}
+            else:
+                if wins:
+                    out["estimate"] = _estimate_summary(wins)
+                _steps_per_second(out, wins)
+                out["touched_pole_face"] = touched
     return out
