@@ -246,6 +246,12 @@ def test_services_and_parameters(ros_process, repo_root, config_dir, namespace):
                                         start_time=-1.0, duration=0.0)
         res = peer.call(InjectDisturbance, "sim/inject_disturbance", bad)
         assert not res.accepted and "duration" in res.reason
+        # a start the rig has passed is refused with the present named (it would never act)
+        past = InjectDisturbance.Request(kind=InjectDisturbance.Request.KIND_IMPULSE, force=[0.1, 0.0, 0.0],
+                                         start_time=0.001, duration=0.01)
+        res = peer.call(InjectDisturbance, "sim/inject_disturbance", past)
+        assert not res.accepted and res.reason.startswith("start_time = 0.001: expected a finite value >= "), res
+        assert float(res.reason.split(">= ")[1].split()[0]) >= 0.05   # >= 50 samples seen
         # parameters: rejected with a reason; sensor fault accepted and effective
         r = peer.set_parameter("internal_step", 0.0)
         assert not r.successful and "internal_step" in r.reason

@@ -32,6 +32,11 @@ How a scenario becomes a graph run
   lag after each move: a force "1 s after the move started" stays 1 s after it.
 - ``force`` events go to ``sim/inject_disturbance`` ahead of time with their
   exact sim start time (impulses and steps; a step of duration 0 lasts for ever).
+  A force right after a move is due relative to the move's start, which the
+  client learns only from the move's first progress report: from the move's
+  time until the force is scheduled the sim runs at :data:`HANDOFF_RATE`
+  periods per wall second (its ``lockstep_max_rate``), so that a slow client
+  still schedules it before its time (the sim refuses a start it has passed).
 - ``levitate``/``land``/``estop``/``reset`` call ``controller/set_mode``,
   ``cancel_move`` calls ``controller/cancel_move``. ``sensor_fault`` events are
   not supported here (they are ``sim`` parameters, not a service): refused
@@ -509,8 +514,17 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
             else:
                 t0 = ses.sim_time()
             shift = t0
-            for e in plan.events:     # (an event past the duration is never applied)
+            slowed = False
+            for i, e in enumerate(plan.events):     # (an event past the duration is never applied)
+                nxt = plan.events[i + 1] if i + 1 < len(plan.events) else None
+                if e.action == "move" and nxt is not None and nxt.action == "force":
+                    # the force is due relative to the move's start, known only once the move
+                    # runs: from the move's time on, the sim goes slowly until it is scheduled
+                    ses.wait_sim(shift + float(e.t))
+                    slowed = _set_rate(ses, HANDOFF_RATE)
                 shift = _apply(ses, e, shift, events, moves, lambda text: say(f"{sc.name}: {text}"))
+                if slowed and e.action == "force":
+                    slowed = not _set_rate(ses, sparams["lockstep_max_rate"])
             end = shift + T
             ses.wait_sim(end)
             say(f"{sc.name}: done at graph t = {ses.sim_time():.3f} s")
@@ -542,6 +556,23 @@ def run(scenario: Any, *, duration: float | None = None, seed: int | None = None
 #: past a force due 1 s after a move before the call that schedules it could be made, on a
 #: loaded machine (GraphScenarioError "the sim clock passed it"); at 1000 that 1 s is 1 s of wall
 SCENARIO_MAX_RATE = 1000.0
+
+
+#: periods per wall second of a scenario's lockstep sim between a move request and the
+#: force due relative to the move's start: the client learns the start from the move's
+#: first progress report and then schedules the force; 1 s of sim time is then 10 s of wall
+#: time (at SCENARIO_MAX_RATE a starved client once took longer than the 1 s)
+HANDOFF_RATE = 100.0
+
+
+def _set_rate(ses, rate: float) -> bool:
+    """The sim's ``lockstep_max_rate`` (True when set)."""
+    from .commands.demo import DemoError
+
+    r = ses.client.set_sim_parameter("lockstep_max_rate", float(rate))
+    if r is None or not r[0]:
+        raise DemoError(f"sim lockstep_max_rate = {rate:g}: {'no answer' if r is None else r[1]}")
+    return True
 
 
 def _describe(exc: Exception, client, graph) -> str:

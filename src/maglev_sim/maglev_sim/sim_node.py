@@ -91,7 +91,7 @@ from std_srvs.srv import Trigger
 
 from maglev_model.dynamics import equilibrium_state
 from maglev_model.params import load_params
-from maglev_model.validation import ParameterError
+from maglev_model.validation import ParameterError, check_range
 from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
@@ -284,6 +284,10 @@ class SimNode(Node):
     def _on_param(self, name: str, value: Any) -> None:
         if self.rig is None:
             return
+        if name == "lockstep_max_rate":     # the pace counts from the change on
+            with self._lock:
+                self._ls_wall0, self._ls_seq0 = time.monotonic(), self.rig.seq
+            return
         if name in _LINK_NAMES:
             with self._lock:
                 self.link.configure(self.link.config.replace(**{name: value}))
@@ -337,6 +341,9 @@ class SimNode(Node):
         try:
             with self._lock:
                 start = float(request.start_time)
+                if start >= 0.0 and kind != InjectDisturbance.Request.KIND_CLEAR:
+                    # a start the rig has passed would never act (the request came too late)
+                    check_range("start_time", start, low=self._t_offset + self.rig.t, unit="s")
                 start = start - self._t_offset if start >= 0.0 else -1.0
                 self.rig.schedule_force(kind, list(request.force), start, float(request.duration))
             response.accepted, response.reason = True, ""

@@ -52,6 +52,9 @@ LOCKSTEP_WAIT = 5.0
 #: delays the loop)
 DEMO_SIM = {"truth_decimation": 10}
 DEFAULT_IMPULSES = ((1.0, (0.10, 0.15, 0.20), 0.01), (4.5, (0.10, 0.15, 0.20), 0.01))
+#: s of sim time: how far past the rig's present an impulse is scheduled at first, then on
+#: each retry after the sim refused one that the rig had passed before the request arrived
+SCHEDULE_MARGINS = (0.1, 0.5, 2.0)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -282,8 +285,12 @@ class TruthTap:
     def inject(self, force, start_time, duration, kind="impulse"):
         from types import SimpleNamespace
 
+        from maglev_model.validation import check_range
+
         try:
             with self._lock:
+                if start_time >= 0.0 and kind != "clear":   # as sim/inject_disturbance
+                    check_range("start_time", start_time, low=self.rig.t, unit="s")
                 self.rig.schedule_force(kind, list(force), start_time, duration)
         except ValueError as exc:
             return SimpleNamespace(accepted=False, reason=str(exc))
@@ -412,16 +419,28 @@ class Session:
         return t_lev + settle
 
     def impulses(self, t0: float, impulses=None, after: float = 3.5) -> float:
-        """Schedule the impulses at ``t0 + rel`` (sim time) and wait ``after`` s past the last."""
+        """Schedule the impulses at ``t0 + rel`` (sim time) and wait ``after`` s past the last.
+
+        Each goes to the sim ahead of time. When the rig has passed an impulse's time before
+        its request arrived (a starved client: the sim refuses it, naming ``start_time``), it
+        and the later ones are moved past the present read anew, by the margins of
+        :data:`SCHEDULE_MARGINS` in turn, keeping their spacing; the events record the
+        times the sim accepted."""
         impulses = _thesis_impulses() if impulses is None else impulses
-        t0 = max(t0, self.now() + 0.1)  # never in the rig's past
+        inject = (self.client if self.truth is None else self.truth).inject
+        shift = max(0.0, self.now() + SCHEDULE_MARGINS[0] - t0)   # never in the rig's past
         for rel, force, dur in impulses:
-            resp = (self.client if self.truth is None else self.truth).inject(force, t0 + rel, dur)
-            if resp is None or not resp.accepted:
-                raise DemoError(f"inject_disturbance refused: {getattr(resp, 'reason', 'no answer')}")
-            self.events.append(("force", t0 + rel, {"kind": "impulse", "force": list(force),
-                                                    "duration": dur}))
-        end = t0 + max([rel for rel, _, _ in impulses] + [0.0]) + after
+            for margin in SCHEDULE_MARGINS[1:] + (None,):
+                resp = inject(force, t0 + shift + rel, dur)
+                if resp is not None and resp.accepted:
+                    break
+                reason = getattr(resp, "reason", "no answer")
+                if margin is None or not reason.startswith("start_time"):
+                    raise DemoError(f"inject_disturbance refused: {reason}")
+                shift = max(shift, self.now() + margin - t0 - rel)
+            self.events.append(("force", t0 + shift + rel, {"kind": "impulse", "force": list(force),
+                                                            "duration": dur}))
+        end = t0 + shift + max([rel for rel, _, _ in impulses] + [0.0]) + after
         self.wait_sim(end)
         return end
 
