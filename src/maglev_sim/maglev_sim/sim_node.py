@@ -212,8 +212,8 @@ class SimNode(Node):
         self.gc = SlackCollector()
         self._tick_ns = 0               # realtime: scheduled time of the last tick ...
         self._tick_seq = 0              # ... and the seq of the sample it published
-        self._ls_wall0 = 0.0            # lockstep: wall time of sample 0 (lockstep_max_rate)
-        self._ls_seq0 = 0
+        # lockstep_max_rate: (wall time, seq) the pace counts from, one tuple (read unlocked)
+        self._ls_anchor = (0.0, 0)
         self.stray_commands = 0         # commands for a sample not yet published
         self.overruns = 0               # realtime: periods whose work ended after the next deadline
         self.skipped_ticks = 0          # realtime: deadlines skipped after an overrun (no catch-up)
@@ -285,8 +285,7 @@ class SimNode(Node):
         if self.rig is None:
             return
         if name == "lockstep_max_rate":     # the pace counts from the change on
-            with self._lock:
-                self._ls_wall0, self._ls_seq0 = time.monotonic(), self.rig.seq
+            self._ls_anchor = (time.monotonic(), self.rig.seq)
             return
         if name in _LINK_NAMES:
             with self._lock:
@@ -313,12 +312,13 @@ class SimNode(Node):
     def answer(self, cmd: Command, seq: int) -> None:
         """The command ``cmd`` answering sample ``seq`` (the actuator_command callback; the
         composed control path's fast lane calls it directly)."""
+        rate = self.values["lockstep_max_rate"]
+        if rate > 0.0 and self._lockstep_running:
+            # outside the lock: the services (inject_disturbance, parameters) take it meanwhile
+            self._pace_lockstep(rate)
         with self._wake:
             if seq == self._awaiting and not self._answered:
                 if self._lockstep_running:
-                    rate = self.values["lockstep_max_rate"]
-                    if rate > 0.0:
-                        self._pace_lockstep(rate)
                     # lockstep: advance right here (no thread hand-off), publish in order
                     self._publish(*self._advance(cmd))
                     self._wake.notify_all()
@@ -407,10 +407,10 @@ class SimNode(Node):
         self._answered = False
 
     def _pace_lockstep(self, rate: float) -> None:
-        """Hold the lockstep sample ``seq`` until ``seq / rate`` wall seconds after the start
-        (``lockstep_max_rate``); caller holds the lock."""
-        seq = self.rig.seq - self._ls_seq0
-        ahead = self._ls_wall0 + seq / rate - time.monotonic()
+        """Hold the answer to the lockstep sample ``seq`` until ``seq / rate`` wall seconds
+        after the start or the last change of ``lockstep_max_rate``; without the lock."""
+        wall0, seq0 = self._ls_anchor
+        ahead = wall0 + (self.rig.seq - seq0) / rate - time.monotonic()
         if ahead > 0.0:
             time.sleep(ahead)
 
@@ -565,7 +565,7 @@ class SimNode(Node):
         answer it), and the sim/reset requests."""
         self._wait_for_peers()
         with self._wake:
-            self._ls_wall0, self._ls_seq0 = time.monotonic(), self.rig.seq
+            self._ls_anchor = (time.monotonic(), self.rig.seq)
             self._publish(*self._snapshot())
             self._lockstep_running = True
         while not self._stop.is_set():
