@@ -263,6 +263,18 @@ class TopicColumns:
         return int(self.log_time.size)
 
 
+#: the two fields of a ``header.stamp``, as :func:`read_columns` takes them
+STAMP = ("header.stamp.sec", "header.stamp.nanosec")
+
+
+def stamps(c: TopicColumns) -> np.ndarray:
+    """``header.stamp`` in s of each message of ``c``, as
+    :func:`maglev_ros.stamps.stamp_seconds` computes it (the two :data:`STAMP` columns are
+    taken out of ``c.fields``: their memory is freed)."""
+    sec = c.fields.pop(STAMP[0]).astype(np.float64)
+    return sec + 1e-9 * c.fields.pop(STAMP[1]).astype(np.float64)
+
+
 class _Collector:
     """Per topic: the decoded pieces (one per batch of chunks) of every file, in rosbags' order.
 

@@ -98,7 +98,7 @@ def _find(topics, base: str, namespace: str | None) -> str | None:
 
 
 #: The fields each topic's metrics need (decoded in bulk: :mod:`maglev_analysis.bagcolumns`)
-_STAMP = ("header.stamp.sec", "header.stamp.nanosec")
+_STAMP = bagcolumns.STAMP
 FIELDS = {
     "raw_sample": ("seq", *_STAMP, "period", "current", "hall", "slider_position", "slider_velocity",
                    "coil_voltage", "slider_command", "enabled", "flags"),
@@ -112,12 +112,6 @@ FIELDS = {
     "/diagnostics": None,  # the serialized messages: only the recorder's last status is read
 }
 
-
-def _stamps(c) -> np.ndarray:
-    """``header.stamp`` in s, as :func:`maglev_ros.stamps.stamp_seconds` computes it
-    (the two stamp columns are taken out of ``c.fields``: their memory is freed)."""
-    sec = c.fields.pop("header.stamp.sec").astype(np.float64)
-    return sec + 1e-9 * c.fields.pop("header.stamp.nanosec").astype(np.float64)
 
 
 def _column(c, name: str, dtype) -> np.ndarray:
@@ -138,7 +132,7 @@ def _matrix(c, names) -> np.ndarray:
     out = np.empty((n, sum(widths)), dtype=np.float64)
     j = 0
     for name, w in zip(names, widths):
-        v = _stamps(c) if name == "stamp" else c.fields.pop(name)
+        v = bagcolumns.stamps(c) if name == "stamp" else c.fields.pop(name)
         out[:, j:j + w] = v.reshape(n, w)
         j += w
     return out
@@ -189,7 +183,7 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
     # the float64 arrays of the run replace them rather than add to them
     if names["raw_sample"]:
         c = got.pop(names["raw_sample"])
-        data["raw"] = {"seq": _column(c, "seq", np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+        data["raw"] = {"seq": _column(c, "seq", np.int64), "stamp": bagcolumns.stamps(c), "recv": c.log_time * 1e-9,
                        "period": _column(c, "period", np.float64),
                        "current": _column(c, "current", np.float64),
                        "hall": _matrix(c, ["hall"]), "slider_position": _matrix(c, ["slider_position"]),
@@ -206,13 +200,13 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
                               ["seq", "stamp", "state", "nis", "valid"]).reshape(-1, 13)
     if names["actuator_command"]:
         c = got.pop(names["actuator_command"])
-        data["cmd"] = {"seq": _column(c, "seq", np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+        data["cmd"] = {"seq": _column(c, "seq", np.int64), "stamp": bagcolumns.stamps(c), "recv": c.log_time * 1e-9,
                        "coil_voltage": _column(c, "coil_voltage", np.float64),
                        "slider_velocity": _matrix(c, ["slider_velocity"]),
                        "enable": _column(c, "enable", bool)}
     if names["controller_status"]:
         c = got.pop(names["controller_status"])
-        data["status"] = {"seq": _column(c, "seq", np.int64), "stamp": _stamps(c), "recv": c.log_time * 1e-9,
+        data["status"] = {"seq": _column(c, "seq", np.int64), "stamp": bagcolumns.stamps(c), "recv": c.log_time * 1e-9,
                           "mode": _column(c, "mode", np.int64),
                           "move_active": _column(c, "move_active", bool),
                           "move_id": _column(c, "move_id", np.int64),
@@ -222,7 +216,7 @@ def load_run(path: os.PathLike | str, namespace: str | None = None,
                           "late_estimates": _column(c, "late_estimates", np.float64)}
     if names["move_progress"]:
         c = got.pop(names["move_progress"])
-        data["progress"] = {"stamp": _stamps(c), "recv": c.log_time * 1e-9,
+        data["progress"] = {"stamp": bagcolumns.stamps(c), "recv": c.log_time * 1e-9,
                             "move_id": _column(c, "move_id", np.int64),
                             "state": _column(c, "state", np.int64),
                             "fraction": _column(c, "fraction", np.float64),

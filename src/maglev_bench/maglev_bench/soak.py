@@ -159,18 +159,17 @@ def estimate_windows(bag: Path | str, namespace: str, t0: float, t_end: float, w
     touched : bool
         The ground truth shows pole-face contact anywhere in the bag.
     """
-    from maglev_analysis.bagcolumns import read_columns
+    from maglev_analysis.bagcolumns import STAMP, read_columns, stamps
 
     prefix = f"/{namespace}" if namespace else ""
     gt_topic, est_topic = f"{prefix}/ground_truth", f"{prefix}/state_estimate"
-    cols = read_columns(bag, {gt_topic: ("seq", "header.stamp.sec", "header.stamp.nanosec",
-                                         "state", "pole_contact"),
+    cols = read_columns(bag, {gt_topic: ("seq", *STAMP, "state", "pole_contact"),
                               est_topic: ("seq", "state")})
     gt, est = cols[gt_topic], cols[est_topic]
     if not len(gt) or not len(est):
         return [], False
     touched = bool(np.any(gt.fields["pole_contact"]))
-    t = gt.fields["header.stamp.sec"].astype(np.float64) + 1e-9 * gt.fields["header.stamp.nanosec"]
+    t = stamps(gt)
     _, gi, ei = np.intersect1d(gt.fields["seq"], est.fields["seq"], assume_unique=False,
                                return_indices=True)
     axes = [0, 2, 4]                                    # x, y, z of both state vectors
