@@ -120,10 +120,10 @@ def test_soak_rejects_bad_arguments(capsys, tmp_path):
     assert "expected a directory that does not exist yet" in capsys.readouterr().err
 
 
-def _recorded_soak(path, store, errors, lost_estimates=(), contact_at=None):
+def _recorded_soak(path, store, errors, lost_estimates=(), contact_at=None, jitter_ns=lambda k: 0):
     """A bag as a soak's recorder leaves it: ``ground_truth`` and ``state_estimate`` of
-    rig ``rig`` at 1 kHz from sim time 1 s, the estimate off the truth by ``errors(k)``
-    (x, y, z) at sample k."""
+    rig ``rig`` at 1 kHz from sim time 1 s (each stamp off its period's grid by
+    ``jitter_ns(k)``), the estimate off the truth by ``errors(k)`` (x, y, z) at sample k."""
     from maglev_analysis.bagwriter import SplitBagWriter
 
     T = store.types
@@ -131,7 +131,7 @@ def _recorded_soak(path, store, errors, lost_estimates=(), contact_at=None):
     hg = w.add_topic("/rig/ground_truth", "maglev_msgs/msg/GroundTruth")
     he = w.add_topic("/rig/state_estimate", "maglev_msgs/msg/StateEstimate")
     for k in range(3000):
-        ns = 1_000_000_000 + k * 1_000_000
+        ns = 1_000_000_000 + k * 1_000_000 + jitter_ns(k)
         header = T["std_msgs/msg/Header"](
             stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9), frame_id="")
         truth = np.zeros(11)
@@ -178,6 +178,11 @@ def test_estimate_windows_from_the_bag_join_truth_and_estimate_by_seq(tmp_path):
     np.testing.assert_allclose(wins[1]["rms_m"], [3e-5, 2e-5, 5e-5], rtol=1e-9)
     # 1000 steps in 2 s of wall time
     assert [w["steps_per_second"] for w in wins] == pytest.approx([500.0, 500.0], rel=1e-9)
+    # the second window's first stamp a nanosecond before its edge (the sim's time is a sum
+    # of periods): each window still holds exactly its 1000 samples
+    bag3 = tmp_path / "jitter"
+    _recorded_soak(bag3, store, lambda k: (0.0, 0.0, 0.0), jitter_ns=lambda k: -1 if k == 1500 else 0)
+    assert [w["n"] for w in estimate_windows(bag3, "rig", 1.5, 3.5, 1.0, 1e-3)[0]] == [1000, 1000]
     bag2 = tmp_path / "touched"
     _recorded_soak(bag2, store, lambda k: (0.0, 0.0, 0.0), contact_at=2999)
     assert estimate_windows(bag2, "rig", 1.5, 3.5, 1.0, 1e-3)[1] is True

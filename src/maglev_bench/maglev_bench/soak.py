@@ -175,9 +175,13 @@ def estimate_windows(bag: Path | str, namespace: str, t0: float, t_end: float, w
     axes = [0, 2, 4]                                    # x, y, z of both state vectors
     err = est.fields["state"][ei][:, axes] - gt.fields["state"][gi][:, axes]
     t = t[gi]
-    keep = (t >= t0) & (t < t_end)
-    t, err = t[keep], err[keep]
-    k = np.floor((t - t0) / window).astype(np.int64)
+    # windows by sample index on the period's grid, not by float time: a stamp a nanosecond
+    # before a window's edge (the sim's time is a sum of periods) would otherwise fall into
+    # the window before it, which then holds one sample more than it can
+    i = np.round((t - t0) / period).astype(np.int64)
+    keep = (i >= 0) & (i < round((t_end - t0) / period))
+    i, err = i[keep], err[keep]
+    k = i // max(1, round(window / period))
     wall = np.array([w for w, _ in progress], dtype=np.float64)
     sim = np.array([x for _, x in progress], dtype=np.float64)
     windows = []
