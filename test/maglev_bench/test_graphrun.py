@@ -1,0 +1,24 @@
+"""maglev_bench.graphrun: the graphs the benches run are the graphs that ship."""
+
+from dataclasses import replace
+
+import pytest
+
+from maglev_bench.graphrun import realtime_names, shipped, specs_for
+from maglev_bringup import graph as G
+
+
+@pytest.mark.parametrize("board", ["sim", "emulator"])
+def test_only_the_processes_that_ship_at_real_time_priority_are_promoted(board):
+    """The bench's promotion after lift-off catches the late threads of the control path
+    and of the board emulator only. The recorder and the console run at normal priority
+    as they ship: a recorder at SCHED_FIFO took the cores from the board emulator at its
+    ticks (docs/performance.md)."""
+    cfg = replace(shipped("realtime", board, record=True, console=True), rt_priority=50)
+    specs = specs_for(cfg, "/graphrun_test", G.repo_root())
+    names = {s.name for s in specs}
+    assert {"recorder", "console"} <= names
+    expected = {"rig", "board_emulator"} if board == "emulator" else {"rig"}
+    assert set(realtime_names(specs)) == expected
+    assert realtime_names(specs_for(replace(cfg, rt_priority=0), "/graphrun_test",
+                                    G.repo_root())) == []
