@@ -99,7 +99,7 @@ class ConsoleClient(RigClient):
         import rclpy
         from maglev_msgs.msg import GroundTruth, RawSample, StateEstimate
         from maglev_msgs.srv import Calibrate
-        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.experimental import EventsExecutor
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
         # The 1 kHz topics on a node, executor and thread of their own: the RigClient's
@@ -115,7 +115,9 @@ class ConsoleClient(RigClient):
         self.sample_node.create_subscription(GroundTruth, "ground_truth", self._on_truth, light)
         self.sample_node.create_subscription(RawSample, "raw_sample", self._on_sample, light)
         self.sample_node.create_subscription(StateEstimate, "state_estimate", self._on_state_estimate, light)
-        self._sample_executor = SingleThreadedExecutor(context=self.context)
+        # the EventsExecutor, as the control path: a sample costs it less of the console's
+        # CPU than the SingleThreadedExecutor's wait set (docs/performance.md)
+        self._sample_executor = EventsExecutor(context=self.context)
         self._sample_executor.add_node(self.sample_node)
         self._sample_stop = threading.Event()
         self._sample_thread = threading.Thread(target=self._spin_samples, name="console-samples",
