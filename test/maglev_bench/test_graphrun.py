@@ -4,7 +4,7 @@ from dataclasses import replace
 
 import pytest
 
-from maglev_bench.graphrun import realtime_names, shipped, specs_for
+from maglev_bench.graphrun import shipped, specs_for
 from maglev_bringup import graph as G
 
 
@@ -19,6 +19,6 @@ def test_only_the_processes_that_ship_at_real_time_priority_are_promoted(board):
     names = {s.name for s in specs}
     assert {"recorder", "console"} <= names
     expected = {"rig", "board_emulator"} if board == "emulator" else {"rig"}
-    assert set(realtime_names(specs)) == expected
-    assert realtime_names(specs_for(replace(cfg, rt_priority=0), "/graphrun_test",
-                                    G.repo_root())) == []
+    assert G.realtime_priorities(specs) == {name: 50 for name in expected}
+    assert G.realtime_priorities(specs_for(replace(cfg, rt_priority=0), "/graphrun_test",
+                                           G.repo_root())) == {}

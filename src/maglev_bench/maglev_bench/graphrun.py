@@ -102,14 +102,9 @@ class GraphRun:
         return self
 
     def promote(self) -> int:
-        """SCHED_FIFO ``rt_priority`` for every thread of the processes that take it as they
-        ship (their spec carries ``MAGLEV_RT_PRIORITY``: the control path and the board
-        emulator, :data:`maglev_bringup.graph.REALTIME_PROCESSES`), once the graph runs, so
-        that threads started before the process promoted itself are caught too. Never the
-        recorder or the console: they run at normal priority as they ship. Returns the
-        threads changed."""
-        return self.graph.promote(self.cfg.rt_priority,
-                                  realtime_names([c.spec for c in self.graph.children]))
+        """SCHED_FIFO for the late threads of the processes that take it as they ship, once
+        the ball is up (:meth:`maglev_bringup.graph.Graph.promote`). Returns the threads."""
+        return self.graph.promote()
 
     def stop(self) -> dict[str, int]:
         return self.graph.stop()
@@ -190,14 +185,6 @@ def levitate(probe, timeout: float = 60.0, settle_wall: float = 1.0) -> str | No
         return f"no LEVITATE (mode {probe.mode()})"
     time.sleep(settle_wall)
     return None
-
-
-def realtime_names(specs) -> list[str]:
-    """Names of the NodeSpecs of ``specs`` that take SCHED_FIFO as they ship (their
-    environment carries ``MAGLEV_RT_PRIORITY``, :func:`maglev_bringup.graph.compose_specs`)."""
-    from maglev_ros.run import RT_PRIORITY_ENV
-
-    return [s.name for s in specs if RT_PRIORITY_ENV in s.env]
 
 
 def probe_priority(graph_priority: int) -> int:

@@ -90,6 +90,7 @@ __all__ = [
     "compose_specs",
     "on_time_fraction",
     "realtime_allowed",
+    "realtime_priorities",
     "set_realtime",
     "sim_counters",
     "clean_stale_shm",
@@ -506,6 +507,16 @@ def on_time_fraction(start: Mapping[str, float] | None, end: Mapping[str, float]
 # scheduling
 
 
+def realtime_priorities(specs: Iterable[NodeSpec]) -> dict[str, int]:
+    """The SCHED_FIFO priority of each NodeSpec of ``specs`` that takes one as it ships, by
+    name: the ``MAGLEV_RT_PRIORITY`` that :func:`compose_specs` put in its environment (the
+    processes of :data:`REALTIME_PROCESSES`, composed or not)."""
+    from maglev_ros.run import RT_PRIORITY_ENV
+
+    return {s.name: int(s.env[RT_PRIORITY_ENV]) for s in specs
+            if int(s.env.get(RT_PRIORITY_ENV) or 0) > 0}
+
+
 def set_realtime(pid: int, priority: int) -> int:
     """SCHED_FIFO ``priority`` for every thread of a running process that is not at a
     real-time policy yet (one that took its own, e.g. a relay below the control path,
@@ -732,16 +743,15 @@ class Graph:
     def __exit__(self, *exc: Any) -> None:
         self.stop()
 
-    def promote(self, priority: int, names: Iterable[str] | None = None) -> int:
-        """SCHED_FIFO ``priority`` for every thread of every process of the graph (or of
-        the children ``names``), once it runs: not at start, where numba compilation and
-        the designs at real-time priority would hold both cores. Threads started later
-        inherit it. Returns the number of threads changed (0 when not permitted)."""
-        if priority <= 0:
-            return 0
-        wanted = None if names is None else set(names)
-        return sum(set_realtime(pid, priority) for c in self.children
-                   if wanted is None or c.name in wanted for pid in c.members())
+    def promote(self) -> int:
+        """SCHED_FIFO for every thread of the children that take it as they ship, each at
+        its own priority (:func:`realtime_priorities`), once the graph runs: this catches
+        the threads a process started before it promoted itself. The recorder and the
+        console stay at normal priority. Returns the number of threads changed (0 when
+        not permitted)."""
+        priority = realtime_priorities([c.spec for c in self.children])
+        return sum(set_realtime(pid, priority[c.name]) for c in self.children
+                   if c.name in priority for pid in c.members())
 
     def pids(self) -> list[int]:
         """Pids of every live process of every child's group."""
