@@ -12,8 +12,8 @@ from maglev_bringup import graph as G
 def test_only_the_processes_that_ship_at_real_time_priority_are_promoted(board):
     """The bench's promotion after lift-off catches the late threads of the control path
     and of the board emulator only. The recorder and the console run at normal priority
-    as they ship: a recorder at SCHED_FIFO took the cores from the board emulator at its
-    ticks (docs/performance.md)."""
+    as they ship, so the recorded keys measure the recorder as it ships (docs/performance.md,
+    "The recorder at normal priority")."""
     cfg = replace(shipped("realtime", board, record=True, console=True), rt_priority=50)
     specs = specs_for(cfg, "/graphrun_test", G.repo_root())
     names = {s.name for s in specs}
