@@ -18,7 +18,8 @@ floor that burnt wall time would not see that.
 
 A tick is on time when ``wake-up lateness + work`` ends before the next tick,
 the graph's own rule for a command; the rest of the work can push the next tick
-late, as in the graph. Run side by side with the graph (interleaved rounds of
+late, as in the graph. At a real-time priority it holds the CPUs awake as the graph's
+real-time processes do (:mod:`maglev_ros.cpu_latency`). Run side by side with the graph (interleaved rounds of
 ``bench realtime``), its on-time fraction is the best any implementation of that
 length could reach on this machine at that moment.
 Prints one JSON line: ``ticks``, ``on_time_fraction``, ``wake_p50_us``,
@@ -36,6 +37,8 @@ import sys
 import time
 
 import numpy as np
+
+from maglev_ros.cpu_latency import hold_cpus_awake
 
 
 def _burn(n: int) -> None:
@@ -121,6 +124,8 @@ def main(argv=None) -> int:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
         except OSError as exc:
             out["rt_error"] = str(exc)
+        else:       # as the graph's real-time processes do (maglev_ros.run.promote_self)
+            out["cpu_latency"] = hold_cpus_awake()
     try:
         out.update(run(args.duration, args.period, args.work_us, args.spin_margin, args.rest_us))
     except ValueError as exc:

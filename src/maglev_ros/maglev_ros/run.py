@@ -27,6 +27,7 @@ import rclpy
 from rclpy.exceptions import ParameterException
 from rclpy.executors import SingleThreadedExecutor
 
+from .cpu_latency import hold_cpus_awake
 from .params import ParamSpec, describe
 
 
@@ -71,7 +72,9 @@ def freeze_heap() -> None:
 
 def promote_self(priority: int | None = None) -> tuple[int, str]:
     """SCHED_FIFO ``priority`` (default: ``$MAGLEV_RT_PRIORITY``, none when unset or 0)
-    for every thread of this process (DDS threads included; threads started later inherit it).
+    for every thread of this process (DDS threads included; threads started later inherit it),
+    and, once it has it, the CPUs held out of idle states slow to wake for the rest of the
+    process's life (:func:`maglev_ros.cpu_latency.hold_cpus_awake`).
 
     Called once the node is built, right before spinning: the designs and numba
     compilation of start-up must not run at real-time priority (they would hold
@@ -102,17 +105,17 @@ def promote_self(priority: int | None = None) -> tuple[int, str]:
     # (5 ms by default): at real-time priority the control path must not wait that long
     sys.setswitchinterval(REALTIME_SWITCH_INTERVAL)
     return changed, (f"SCHED_FIFO {priority} on {changed} threads, GIL switch interval "
-                     f"{REALTIME_SWITCH_INTERVAL * 1e6:.0f} us")
+                     f"{REALTIME_SWITCH_INTERVAL * 1e6:.0f} us, {hold_cpus_awake()}")
 
 
 def promote_thread(priority: int) -> str:
     """SCHED_FIFO ``priority`` for the calling thread only: a real-time thread in a process
-    that is not (the board emulator hosted by ``./maglev demo``). Returns what it got; never
-    raises (see :func:`promote_self`)."""
+    that is not (the board emulator hosted by ``./maglev demo``), and then the CPUs held awake
+    as by :func:`promote_self`. Returns what it got; never raises (see :func:`promote_self`)."""
     error = _set_fifo(0, priority)
     if error:
         return f"SCHED_FIFO {priority} refused ({error}): normal scheduling"
-    return f"thread at SCHED_FIFO {priority}"
+    return f"thread at SCHED_FIFO {priority}, {hold_cpus_awake()}"
 
 
 def _set_fifo(tid: int, priority: int) -> str:

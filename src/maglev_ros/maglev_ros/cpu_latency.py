@@ -1,0 +1,62 @@
+"""The CPUs kept out of idle states that are slow to wake, while a real-time process runs.
+
+A thread woken by a timer or by another process's datagram first waits for
+its CPU to leave the idle state it fell into. The kernel's CPU-idle governor
+picks that state; a process can bound its exit latency for as long as it holds
+a PM QoS request open: it writes the bound, a signed 32-bit integer in µs, to
+``/dev/cpu_dma_latency`` and keeps the file open (the kernel's "CPU latency
+QoS" interface, ``Documentation/power/pm_qos_interface.rst``; cyclictest does
+the same by default). The kernel drops the request when the file is closed,
+and so when the process exits, however it exits.
+
+The bound here is 0 µs: only the polling idle state is allowed, so an idle CPU
+wakes at once. The price is a CPU that spins instead of halting while the rig
+runs. On this project's VM the only other state is the hypervisor's halt,
+which hands the vCPU back to the host; its wake-up made a cross-process UDP
+round trip 4-5x longer at the median (docs/performance.md, "CPU wake-up
+latency"). On a rig's own computer the deep C-states cost the same kind of
+delay.
+
+No rclpy here: the timer floor (:mod:`maglev_bench.timer_floor`) holds the same
+request as the graph it stands beside.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+
+__all__ = ["hold_cpus_awake", "PM_QOS_DEVICE"]
+
+#: the kernel's CPU latency QoS device
+PM_QOS_DEVICE = "/dev/cpu_dma_latency"
+
+_held: int | None = None       # the open request's file descriptor, for the process's life
+
+
+def hold_cpus_awake() -> str:
+    """Hold a 0 µs CPU wake-up latency request for the rest of this process's life.
+
+    Idempotent: the first call opens the request, later calls keep it. Never
+    raises: without the device or the permission (it is root's) the CPUs keep
+    the governor's choice and the returned message says so.
+
+    Returns
+    -------
+    str
+        ``"CPU wake-up latency 0 us"`` when held, else
+        ``"CPU wake-up latency not held (<reason>)"``.
+    """
+    global _held
+    if _held is None:
+        try:
+            fd = os.open(PM_QOS_DEVICE, os.O_WRONLY | os.O_CLOEXEC)
+        except OSError as exc:
+            return f"CPU wake-up latency not held ({PM_QOS_DEVICE}: {exc.strerror or exc})"
+        try:
+            os.write(fd, struct.pack("=i", 0))
+        except OSError as exc:
+            os.close(fd)
+            return f"CPU wake-up latency not held ({PM_QOS_DEVICE}: {exc.strerror or exc})"
+        _held = fd
+    return "CPU wake-up latency 0 us"
