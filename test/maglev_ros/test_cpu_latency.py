@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import struct
 import subprocess
 import sys
@@ -12,7 +11,7 @@ import pytest
 from maglev_ros.cpu_latency import PM_QOS_DEVICE
 
 _CHILD = """
-import os, struct, sys
+import struct
 from maglev_ros.cpu_latency import PM_QOS_DEVICE, hold_cpus_awake
 first, again = hold_cpus_awake(), hold_cpus_awake()
 try:
@@ -36,7 +35,7 @@ def _target() -> int | None:
 def test_the_request_holds_0_us_while_the_process_lives_and_ends_with_it():
     before = _target()
     out = subprocess.run([sys.executable, "-c", _CHILD], capture_output=True, text=True,
-                         timeout=60, env=os.environ.copy())
+                         timeout=60)
     assert out.returncode == 0, out.stderr
     first, again, value = out.stdout.split("\n")[:3]
     assert again == first

@@ -18,10 +18,11 @@ floor that burnt wall time would not see that.
 
 A tick is on time when ``wake-up lateness + work`` ends before the next tick,
 the graph's own rule for a command; the rest of the work can push the next tick
-late, as in the graph. At a real-time priority it holds the CPUs awake as the graph's
-real-time processes do (:mod:`maglev_ros.cpu_latency`). Run side by side with the graph (interleaved rounds of
-``bench realtime``), its on-time fraction is the best any implementation of that
-length could reach on this machine at that moment.
+late, as in the graph. At a real-time priority it holds the CPUs awake as the
+graph's real-time processes do (:mod:`maglev_ros.cpu_latency`). Run side by side
+with the graph (interleaved rounds of ``bench realtime``), its on-time fraction is
+the best any implementation of that length could reach on this machine at that
+moment.
 Prints one JSON line: ``ticks``, ``on_time_fraction``, ``wake_p50_us``,
 ``wake_p99_us``, ``wake_p999_us``, ``wake_max_us``, ``stalls_over_500us``,
 ``work_p50_us``, ``work_p99_us``, ``work_max_us`` (the whole tick's work, wall

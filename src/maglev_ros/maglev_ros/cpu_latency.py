@@ -11,11 +11,9 @@ and so when the process exits, however it exits.
 
 The bound here is 0 µs: only the polling idle state is allowed, so an idle CPU
 wakes at once. The price is a CPU that spins instead of halting while the rig
-runs. On this project's VM the only other state is the hypervisor's halt,
-which hands the vCPU back to the host; its wake-up made a cross-process UDP
-round trip 4-5x longer at the median (docs/performance.md, "CPU wake-up
-latency"). On a rig's own computer the deep C-states cost the same kind of
-delay.
+runs. What a halt costs a 1 kHz loop in a VM (the vCPU handed back to the host),
+and a deep C-state on a rig's own computer, is the same kind of delay at every
+wake-up (measured: docs/performance.md, "CPU wake-up latency").
 
 No rclpy here: the timer floor (:mod:`maglev_bench.timer_floor`) holds the same
 request as the graph it stands beside.
@@ -49,14 +47,13 @@ def hold_cpus_awake() -> str:
     """
     global _held
     if _held is None:
+        fd = None
         try:
             fd = os.open(PM_QOS_DEVICE, os.O_WRONLY | os.O_CLOEXEC)
-        except OSError as exc:
-            return f"CPU wake-up latency not held ({PM_QOS_DEVICE}: {exc.strerror or exc})"
-        try:
             os.write(fd, struct.pack("=i", 0))
         except OSError as exc:
-            os.close(fd)
+            if fd is not None:
+                os.close(fd)
             return f"CPU wake-up latency not held ({PM_QOS_DEVICE}: {exc.strerror or exc})"
         _held = fd
     return "CPU wake-up latency 0 us"
