@@ -48,7 +48,7 @@ from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile,
 
 from maglev_ros import qos as maglev_qos
 from maglev_ros.params import ParamSpec, declare_parameters
-from maglev_ros.run import print_help, spin_node, wants_help
+from maglev_ros.run import EXECUTOR_ENV, make_executor, print_help, spin_node, wants_help
 
 from . import bagio
 from .bagwriter import SplitBagWriter
@@ -444,20 +444,13 @@ def main(argv: list[str] | None = None) -> int:
         print_help("recorder", SUMMARY, SPECS,
                    topics=["subscribes: every configured topic (raw)", "publishes: /diagnostics"])
         return 0
-    executor = _make_executor()
-    return spin_node(lambda: Recorder(with_info=executor is None), argv, executor=executor)
-
-
-def _make_executor():
-    """The C++ events executor of rclpy (several times the throughput of the
-    SingleThreadedExecutor for many small messages); None = the default."""
-    if os.environ.get("MAGLEV_RECORDER_EXECUTOR", "events") != "events":
-        return None
-    try:
-        from rclpy.experimental import EventsExecutor
-    except ImportError:  # pragma: no cover - older rclpy
-        return None
-    return EventsExecutor()
+    # rclpy's C++ events executor (twice the SingleThreadedExecutor's throughput of small
+    # messages here) unless the graph's executor switch names another; only rclpy's
+    # Python executors hand a callback the rmw MessageInfo
+    kind = os.environ.get(EXECUTOR_ENV, "").strip()
+    executor = None if kind else make_executor("events")
+    return spin_node(lambda: Recorder(with_info=kind not in ("", "events")), argv,
+                     executor=executor)
 
 
 if __name__ == "__main__":

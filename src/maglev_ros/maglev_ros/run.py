@@ -54,6 +54,9 @@ def wants_help(argv: Sequence[str]) -> bool:
 
 
 EXECUTORS = ("single", "multi", "events")
+#: environment variable: the executor a node process spins (one of EXECUTORS; the
+#: graph sets it from its ``--executor``)
+EXECUTOR_ENV = "MAGLEV_EXECUTOR"
 #: environment variable: SCHED_FIFO priority a node process takes once it is built
 RT_PRIORITY_ENV = "MAGLEV_RT_PRIORITY"
 #: s: Python's GIL switch interval in a real-time process (default 5 ms)
@@ -169,7 +172,7 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
             # ParameterException: rclpy's own descriptor range check of a declared parameter
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        kind = os.environ.get("MAGLEV_EXECUTOR", "").strip()
+        kind = os.environ.get(EXECUTOR_ENV, "").strip()
         if kind:
             try:
                 executor = make_executor(kind)
