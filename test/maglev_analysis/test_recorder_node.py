@@ -254,6 +254,17 @@ def test_recorder_help_and_bad_parameter(repo_root, ros_env, tmp_path):
     assert out.returncode == 1 and 'bag_name' in out.stderr, out.stderr
 
 
+def test_recorder_refuses_an_unknown_executor_before_it_opens_a_bag(repo_root, ros_env, tmp_path):
+    """The graph's executor switch is checked before the node is built: a bad value names
+    the variable, the value and the choices, and leaves no bag directory behind."""
+    env = {**_graph_env(ros_env, 91), 'MAGLEV_EXECUTOR': 'eventz'}
+    out = subprocess.run(_recorder_cmd(repo_root, tmp_path, 'x'), env=env, capture_output=True,
+                         text=True, timeout=30)
+    assert out.returncode == 1
+    assert "MAGLEV_EXECUTOR: executor = 'eventz': expected one of" in out.stderr, out.stderr
+    assert not (tmp_path / 'x').exists()
+
+
 def test_recorder_config_mirrors_specs(config_dir):
     from maglev_analysis.recorder_node import SPECS
     params = yaml.safe_load((config_dir / 'recorder.yaml').read_text())['/**']['ros__parameters']

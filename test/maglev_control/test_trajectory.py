@@ -102,6 +102,27 @@ def test_closed_form_matches_integration():
         np.testing.assert_allclose(s[key], np.interp(s["t"], t, ref), rtol=0, atol=tol, err_msg=key)
 
 
+@pytest.mark.parametrize("distance, vmax", [(0.25, 0.225), (0.15, 0.225), (-0.25, 0.15), (1e-4, 0.3)])
+def test_profile_at_one_time_is_the_array_form(distance, vmax):
+    """What the controller evaluates once per sample (a float time) is the array form's value,
+    at every corner of the pulses (t_i, t_i + Ty, t_i + 2 Ty: both sides of each branch) and
+    before, between and after them; a cancelled profile too."""
+    for prof in (plan_profile(distance, vmax, TY), plan_profile(distance, vmax, TY).stopped_at(0.5)):
+        corners = [t_i + j * TY for t_i, _ in prof.steps for j in range(3)]
+        t = np.concatenate([np.linspace(-0.1, prof.end_time + 0.3, 2001), corners,
+                            np.nextafter(corners, -np.inf), np.nextafter(corners, np.inf)])
+        for name in ("acceleration", "velocity", "position"):
+            f = getattr(prof, name)
+            at_once = f(t)
+            one_by_one = np.array([f(float(tk)) for tk in t])
+            assert all(type(f(float(tk))) is float for tk in t[:5])
+            scale = np.max(np.abs(at_once))
+            np.testing.assert_allclose(one_by_one, at_once, rtol=0, atol=4 * np.finfo(float).eps * scale,
+                                       err_msg=name)
+    move = plan_move(0.15, 0.05, 0.225, TY)
+    np.testing.assert_array_equal(move.velocity(1.0), move.velocity(np.array(1.0)))
+
+
 def _oscillator_response(prof, period, t_end):
     """y'' + w^2 y = -a(t), exact-ish integration piecewise between breakpoints."""
     w = 2 * math.pi / period

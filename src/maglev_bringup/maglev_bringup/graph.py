@@ -1140,24 +1140,36 @@ class RigClient:
         reports = list(self._progress)
         if self.use_sim_time or not reports:
             return reports
-        return [(self.sample_time(stamp), msg) for stamp, msg in reports]
+        times = self.sample_times(np.array([stamp for stamp, _ in reports]))
+        return [(float(t), msg) for t, (_, msg) in zip(times, reports)]
 
     def sample_time(self, stamp: float) -> float:
-        """Real time: the ``seq * period`` time of the sample stamped ``stamp`` (nearest
-        ground-truth stamp; extrapolated by wall time past the last one). Without a ground
-        truth on the graph (the board emulator's rig has none) the estimates' stamps and
-        ``seq * period`` serve (the sample's own seq: the mapping is exact)."""
+        """Real time: the ``seq * period`` time of the sample stamped ``stamp`` (s);
+        :meth:`sample_times` of one stamp."""
+        return float(self.sample_times(np.array([float(stamp)]))[0])
+
+    def sample_times(self, stamps: np.ndarray) -> np.ndarray:
+        """Real time: the ``seq * period`` times of the samples stamped ``stamps`` (s, an
+        array; each the nearest ground-truth stamp's, extrapolated by wall time past the
+        last one). Without a ground truth on the graph (the board emulator's rig has none)
+        the estimates' stamps and ``seq * period`` serve (the sample's own seq: the mapping
+        is exact). One copy of the history for all of them: a client in the process that
+        hosts the board must not hold the GIL for a copy per stamp."""
+        stamps = np.asarray(stamps, dtype=float)
         gt = self.truth()
         if gt.shape[0]:
-            stamps, t = gt[:, 18], gt[:, 0]
+            known, t = gt[:, 18], gt[:, 0]
         else:
             est = self.estimates()
             if est.shape[0] == 0:
-                return float("nan")
-            stamps, t = est[:, 11], est[:, 0]
-        i = int(np.clip(np.searchsorted(stamps, stamp), 1, stamps.size - 1)) if stamps.size > 1 else 0
-        j = i if i == 0 or abs(stamps[i] - stamp) <= abs(stamps[i - 1] - stamp) else i - 1
-        return float(t[j] + (stamp - stamps[j]))
+                return np.full(stamps.shape, np.nan)
+            known, t = est[:, 11], est[:, 0]
+        if known.size > 1:
+            i = np.clip(np.searchsorted(known, stamps), 1, known.size - 1)
+            j = np.where(np.abs(known[i] - stamps) <= np.abs(known[i - 1] - stamps), i, i - 1)
+        else:
+            j = np.zeros(stamps.shape, dtype=int)
+        return t[j] + (stamps - known[j])
 
     def truth(self) -> np.ndarray:
         """Ground truth received so far, rows ``[t, seq, state(11), force(3), pole, support]``."""

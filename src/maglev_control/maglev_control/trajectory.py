@@ -103,6 +103,34 @@ def _h2(t: np.ndarray, ty: float) -> np.ndarray:
     return out
 
 
+# The same three kernels at one time ``t`` (a float): the controller evaluates the
+# profile once per sample, where the array forms' masks cost ~20 us a call.
+def _h_at(t: float, ty: float) -> float:
+    if t < 0.0 or t > 2.0 * ty:
+        return 0.0
+    return (t if t <= ty else 2.0 * ty - t) / ty**2
+
+
+def _h1_at(t: float, ty: float) -> float:
+    if t <= 0.0:
+        return 0.0
+    if t >= 2.0 * ty:
+        return 1.0
+    return t**2 / (2.0 * ty**2) if t <= ty else 1.0 - (2.0 * ty - t) ** 2 / (2.0 * ty**2)
+
+
+def _h2_at(t: float, ty: float) -> float:
+    if t <= 0.0:
+        return 0.0
+    if t >= 2.0 * ty:
+        return t - ty
+    return t**3 / (6.0 * ty**2) if t <= ty else t - ty + (2.0 * ty - t) ** 3 / (6.0 * ty**2)
+
+
+#: each array kernel's form at one time
+_AT = {_h: _h_at, _h1: _h1_at, _h2: _h2_at}
+
+
 @dataclass(frozen=True)
 class ProfileParams:
     """Planned parameters of a 1-D profile (SI; speeds are magnitudes)."""
@@ -143,6 +171,9 @@ class Profile:
 
     # -- evaluation ------------------------------------------------------
     def _sum(self, kernel, t) -> np.ndarray | float:
+        if isinstance(t, (float, int)) and not isinstance(t, bool):   # one sample's time
+            at, ty = _AT[kernel], self.period
+            return float(sum(dv * at(float(t) - t_i, ty) for t_i, dv in self.steps))
         tt = np.asarray(t, dtype=float)
         flat = np.atleast_1d(tt).astype(float)
         out = np.zeros_like(flat)

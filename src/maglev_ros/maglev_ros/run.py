@@ -156,6 +156,14 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
     except Exception as exc:  # noqa: BLE001 - RCLError: e.g. a --params-file that is not YAML
         print(f"error: {exc}".split(", at /")[0], file=sys.stderr)
         return 1
+    kind = os.environ.get(EXECUTOR_ENV, "").strip()
+    if kind:      # checked before the node exists: a refused switch leaves nothing behind
+        try:
+            executor = make_executor(kind)
+        except ValueError as exc:
+            print(f"error: {EXECUTOR_ENV}: {exc}", file=sys.stderr)
+            rclpy.try_shutdown()
+            return 1
     stop = threading.Event()
 
     def _on_signal(signum, _frame):
@@ -172,13 +180,6 @@ def spin_node(make_node: Callable[[], "rclpy.node.Node"], argv: Sequence[str] | 
             # ParameterException: rclpy's own descriptor range check of a declared parameter
             print(f"error: {exc}", file=sys.stderr)
             return 1
-        kind = os.environ.get(EXECUTOR_ENV, "").strip()
-        if kind:
-            try:
-                executor = make_executor(kind)
-            except ValueError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 1
         executor = executor or SingleThreadedExecutor()
         executor.add_node(node)
         _, note = promote_self()

@@ -524,9 +524,11 @@ def drive(client, graph, args, bag: str | None, truth=None) -> dict:
     summary = ses.summary()
     summary["landed"] = landed
     summary["deadlines"] = deadline_statistics(ses.counters0, client.sim_counters())
-    summary["controller_modes"] = [
-        {"t": client.sample_time(stamp) if not client.use_sim_time else stamp, "mode": mode,
-         "faults": list(faults)} for stamp, mode, faults in client.fault_log]
+    log = list(client.fault_log)
+    stamps = [stamp for stamp, _, _ in log]
+    times = stamps if client.use_sim_time or not log else client.sample_times(stamps).tolist()
+    summary["controller_modes"] = [{"t": t, "mode": mode, "faults": list(faults)}
+                                   for t, (_, mode, faults) in zip(times, log)]
     summary["mode"] = args.mode
     summary["bag"] = bag
     return summary
