@@ -27,6 +27,14 @@ def _simulate(*args, timeout=300):
                           capture_output=True, text=True, timeout=timeout)
 
 
+#: relative tolerance of a graph run's hold current per gap. Where the window falls depends on
+#: when the client's requests reach the lockstep graph, and the mean of ``i / (X + x)`` over
+#: 0.8 s of a hold scatters by 2e-4 (1 sigma; offline, 66 windows of a 30 s hold with
+#: impulses, up to 1.3e-3 in an impulse's ring-down). 1e-3 is still a tenth of the 1.0 %
+#: that the 2 % lighter ball makes.
+GRAPH_HOLD_REL = 1e-3
+
+
 def _current_per_gap(t, state, params, window=0.3):
     """Mean ``i / (X + x)`` (A/m) over the last ``window`` s of a levitated record."""
     sel = t >= t[-1] - window
@@ -142,7 +150,8 @@ def test_graph_sim_node_runs_the_truth_plant(repo_root, ros_env, tmp_path, graph
     assert not res.metrics["touched_pole_face"]
     gt = res.truth  # columns: t, seq, state (11), ...
     got = _current_per_gap(gt[:, 0], gt[:, 2:13], design, window=0.8)
-    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k), rel=3e-4)
+    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k),
+                            rel=GRAPH_HOLD_REL)
 
 
 @pytest.mark.graph
@@ -170,4 +179,5 @@ def test_demo_perturb_reaches_the_sim_node(repo_root, ros_env, tmp_path, graph_n
     rows = rows[(rows[:, 0] > end - 1.3) & (rows[:, 0] < end - 0.5)]
     design = load_params()
     got = _current_per_gap(rows[:, 0], rows[:, 1:12], design, window=0.8)
-    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k), rel=3e-4)
+    assert got == pytest.approx(math.sqrt(0.98 * design.plant.m * design.plant.g / design.plant.k),
+                            rel=GRAPH_HOLD_REL)
