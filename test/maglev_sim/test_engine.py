@@ -281,6 +281,24 @@ def test_step_force_and_clear(params):
         rig.schedule_force("step", [0.1, 0], 1.0, 0.0)
 
 
+def test_a_requested_force_is_on_the_callers_clock_and_never_in_the_rigs_past(params):
+    """``Rig.request_force`` (sim/inject_disturbance, the board's truth file): the start is on
+    the caller's clock (rig time + offset); a start the rig has passed is refused by name."""
+    rig = Rig(params, SimOptions())
+    for _ in range(10):
+        rig.step(None, DT)                       # rig time 10 ms, the caller's 100.010 s
+    with pytest.raises(ValueError, match=r"^start_time = 100\.005: expected a finite value >= 100\.01 \(s\)$"):
+        rig.request_force("impulse", [0.1, 0.0, 0.0], 100.005, 0.01, offset=100.0)
+    np.testing.assert_array_equal(rig.engine.forces.at(rig.t + 0.1), 0.0)     # nothing scheduled
+    rig.request_force(0, [0.1, 0.0, 0.0], 100.0155, 0.01, offset=100.0)      # KIND_IMPULSE
+    np.testing.assert_allclose(rig.engine.forces.at(0.016), [0.1, 0.0, 0.0])
+    np.testing.assert_array_equal(rig.engine.forces.at(0.0265), 0.0)
+    rig.request_force("step", [0.0, 0.05, 0.0], -1.0, 0.0, offset=100.0)     # negative: now
+    np.testing.assert_allclose(rig.engine.forces.at(rig.t), [0.0, 0.05, 0.0])
+    rig.request_force(2, [0, 0, 0], 0.0, 0.0, offset=100.0)                 # a clear has no start
+    np.testing.assert_array_equal(rig.engine.forces.at(rig.t), 0.0)
+
+
 # --- actuators and timing ------------------------------------------------------------------------------------
 
 def test_command_is_latched_for_the_next_period_and_reported(params):

@@ -244,7 +244,8 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
               config_dir: Path | None = None, sim_parameters: Mapping[str, Any] | None = None,
               board_port: int | None = None, driver_port: int | None = None,
               compose: str = "separate", executor: str = "", rt_priority: int = 0,
-              node_parameters: Mapping[str, Mapping[str, Any]] | None = None) -> list[NodeSpec]:
+              node_parameters: Mapping[str, Mapping[str, Any]] | None = None,
+              board_args: Sequence[str] = ()) -> list[NodeSpec]:
     """The processes of the simulated rig.
 
     ``node_parameters``: extra parameters by node name (``{"controller": {...}}``),
@@ -258,7 +259,8 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
     ``actuator_command`` itself. ``board="emulator"``: the board emulator
     (``maglev_sim/board_emulator``, UDP as docs/board_protocol.md) and the
     ``driver`` node between it and the graph; ``sim`` is then not started (the
-    emulator has no ROS side: no ``ground_truth``, no ``sim/*`` services).
+    emulator has no ROS side: no ``ground_truth``, no ``sim/*`` services);
+    ``board_args``: more arguments of the emulator (``--truth FILE``, ``--plant-file``).
     """
     if mode not in MODES:
         raise ValueError(f"mode = {mode!r}: expected one of {list(MODES)}")
@@ -286,6 +288,7 @@ def sim_graph(mode: str = "lockstep", board: str = "sim", record: bool = False,
             args += ["--port", str(board_port)]
         if driver_port is not None:
             args += ["--driver-port", str(driver_port)]
+        args += [str(a) for a in board_args]
         specs.append(NodeSpec("board_emulator", "maglev_sim", "board_emulator", args=args, ros=False))
         dparams: dict[str, Any] = {}
         if board_port is not None:
@@ -1153,8 +1156,8 @@ class RigClient:
         array; each the nearest ground-truth stamp's, extrapolated by wall time past the
         last one). Without a ground truth on the graph (the board emulator's rig has none)
         the estimates' stamps and ``seq * period`` serve (the sample's own seq: the mapping
-        is exact). One copy of the history for all of them: a client in the process that
-        hosts the board must not hold the GIL for a copy per stamp."""
+        is exact). One copy of the history for all of them: a copy per stamp held the
+        client's interpreter for seconds after a move."""
         stamps = np.asarray(stamps, dtype=float)
         gt = self.truth()
         if gt.shape[0]:

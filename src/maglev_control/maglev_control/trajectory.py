@@ -103,8 +103,9 @@ def _h2(t: np.ndarray, ty: float) -> np.ndarray:
     return out
 
 
-# The same three kernels at one time ``t`` (a float): the controller evaluates the
-# profile once per sample, where the array forms' masks cost ~20 us a call.
+# The same three kernels at one time ``t`` (a float), in plain float arithmetic: the
+# controller evaluates the profile once per sample, where building the array forms'
+# masks would cost more than the rest of its step (docs/performance.md, "What ships").
 def _h_at(t: float, ty: float) -> float:
     if t < 0.0 or t > 2.0 * ty:
         return 0.0

@@ -20,6 +20,9 @@ code path (sockets, codec, conversions, supervision) runs for real:
   the board's view of the window of samples since the previous SIGUSR1 (one
   line ``board_emulator: answers {json}``, :mod:`maglev_sim.answer_times`: each
   sample datagram's send to its answer's receipt) and starts a new window.
+  ``--truth FILE`` shares each tick's ground truth and takes disturbances through a
+  :mod:`maglev_sim.truth_tap` file that a watcher created (the demo), which the UDP
+  link, like the real board's, cannot carry.
 
 The backend is any object with the ``maglev_sim.rig.Rig`` API
 (``reset()``, ``sample()``, ``truth()``, ``step(command, dt)``).
@@ -37,7 +40,7 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Mapping, NamedTuple, Optional, Tuple
 
 from maglev_driver import conversions as cv
@@ -533,29 +536,36 @@ def main(argv=None) -> int:
     ap.add_argument("--command-timeout", type=float, default=None, help="override timing.command_timeout [s]")
     ap.add_argument("--initial", choices=("support", "levitating"), default=None)
     ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--plant-file", default=None, metavar="FILE",
+                    help="override simulation.plant_file (the simulated rig's plant)")
+    ap.add_argument("--lockstep-wait", type=float, default=None, metavar="S",
+                    help="override timing.lockstep_wait [s, wall]")
+    ap.add_argument("--truth", default="", metavar="FILE",
+                    help="share the ground truth and take disturbances through this "
+                         "maglev_sim.truth_tap file (created by the watcher)")
     ap.add_argument("--rt-priority", type=int, default=None, metavar="P",
                     help=f"real time: SCHED_FIFO priority of the board thread, 0 = normal "
                          f"(default: ${RT_PRIORITY_ENV}, else 0)")
     args = ap.parse_args(argv)
     try:
-        cfg = load_config(args.config)
-        over = {}
-        if args.port is not None:
-            over["port"] = args.port
-        if args.driver_port is not None:
-            over["driver_port"] = args.driver_port
-        if args.command_timeout is not None:
-            over["command_timeout"] = args.command_timeout
-        if args.initial is not None:
-            over["initial"] = args.initial
-        if args.seed is not None:
-            over["seed"] = args.seed
-        if args.lockstep:
-            over["mode"] = LOCKSTEP
-        if args.realtime:
-            over["mode"] = REALTIME
-        cfg = replace(cfg, **over)
-        emu = BoardEmulator(cfg)
+        from maglev_model.params import config_path, load_yaml
+        raw = load_yaml(args.config or config_path("board.yaml", "maglev_sim"), "board_config") or {}
+        raw = dict(raw) if isinstance(raw, Mapping) else raw     # (else config_from_dict names it)
+        for section, key, value in (
+                ("network", "port", args.port), ("network", "driver_port", args.driver_port),
+                ("timing", "command_timeout", args.command_timeout),
+                ("timing", "lockstep_wait", args.lockstep_wait),
+                ("timing", "mode", LOCKSTEP if args.lockstep else REALTIME if args.realtime else None),
+                ("simulation", "initial", args.initial), ("simulation", "seed", args.seed),
+                ("simulation", "plant_file", args.plant_file)):
+            if value is not None and isinstance(raw, dict) and isinstance(raw.get(section, {}), Mapping):
+                raw[section] = {**raw.get(section, {}), key: value}
+        cfg = config_from_dict(raw)         # the overrides checked as the file's values are
+        backend = None
+        if args.truth:
+            from .truth_tap import TruthStore, TruthTap
+            backend = TruthTap(make_rig(cfg), TruthStore.open(args.truth))
+        emu = BoardEmulator(cfg, backend=backend)
     except (ValueError, TypeError, OSError) as exc:
         print(f"board_emulator: error: {exc}", file=sys.stderr)
         return 1

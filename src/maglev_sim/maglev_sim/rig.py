@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maglev_model.params import ModelParams
-from maglev_model.validation import ParameterError, check_choice, check_int
+from maglev_model.validation import ParameterError, check_choice, check_int, check_range
 
 from . import kernel as K
 from .engine import FORCE_KINDS, Engine, EngineEvents
@@ -161,6 +161,23 @@ class Rig:
         if kind != "clear" and isinstance(start, (int, float)) and start < 0.0:
             start = self.t
         self.engine.forces.add(kind, force, start, duration)
+
+    def request_force(self, kind, force, start_time: float, duration: float,
+                      offset: float = 0.0) -> None:
+        """Schedule a force that a client asked for from outside the loop
+        (``sim/inject_disturbance``, the board emulator's truth file).
+
+        As :meth:`schedule_force`, with ``start_time`` on the caller's clock, whose
+        time is ``offset + t`` (s): a start the rig has passed is refused
+        (``ParameterError`` naming ``start_time``), since the force would never act
+        (the request came too late); a negative one means now.
+        """
+        if isinstance(kind, (int, np.integer)) and not isinstance(kind, bool):
+            kind = FORCE_KINDS[check_int("kind", kind, 0, 2)]
+        start_time = float(start_time)
+        if start_time >= 0.0 and kind != "clear":
+            check_range("start_time", start_time, low=offset + self.t, unit="s")
+        self.schedule_force(kind, force, start_time - offset if start_time >= 0.0 else -1.0, duration)
 
     # --- state ----------------------------------------------------------------------------
     def reset(self, state=None, seed: int | None = None, command=None) -> None:

@@ -91,7 +91,7 @@ from std_srvs.srv import Trigger
 
 from maglev_model.dynamics import equilibrium_state
 from maglev_model.params import load_params
-from maglev_model.validation import ParameterError, check_range
+from maglev_model.validation import ParameterError
 from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
@@ -337,15 +337,10 @@ class SimNode(Node):
                 self.stray_commands += 1
 
     def _on_disturbance(self, request, response):
-        kind = int(request.kind)
         try:
             with self._lock:
-                start = float(request.start_time)
-                if start >= 0.0 and kind != InjectDisturbance.Request.KIND_CLEAR:
-                    # a start the rig has passed would never act (the request came too late)
-                    check_range("start_time", start, low=self._t_offset + self.rig.t, unit="s")
-                start = start - self._t_offset if start >= 0.0 else -1.0
-                self.rig.schedule_force(kind, list(request.force), start, float(request.duration))
+                self.rig.request_force(int(request.kind), list(request.force), request.start_time,
+                                       float(request.duration), offset=self._t_offset)
             response.accepted, response.reason = True, ""
         except (ParameterError, ValueError, TypeError) as exc:
             response.accepted, response.reason = False, str(exc)

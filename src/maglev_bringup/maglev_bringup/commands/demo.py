@@ -21,7 +21,7 @@ exit status is 0 only when the run met the targets: |x| <= 1 mm, pole face
 never touched, swing down to 10 % within 2 s after each impulse, residual
 swing <= 0.1 mm, final error <= 0.1 mm (1 when not, 2 on bad arguments, 3
 when the graph could not be brought up or a step failed). ``--plant`` /
-``--perturb`` give the simulated rig (the sim node, or the hosted board
+``--perturb`` give the simulated rig (the sim node, or the board
 emulator) its own plant (:mod:`maglev_bringup.truth_plant`); the summary then
 has ``truth_plant``.
 """
@@ -44,7 +44,7 @@ TARGETS = {
     "residual_swing_m": 0.1e-3,
     "final_position_error_m": 0.1e-3,
 }
-#: s (wall), lockstep: the hosted board's longest wait for an answer (board.yaml's 0.5 s
+#: s (wall), lockstep: the emulated board's longest wait for an answer (board.yaml's 0.5 s
 #: trips the board's command watchdog when the machine is slow)
 LOCKSTEP_WAIT = 5.0
 #: sim parameters of the demo: ground truth at 100 Hz, enough for every metric (at 1 kHz the
@@ -134,39 +134,43 @@ def run(args: argparse.Namespace) -> int:
     from maglev_model.validation import ParameterError
 
     log_dir = Path(args.log_dir) if args.log_dir else default_log_dir(root, "demo", args.ns)
+    tap = None
     try:
         truth, plant_file = _truth_plant(args, log_dir)
         priority, note = rt_priority_for(args.mode, args.rt_priority)
         if note:
             print(f"demo: {note}", file=sys.stderr)
         compose = compose_for(args.compose, args.mode, record, args.board)
+        board_args = []
+        if args.board == "emulator":     # the board's own process; its truth through a shared file
+            tap = BoardTruth.create()
+            board_args = ["--truth", str(tap.store.path)]
+            if args.mode == "lockstep":
+                board_args += ["--lockstep-wait", str(LOCKSTEP_WAIT)]
+            if plant_file:
+                board_args += ["--plant-file", plant_file]
         specs = sim_graph(args.mode, args.board, record=record, bag_dir=bag, root=root,
                           board_port=ports[0], driver_port=ports[1], compose=compose,
-                          executor=args.executor, rt_priority=priority,
+                          executor=args.executor, rt_priority=priority, board_args=board_args,
                           sim_parameters={**DEMO_SIM, **({"plant_file": plant_file} if plant_file else {})})
-        if args.board == "emulator":  # hosted here (TruthTap): the driver and the nodes are processes
-            specs = [sp for sp in specs if sp.name != "board_emulator"]
         graph = Graph(specs, namespace=args.ns, root=root, log_dir=log_dir)
     except (ParameterError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
+        if tap is not None:
+            tap.close()
         return 2
     old_term = signal.signal(signal.SIGTERM, _on_term)
-    client = emulator = tap = None
+    client = None
     try:
-        if args.board == "emulator":
-            emulator, tap = start_emulator(args.mode, ports[0], ports[1], plant_file, priority)
         try:
             graph.start()
         except GraphError as exc:
             print(f"demo: error: {exc}", file=sys.stderr)
             return 3
-        say(f"demo: graph up ({', '.join(f'{c.name} ({c.pid})' for c in graph.children)}"
-            f"{' + board emulator in this process' if tap else ''}), {args.mode}, "
-            f"logs in {graph.log_dir}")
-        if emulator is not None and emulator.rt_note:    # the board thread's real-time policy, or its refusal
-            say(f"demo: board emulator: {emulator.rt_note}")
+        say(f"demo: graph up ({', '.join(f'{c.name} ({c.pid})' for c in graph.children)}), "
+            f"{args.mode}, logs in {graph.log_dir}")
         realtime = args.mode == "realtime"
-        # with the hosted board the estimates' stamps are the only link between the
+        # with the emulated board the estimates' stamps are the only link between the
         # controller's stamps (move_progress, status) and the board's time (no ground_truth)
         client = RigClient(args.ns, use_sim_time=not realtime and tap is None,
                            estimates=not realtime or tap is not None)
@@ -188,8 +192,8 @@ def run(args: argparse.Namespace) -> int:
         if client is not None:
             client.close()
         graph.stop()
-        if emulator is not None:
-            emulator.stop()
+        if tap is not None:
+            tap.close()
         signal.signal(signal.SIGTERM, old_term)
     if args.json:
         from maglev_bringup.offline import to_jsonable
@@ -219,102 +223,60 @@ def _check_graph(graph) -> None:
         raise DemoError("; ".join(graph.describe_exit(c, tail=10) for c in dead))
 
 
-class TruthTap:
-    """Rig backend of an in-process board emulator that keeps the ground truth.
+class BoardTruth:
+    """The demo's side of the board emulator's ground truth (:mod:`maglev_sim.truth_tap`).
 
-    With ``--board emulator`` the UDP board has no way to report the true
-    state or to take a disturbance, so the demo hosts the emulator
-    (:class:`maglev_sim.board_emulator.BoardEmulator`, a thread) over this
-    wrapper of :class:`maglev_sim.rig.Rig`: every tick's truth goes into a
-    buffer with the :class:`~maglev_bringup.graph.RigClient` row layout, and
-    :meth:`inject` schedules forces between ticks. It offers the client's
-    truth API (``truth``, ``sim_time``, ``truth_count``, ``latest_seq``, ``inject``).
+    With ``--board emulator`` the UDP board has no way to report the true state or to
+    take a disturbance. The emulator, a process of its own, writes every tick's truth
+    into a shared file and takes disturbance requests from it between ticks; this
+    reads the file. It offers the client's truth API (``truth_rows``, ``sim_time``,
+    ``truth_count``, ``latest_seq``, ``inject``).
     """
 
-    def __init__(self, rig):
-        import threading
+    #: rows the file holds: 20 minutes of board time at 1 kHz (the demo's sequence is
+    #: under a minute; the board ticks from its start, before the client connects)
+    CAPACITY = 1_200_000
 
-        from maglev_bringup.graph import RigClient, _Buffer
+    def __init__(self, store):
+        self.store = store
 
-        self.rig = rig
-        self.params = rig.params
-        self._lock = threading.Lock()
-        self._buf = _Buffer(RigClient.GT_WIDTH)
-        self._record()
+    @classmethod
+    def create(cls) -> "BoardTruth":
+        from maglev_sim.truth_tap import TruthStore
 
-    def _record(self) -> None:
-        tr = self.rig.truth()
-        with self._lock:
-            r = self._buf.row()
-            r[0], r[1] = tr.t, tr.seq
-            r[2:13] = tr.state
-            r[13:16] = tr.force
-            r[16], r[17], r[18] = tr.pole_contact, tr.on_support, tr.t
+        return cls(TruthStore.create(cls.CAPACITY))
 
-    # the Rig API the board core uses
-    def reset(self, *a, **k):
-        return self.rig.reset(*a, **k)
+    def _full(self) -> None:
+        if self.store.full():
+            raise DemoError(f"the board emulator's truth file is full ({self.store.capacity} rows): "
+                            f"the board ran longer than the demo allows")
 
-    def sample(self):
-        return self.rig.sample()
-
-    def truth(self):
-        return self.rig.truth()
-
-    def step(self, command, dt):
-        with self._lock:
-            self.rig.step(command, dt)
-        self._record()
-
-    # the client's truth API
     def truth_rows(self):
-        with self._lock:
-            return self._buf.array()
+        self._full()
+        return self.store.copy()
 
     def sim_time(self) -> float:
-        with self._lock:
-            return float(self._buf.data[self._buf.n - 1, 0])
+        self._full()
+        last = self.store.last()
+        return 0.0 if last is None else float(last[0])
 
     def truth_count(self) -> int:
-        return self._buf.n
+        return self.store.count()
 
     def latest_seq(self) -> int:
-        with self._lock:
-            return int(self._buf.data[self._buf.n - 1, 1])
+        last = self.store.last()
+        return 0 if last is None else int(last[1])
 
     def inject(self, force, start_time, duration, kind="impulse"):
         from types import SimpleNamespace
 
-        from maglev_model.validation import check_range
+        from maglev_sim.engine import FORCE_KINDS
 
-        try:
-            with self._lock:
-                if start_time >= 0.0 and kind != "clear":   # as sim/inject_disturbance
-                    check_range("start_time", start_time, low=self.rig.t, unit="s")
-                self.rig.schedule_force(kind, list(force), start_time, duration)
-        except ValueError as exc:
-            return SimpleNamespace(accepted=False, reason=str(exc))
-        return SimpleNamespace(accepted=True, reason="")
+        accepted, reason = self.store.post(FORCE_KINDS.index(kind), force, start_time, duration)
+        return SimpleNamespace(accepted=accepted, reason=reason)
 
-
-def start_emulator(mode: str, board_port: int, driver_port: int, plant_file: str = "",
-                   rt_priority: int = 0):
-    """The board emulator over a :class:`TruthTap`, running in a thread of this process;
-    ``plant_file``: the simulated rig's plant ("" = the board config's); ``rt_priority``:
-    SCHED_FIFO of that thread in real time (the graph's control path priority)."""
-    from dataclasses import replace
-
-    from maglev_sim import board_emulator as be
-
-    cfg = replace(be.load_config(None), port=board_port, driver_port=driver_port,
-                  mode=be.LOCKSTEP if mode == "lockstep" else be.REALTIME,
-                  lockstep_wait=LOCKSTEP_WAIT)
-    if plant_file:
-        cfg = replace(cfg, plant_file=plant_file)
-    tap = TruthTap(be.make_rig(cfg))
-    emu = be.BoardEmulator(cfg, backend=tap, rt_priority=rt_priority)
-    emu.start_thread()
-    return emu, tap
+    def close(self) -> None:
+        self.store.close(remove=True)
 
 
 class Session:
@@ -328,7 +290,7 @@ class Session:
 
     def __init__(self, client, graph=None, timeout: float = 300.0, truth=None):
         self.client = client
-        self.truth = truth  # None: the client's ground_truth subscription; else a TruthTap
+        self.truth = truth  # None: the client's ground_truth subscription; else a BoardTruth
         self.graph = graph
         self.timeout = timeout
         self.deadline = time.monotonic() + timeout
