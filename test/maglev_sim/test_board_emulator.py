@@ -365,10 +365,3 @@ def test_skipped_ticks_count_for_the_command_watchdog():
     loop.run(3, coil=4.0)
     loop.board.tick(skip=60)                            # 61 periods without a command (> 50 ms)
     assert loop.board.state == TRIPPED and loop.board.counters.trips == 1
-
-
-@pytest.mark.parametrize("priority", [-1, 100, 1.5, True])
-def test_bad_board_thread_priority_is_rejected_with_a_reason(priority):
-    with pytest.raises(ValueError) as err:
-        BoardEmulator(replace(BoardConfig(), port=0), backend=FakeRig(), rt_priority=priority)
-    assert f"rt_priority = {priority!r}: expected an integer 0..99" in str(err.value)

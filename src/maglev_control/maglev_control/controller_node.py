@@ -35,6 +35,7 @@ from maglev_model.loop import ControllerStage
 from maglev_model.params import default_params_path, load_params
 from maglev_msgs.msg import ActuatorCommand, ControllerStatus, MoveProgress, StateEstimate
 from maglev_msgs.srv import Move, SetMode
+from maglev_ros.deferred_log import DeferredLog
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
 from maglev_ros.run import print_help, spin_node, wants_help
@@ -86,6 +87,7 @@ class ControllerNode(Node):
         self._build_core()  # ParameterError/ValueError -> the node does not start
         self._last_mode = -1
         self._logged_faults = 0   # fault reasons already logged (modes.faults is cleared on reset)
+        self._log = DeferredLog(self.get_logger(), name="controller-log")
         self._last_move_state: tuple | None = None
         self._count = 0
         self._last_rx = None  # node-clock time of the last estimate (its stamp with sample_clock)
@@ -273,17 +275,18 @@ class ControllerNode(Node):
         self.status_pub.publish(msg)
 
     def _log_mode(self, st) -> None:
-        """A mode change, and each new fault reason, in the node's log (rare: off the
-        period's budget): an error for FAULT and ESTOP and for a fault reason."""
+        """A mode change, and each new fault reason, in the node's log: an error for FAULT
+        and ESTOP and for a fault reason. Through the writer thread: this runs in the loop's
+        thread (:mod:`maglev_ros.deferred_log`)."""
         new = st.faults[self._logged_faults:] if len(st.faults) > self._logged_faults else []
         self._logged_faults = len(st.faults)
         text = f"controller: mode {st.mode_name} at seq {st.seq}"
         if new:
             text += ": " + "; ".join(str(f) for f in new)
-        if new or st.mode_name in ("fault", "estop"):   # (rclpy: one severity per call site)
-            self.get_logger().error(text)
+        if new or st.mode_name in ("fault", "estop"):
+            self._log.error(text)
         else:
-            self.get_logger().info(text)
+            self._log.info(text)
 
     def _publish_progress(self, header) -> None:
         p = self.core.move_progress
@@ -306,6 +309,7 @@ class ControllerNode(Node):
 
     def close(self) -> None:
         """Explicit shutdown (maglev_ros.run calls it before destroy_node)."""
+        self._log.close()
         self.get_logger().info(f"controller: stopping in mode {self.core.mode_name}")
 
 

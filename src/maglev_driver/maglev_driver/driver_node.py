@@ -32,6 +32,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from maglev_msgs.msg import ActuatorCommand, RawSample
+from maglev_ros.deferred_log import DeferredLog
 from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
@@ -89,6 +90,8 @@ class DriverNode(Node):
         self.create_service(Trigger, "~/reenable", self._on_reenable)
         self.create_timer(self.cfg.diagnostics_period, self._publish_diagnostics)
         self._gc = SlackCollector()
+        #: the receive thread's log lines (:mod:`maglev_ros.deferred_log`)
+        self._log = DeferredLog(self.get_logger(), name="driver-log")
         self._thread = threading.Thread(target=self._rx_loop, name="driver-rx", daemon=True)
         self._thread.start()
         self.get_logger().info(
@@ -132,7 +135,7 @@ class DriverNode(Node):
                         break
                     failures += 1
                     if failures == 1 or failures % 1000 == 0:
-                        self.get_logger().error(f"driver: receive loop error ({failures} so far): {exc!r}")
+                        self._log.error(f"driver: receive loop error ({failures} so far): {exc!r}")
         finally:
             self._gc.stop()
 
@@ -170,8 +173,9 @@ class DriverNode(Node):
         self.pub.publish(fill_raw_sample(msg, s))
 
     def _emit(self, logs) -> None:
-        # one call site per severity: rclpy caches the severity of each call site
-        log = self.get_logger()
+        """The core's log lines, to the node's log through the writer thread (this runs in
+        the receive thread and the loop's answer: never rclpy's logger here)."""
+        log = self._log
         for level, text in logs:
             if level == ERR:
                 log.error(text)
@@ -229,6 +233,7 @@ class DriverNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=1.0)
         self.sock.close()
+        self._log.close()
         self.get_logger().info("driver: socket closed, stopped")
 
 

@@ -111,16 +111,6 @@ def promote_self(priority: int | None = None) -> tuple[int, str]:
                      f"{REALTIME_SWITCH_INTERVAL * 1e6:.0f} us, {hold_cpus_awake()}")
 
 
-def promote_thread(priority: int) -> str:
-    """SCHED_FIFO ``priority`` for the calling thread only: a real-time thread in a process
-    that is not (the board emulator hosted by ``./maglev demo``), and then the CPUs held awake
-    as by :func:`promote_self`. Returns what it got; never raises (see :func:`promote_self`)."""
-    error = _set_fifo(0, priority)
-    if error:
-        return f"SCHED_FIFO {priority} refused ({error}): normal scheduling"
-    return f"thread at SCHED_FIFO {priority}, {hold_cpus_awake()}"
-
-
 def _set_fifo(tid: int, priority: int) -> str:
     """SCHED_FIFO ``priority`` for thread ``tid`` (0: the calling one); "" or the refusal."""
     try:

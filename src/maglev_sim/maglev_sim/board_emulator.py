@@ -46,7 +46,7 @@ from typing import Any, Mapping, NamedTuple, Optional, Tuple
 from maglev_driver import conversions as cv
 from maglev_driver import protocol as pr
 
-from maglev_ros.run import RT_PRIORITY_ENV, promote_self, promote_thread
+from maglev_ros.run import RT_PRIORITY_ENV, promote_self
 from maglev_ros.slack_gc import SlackCollector
 
 from .answer_times import AnswerTimes
@@ -376,16 +376,9 @@ class BoardCore:
 class BoardEmulator:
     """UDP endpoint of a BoardCore: real-time pacing or lockstep, in a thread or inline."""
 
-    def __init__(self, cfg: BoardConfig, backend=None, lockstep: Optional[bool] = None,
-                 rt_priority: int = 0):
+    def __init__(self, cfg: BoardConfig, backend=None, lockstep: Optional[bool] = None):
         self.cfg = cfg
         self.core = BoardCore(cfg, make_rig(cfg) if backend is None else backend, lockstep)
-        if isinstance(rt_priority, bool) or not isinstance(rt_priority, int) or not 0 <= rt_priority <= 99:
-            raise ValueError(f"rt_priority = {rt_priority!r}: expected an integer 0..99 (0 = normal)")
-        #: real time: SCHED_FIFO priority of the board thread (0: normal scheduling)
-        self.rt_priority = rt_priority
-        #: what the board thread got: "" (normal), or the real-time policy or its refusal
-        self.rt_note = ""
         self._spin = False          # real time at SCHED_FIFO: poll the socket before each tick
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind((cfg.address, cfg.port))
@@ -459,13 +452,10 @@ class BoardEmulator:
             return self.answers.window()
 
     def run(self, duration: Optional[float] = None) -> None:
-        """Run until stop() (or ``duration`` board seconds); blocking. In real time the
-        calling thread takes SCHED_FIFO :attr:`rt_priority` first (when not 0: the board
-        hosted in a thread of another process; the ``board_emulator`` process promotes all
-        of its threads instead), and at a real-time policy polls before each tick."""
+        """Run until stop() (or ``duration`` board seconds); blocking. In real time, at a
+        real-time policy (the ``board_emulator`` process promotes all of its threads), it
+        polls its socket before each tick."""
         core, dt = self.core, self.core.period
-        if not core.lockstep and self.rt_priority:
-            self.rt_note = "board " + promote_thread(self.rt_priority)
         # (polling without real-time priority buys no punctuality and costs the others)
         self._spin = not core.lockstep and os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR)
         self._send(core.start())

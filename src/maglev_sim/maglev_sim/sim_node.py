@@ -95,6 +95,7 @@ from maglev_model.validation import ParameterError
 from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import ParamSpec, declare_parameters
 from maglev_ros.qos import CLOCK, CONTROL, CONTROL_PUB, STATUS
+from maglev_ros.deferred_log import DeferredLog
 from maglev_ros.run import print_help, spin_node, wants_help
 from maglev_ros.slack_gc import SlackCollector
 
@@ -238,6 +239,7 @@ class SimNode(Node):
         self.create_service(Trigger, "sim/reenable", self._on_reenable)
         self.create_service(Trigger, "sim/reset_statistics", self._on_reset_statistics)
 
+        self._log = DeferredLog(self.get_logger(), name="sim-log")    # the stepper's log lines
         self._reset_rig()
         target = self._run_lockstep if self.mode == "lockstep" else self._run_realtime
         self._thread = threading.Thread(target=self._guarded(target), name="sim-stepper", daemon=True)
@@ -448,14 +450,15 @@ class SimNode(Node):
         return self._snapshot(step.flags, step.publish)
 
     def _on_link_event(self, step: LinkStep) -> None:
-        """Log a watchdog trip or re-enable and publish /diagnostics with the next sample."""
+        """Log a watchdog trip or re-enable (the stepper's thread: through the writer thread,
+        :mod:`maglev_ros.deferred_log`) and publish /diagnostics with the next sample."""
         self._next_diag = -1.0
         if step.event == "tripped":
             self._tripped_seq = self.rig.seq
-            self.get_logger().error(f"sim: seq {self.rig.seq}: {self.link.describe()}")
+            self._log.error(f"sim: seq {self.rig.seq}: {self.link.describe()}")
         else:
-            self.get_logger().warning(f"sim: seq {self.rig.seq}: command watchdog re-enabled: "
-                                      "commands applied again")
+            self._log.warning(f"sim: seq {self.rig.seq}: command watchdog re-enabled: "
+                              "commands applied again")
 
     def _snapshot(self, flags: int = 0, publish: bool = True) -> tuple:
         """(sample, truth or None, sim time, extra flags, publish the sample) at the present tick.
@@ -736,6 +739,7 @@ class SimNode(Node):
             self._wake.notify_all()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+        self._log.close()
 
 
 def main(argv=None) -> int:
