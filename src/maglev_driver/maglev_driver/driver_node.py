@@ -32,7 +32,7 @@ from rclpy.node import Node
 from std_srvs.srv import Trigger
 
 from maglev_msgs.msg import ActuatorCommand, RawSample
-from maglev_ros.deferred_log import DeferredLog
+from maglev_ros import deferred_log
 from maglev_ros.messages import fill_raw_sample
 from maglev_ros.params import declare_parameters
 from maglev_ros.qos import CONTROL, CONTROL_PUB, STATUS
@@ -42,6 +42,9 @@ from maglev_ros.slack_gc import SlackCollector
 from .config import PARAMETERS, build_config
 from .core import ERR, INFO, WARNING, SampleSI
 from .hardware import BoardLink
+
+#: the core's log levels as maglev_ros.deferred_log's
+_LOG_LEVELS = {ERR: deferred_log.ERROR, WARNING: deferred_log.WARNING, INFO: deferred_log.INFO}
 
 SUMMARY = """driver: the rig's I/O board over UDP (docs/board_protocol.md).
 Publishes board samples in SI on raw_sample, sends actuator_command to the board
@@ -91,7 +94,7 @@ class DriverNode(Node):
         self.create_timer(self.cfg.diagnostics_period, self._publish_diagnostics)
         self._gc = SlackCollector()
         #: the receive thread's log lines (:mod:`maglev_ros.deferred_log`)
-        self._log = DeferredLog(self.get_logger(), name="driver-log")
+        self._log = deferred_log.DeferredLog(self.get_logger(), name="driver-log")
         self._thread = threading.Thread(target=self._rx_loop, name="driver-rx", daemon=True)
         self._thread.start()
         self.get_logger().info(
@@ -175,16 +178,8 @@ class DriverNode(Node):
     def _emit(self, logs) -> None:
         """The core's log lines, to the node's log through the writer thread (this runs in
         the receive thread and the loop's answer: never rclpy's logger here)."""
-        log = self._log
         for level, text in logs:
-            if level == ERR:
-                log.error(text)
-            elif level == WARNING:
-                log.warning(text)
-            elif level == INFO:
-                log.info(text)
-            else:
-                log.debug(text)
+            self._log.log(_LOG_LEVELS.get(level, deferred_log.DEBUG), text)
 
     # -- command path -------------------------------------------------------------
     def _on_command(self, msg: ActuatorCommand) -> None:
