@@ -35,6 +35,22 @@ def test_demo_bad_arguments_exit_2(ros_env):
 @pytest.mark.graph
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
+def test_board_truth_refuses_an_unknown_force_kind_and_posts_nothing(tmp_path):
+    """The demo's side of the emulator's truth file: a kind that is not impulse, step or clear
+    is named and no request reaches the board."""
+    from maglev_bringup.commands.demo import BoardTruth
+    from maglev_model.validation import ParameterError
+    from maglev_sim.truth_tap import TruthStore
+
+    truth = BoardTruth(TruthStore.create(8, directory=str(tmp_path)))
+    try:
+        with pytest.raises(ParameterError, match=r"^kind = 'pulse': expected one of 'impulse', 'step', 'clear'"):
+            truth.inject((0.1, 0.0, 0.0), 1.0, 0.01, kind="pulse")
+        assert truth.store.request() is None
+    finally:
+        truth.close()
+
+
 def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path, graph_nodes):
     bag = tmp_path / "demo_bag"
     record = True

@@ -66,3 +66,12 @@ def test_close_writes_what_is_queued_and_stops_the_writer():
 def test_a_bad_interval_is_named():
     with pytest.raises(ParameterError, match=r"^interval = 0"):
         DeferredLog(Recorder(), interval=0.0)
+
+
+def test_an_unknown_level_is_named_and_nothing_is_queued():
+    rec = Recorder()
+    log = DeferredLog(rec, interval=60.0)
+    with pytest.raises(ParameterError, match=r"^level = 'warn': expected one of 'debug', 'info', 'warning', 'error'"):
+        log.log("warn", "x")
+    log.close()
+    assert rec.lines == []

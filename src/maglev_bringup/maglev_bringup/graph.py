@@ -75,6 +75,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 from maglev_ros.stamps import stamp_seconds
+from maglev_sim.truth_tap import COLUMNS as TRUTH_COLUMNS
 
 from .offline import SIMULATED_RIG_ESTIMATOR
 
@@ -933,7 +934,8 @@ class RigClient:
     times; ``sim/inject_disturbance`` takes sim time).
     """
 
-    GT_WIDTH = 19
+    #: the ground-truth row (``maglev_sim.truth_tap``'s layout, the board emulator's too)
+    GT_WIDTH = TRUTH_COLUMNS
 
     #: entries of the /diagnostics history kept per status name
     DIAG_HISTORY = 4096

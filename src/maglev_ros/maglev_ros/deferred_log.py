@@ -5,7 +5,7 @@ the stack, resolves each frame's file (``inspect.getframeinfo``, ``os.path.realp
 the first call from a source file that :mod:`inspect` has not seen yet maps every module
 imported since its last look to its file. That is a fraction of a period per call, and
 up to hundreds of periods for such a first call, all of it in the calling thread
-(docs/performance.md, "Logging from the loop"). A thread that answers the board within a
+(docs/performance.md, "What ships" 14). A thread that answers the board within a
 period (the rig host's receive thread, the sim's stepper) therefore never calls the logger
 itself: it hands the line to a :class:`DeferredLog` (an append to a deque, no system
 call), whose writer thread passes it to the logger within ``interval`` s.
@@ -20,7 +20,7 @@ from __future__ import annotations
 import collections
 import threading
 
-from maglev_model.validation import check_positive
+from maglev_model.validation import check_choice, check_positive
 
 DEBUG, INFO, WARNING, ERROR = "debug", "info", "warning", "error"
 LEVELS = (DEBUG, INFO, WARNING, ERROR)
@@ -47,7 +47,10 @@ class DeferredLog:
 
     # -- the loop's side: O(1), never blocks ---------------------------------------------
     def log(self, level: str, text: str) -> None:
-        """Queue ``text`` at ``level`` (one of :data:`LEVELS`)."""
+        """Queue ``text`` at ``level`` (one of :data:`LEVELS`; another is a ``ParameterError``
+        naming it)."""
+        if level not in LEVELS:
+            check_choice("level", level, LEVELS)
         self._lines.append((level, text))
 
     def debug(self, text: str) -> None:

@@ -270,8 +270,10 @@ class BoardTruth:
     def inject(self, force, start_time, duration, kind="impulse"):
         from types import SimpleNamespace
 
+        from maglev_model.validation import check_choice
         from maglev_sim.engine import FORCE_KINDS
 
+        kind = check_choice("kind", kind, FORCE_KINDS)
         accepted, reason = self.store.post(FORCE_KINDS.index(kind), force, start_time, duration)
         return SimpleNamespace(accepted=accepted, reason=reason)
 
