@@ -132,9 +132,24 @@ def finite(value):
 
 # ----------------------------------------------------------------------------
 # Fast DDS transports
+#
+# rmw_fastrtps (Jazzy) replaces the transports of a profile when rcl's discovery range
+# (ROS_AUTOMATIC_DISCOVERY_RANGE) is LOCALHOST, the range this workspace runs with: it
+# adds shared memory and a UDPv4 transport probing 32 participants, and discovers by
+# unicast to 127.0.0.1 only. A profile that chooses the transports is therefore given
+# with the range SYSTEM_DEFAULT (rmw then leaves the participant to the profile), and
+# carries LOCALHOST's discovery itself: shared memory reaches only this host; the UDPv4
+# profile has no multicast locator (a unicast metatraffic locator stops Fast DDS from
+# adding its default one), 127.0.0.1 as its only initial peer and 32 participants probed.
 
 _PROFILE_HEAD = ('<?xml version="1.0" encoding="UTF-8" ?>\n'
                  '<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">\n')
+
+#: rcl's discovery range variable, and the range under which a profile's transports hold
+RANGE_ENV = "ROS_AUTOMATIC_DISCOVERY_RANGE"
+PROFILE_RANGE = "SYSTEM_DEFAULT"
+#: the variables Fast DDS 2.x reads its XML profiles from
+PROFILE_ENVS = ("FASTDDS_DEFAULT_PROFILES_FILE", "FASTRTPS_DEFAULT_PROFILES_FILE")
 
 TRANSPORT_PROFILES = {
     # only shared memory (discovery too): no UDP sockets at all
@@ -151,15 +166,22 @@ TRANSPORT_PROFILES = {
     </rtps>
   </participant>
 """,
-    # only UDP over loopback
+    # only UDPv4, discovery by unicast on this host
     "udp": """  <transport_descriptors>
     <transport_descriptor>
       <transport_id>maglev_udp</transport_id>
       <type>UDPv4</type>
+      <maxInitialPeersRange>32</maxInitialPeersRange>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="maglev_udp" is_default_profile="true">
     <rtps>
+      <builtin>
+        <metatrafficUnicastLocatorList><locator><udpv4/></locator></metatrafficUnicastLocatorList>
+        <initialPeersList>
+          <locator><udpv4><address>127.0.0.1</address></udpv4></locator>
+        </initialPeersList>
+      </builtin>
       <userTransports><transport_id>maglev_udp</transport_id></userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
     </rtps>
@@ -174,8 +196,8 @@ _profile_dir: Path | None = None
 
 
 def profile_file(transport: str) -> Path | None:
-    """A Fast DDS XML profile file for ``transport`` (None for the built-in default:
-    shared memory for data between processes of one host, plus UDPv4)."""
+    """A Fast DDS XML profile file for ``transport`` (None for the default: rmw_fastrtps's
+    LOCALHOST transports, shared memory between processes of one host plus UDPv4)."""
     global _profile_dir
     if transport == "default":
         return None
@@ -191,14 +213,17 @@ def profile_file(transport: str) -> Path | None:
 
 def dds_env(base: Mapping[str, str] | None = None, transport: str = "default",
             publication_mode: str = "default") -> dict[str, str]:
-    """The environment of a child with the given Fast DDS transport and publication mode."""
+    """The environment of a child with the given Fast DDS transport and publication mode
+    (a transport other than ``default`` with the discovery range :data:`PROFILE_RANGE`,
+    so that rmw_fastrtps keeps the profile's transports)."""
     env = dict(os.environ if base is None else base)
-    for key in ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+    for key in PROFILE_ENVS:
         env.pop(key, None)
     path = profile_file(transport)
     if path is not None:
-        env["FASTRTPS_DEFAULT_PROFILES_FILE"] = str(path)
-        env["FASTDDS_DEFAULT_PROFILES_FILE"] = str(path)
+        for key in PROFILE_ENVS:
+            env[key] = str(path)
+        env[RANGE_ENV] = PROFILE_RANGE
     env.pop("RMW_FASTRTPS_PUBLICATION_MODE", None)
     if publication_mode != "default":
         env["RMW_FASTRTPS_PUBLICATION_MODE"] = publication_mode
