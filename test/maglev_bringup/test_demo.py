@@ -32,9 +32,6 @@ def test_demo_bad_arguments_exit_2(ros_env):
     assert r.returncode == 2
 
 
-@pytest.mark.graph
-@pytest.mark.slow
-@pytest.mark.timeout(1200)
 def test_board_truth_refuses_an_unknown_force_kind_and_posts_nothing(tmp_path):
     """The demo's side of the emulator's truth file: a kind that is not impulse, step or clear
     is named and no request reaches the board."""
@@ -51,6 +48,9 @@ def test_board_truth_refuses_an_unknown_force_kind_and_posts_nothing(tmp_path):
         truth.close()
 
 
+@pytest.mark.graph
+@pytest.mark.slow
+@pytest.mark.timeout(1200)
 def test_demo_lockstep_end_to_end(repo_root, ros_env, tmp_path, graph_nodes):
     bag = tmp_path / "demo_bag"
     record = True

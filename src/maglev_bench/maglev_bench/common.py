@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Iterable, Mapping, Sequence
 
 from maglev_bringup.graph import realtime_allowed, set_realtime  # noqa: F401 - re-exported
+from maglev_model.validation import check_choice
 
 # ----------------------------------------------------------------------------
 # machine
@@ -199,10 +200,8 @@ def profile_file(transport: str) -> Path | None:
     """A Fast DDS XML profile file for ``transport`` (None for the default: rmw_fastrtps's
     LOCALHOST transports, shared memory between processes of one host plus UDPv4)."""
     global _profile_dir
-    if transport == "default":
+    if check_choice("transport", transport, TRANSPORTS) == "default":
         return None
-    if transport not in TRANSPORT_PROFILES:
-        raise ValueError(f"transport = {transport!r}: expected one of {list(TRANSPORTS)}")
     if _profile_dir is None:
         _profile_dir = Path(tempfile.mkdtemp(prefix="maglev-bench-dds-"))
     path = _profile_dir / f"fastdds_{transport}.xml"
